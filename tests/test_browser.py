@@ -1,6 +1,6 @@
 """The Meshcat replay and the run page in a real browser (headless Chromium via Playwright).
 
-Skips, with the reason, only when Chromium or the playwright package is missing. Set
+Skips, with the reason, only when Debian's Chromium is missing (.ci/run installs it). Set
 FORMATION_DRAKE_UPDATE_SCREENSHOT=1 to refresh docs/img/replay_screenshot.png.
 """
 
@@ -12,19 +12,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from playwright.sync_api import sync_playwright
 
 CHROMIUM = shutil.which("chromium") or (
     "/usr/bin/chromium" if Path("/usr/bin/chromium").exists() else None
 )
-try:
-    from playwright.sync_api import sync_playwright
-except ImportError:  # pragma: no cover - depends on the machine
-    sync_playwright = None
-
-pytestmark = [
-    pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (no `chromium`)"),
-    pytest.mark.skipif(sync_playwright is None, reason="the playwright package is not installed"),
-]
+# playwright is a declared dev dependency (imported, never skipped); Chromium is a system
+# package that .ci/run installs, so only its absence skips, and says so.
+pytestmark = pytest.mark.skipif(
+    CHROMIUM is None,
+    reason="Chromium is not installed (no `chromium`; .ci/run installs Debian's chromium)",
+)
 
 # Headless Chromium without GPU, network or background services (WebGL by SwiftShader).
 CHROMIUM_ARGS = [

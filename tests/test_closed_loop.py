@@ -4,6 +4,8 @@ import json
 
 import numpy as np
 import pytest
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.framework import EventStatus
 
 from formation_drake.builder import build_diagram
 from formation_drake.errors import DivergenceError, UserError
@@ -64,12 +66,55 @@ def test_same_seed_same_numbers_with_noise_and_random_phases():
     assert not np.array_equal(a.logs["state"][0], c.logs["state"][0])
 
 
-def test_fixed_step_integration_hits_the_control_ticks():
-    r = simulate(build_diagram(_short("triangle_line")), duration=0.5)
-    tc = r.logs["t_control"]
-    np.testing.assert_allclose(np.diff(tc), 1e-3, atol=1e-12)
-    # The torque is held between control ticks: its log changes at most once per tick.
-    assert r.logs["torque"].shape == (len(tc), 6)
+@pytest.mark.parametrize("max_step", [1e-3, 4e-4])
+def test_fixed_step_integration_hits_the_control_ticks(max_step):
+    """Every integrator step ends on or before the next 1 kHz tick, never across one, and
+    the wheel torque that the plant integrates is held constant between two ticks."""
+    s = _short("triangle_line")
+    s.simulation.max_step = max_step
+    built = build_diagram(s)
+    simulator = Simulator(built.diagram)
+    context = simulator.get_mutable_context()
+    built.plant.GetMyMutableContextFromRoot(context).SetContinuousState(built.initial_state)
+    ApplySimulatorConfig(
+        SimulatorConfig(
+            integration_scheme=s.simulation.integrator,
+            max_step_size=max_step,
+            use_error_control=False,
+            publish_every_time_step=False,
+        ),
+        simulator,
+    )
+    plant_torque = built.plant.GetInputPort("wheel_torque")
+    times, torques = [], []
+
+    def monitor(root):
+        plant_context = built.plant.GetMyContextFromRoot(root)
+        times.append(root.get_time())
+        torques.append(plant_torque.Eval(plant_context).copy())
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(monitor)
+    simulator.AdvanceTo(0.2)
+    t, u = np.array(times), np.array(torques)
+    period = 1.0 / s.controller.rate_hz
+    ticks = np.round(t / period)
+    on_tick = np.abs(t - ticks * period) < 1e-12
+    # Steps land on every tick, and with a step that does not divide the period the
+    # integrator shortens the step before a tick instead of stepping over it.
+    assert set(ticks[on_tick].astype(int)) >= set(range(1, 200))
+    np.testing.assert_allclose(np.diff(t).max(), max_step, rtol=1e-9)
+    if max_step < period:
+        assert (~on_tick).sum() > 100
+    # The torque seen by the plant inside a control period (t_k, t_k+1] is one value: the
+    # one computed at the tick t_k (the monitor runs before the next tick's update).
+    interval = np.ceil(t / period - 1e-9).astype(int)
+    for k in np.unique(interval[interval > 0]):
+        held = u[interval == k]
+        np.testing.assert_array_equal(held, np.broadcast_to(held[0], held.shape))
+    # ...and it does change from one period to the next (a sliding-mode controller).
+    firsts = np.array([u[interval == k][0] for k in range(1, 200)])
+    assert (np.abs(np.diff(firsts, axis=0)).max(axis=1) > 0).mean() > 0.9
 
 
 def test_diagram_names_every_component_of_fig4_and_fig6():

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from pydrake.common import yaml
 
 from formation_drake.errors import UserError
 from formation_drake.laws.fagntsmc import (
@@ -26,6 +27,7 @@ from formation_drake.laws.fagntsmc import (
     validate_config,
     validate_gains,
 )
+from formation_drake.laws.fuzzy import FuzzyGainConfig
 from formation_drake.laws.speed_loops import channel_coefficients
 
 A_V, F_V, A_W, F_W = channel_coefficients(20.0, 0.162, 0.1, 0.1, 0.135, 1.0, 0.01)
@@ -236,7 +238,6 @@ def test_validate_config_names_the_channel():
 
 
 def test_config_loads_from_yaml_with_field_names():
-    yaml = pytest.importorskip("pydrake.common.yaml")
     cfg = yaml.yaml_load_typed(
         schema=FagntsmcConfig, data="linear: {p: 7, q: 5, K_max: 2.0}\nangular: {lam: 50.0}"
     )
@@ -248,8 +249,7 @@ def test_config_loads_from_yaml_with_field_names():
 
 def test_gain_band_is_the_fuzzy_schedulers():
     """The single tuning rule: FAGNTSMC's [K_min, K_max] is the fuzzy SMC's [q_min, q_max]."""
-    fuzzy = pytest.importorskip("formation_drake.laws.fuzzy")
-    f = fuzzy.FuzzyGainConfig()
+    f = FuzzyGainConfig()
     lin, ang = linear_default_gains(), angular_default_gains()
     assert (lin.K_min, lin.K_max) == (f.linear.q_min, f.linear.q_max)
     assert (ang.K_min, ang.K_max) == (f.angular.q_min, f.angular.q_max)

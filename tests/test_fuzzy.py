@@ -9,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import skfuzzy
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from skfuzzy import control as ctrl
 
 from formation_drake.errors import UserError
 from formation_drake.fuzzy import load_fuzzy_config_file, main
@@ -34,9 +36,6 @@ from formation_drake.laws.fuzzy import (
     validate_config,
 )
 from formation_drake.report.fuzzy_figures import plot_gain_history, plot_rule_base
-
-skfuzzy = pytest.importorskip("skfuzzy")
-from skfuzzy import control as ctrl  # noqa: E402
 
 # Our inference is skfuzzy.control's algorithm (same sampled output universe, same
 # alpha-cut refinement, same piecewise-linear centroid), so only rounding separates them.

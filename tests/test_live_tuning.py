@@ -256,10 +256,22 @@ def test_interactive_needs_meshcat(tmp_path) -> None:
         execute_run(load_scenario("triangle_line"), tmp_path, meshcat=False, interactive=True)
 
 
-def test_ctrl_c_sets_the_stop_flag_instead_of_raising(capsys) -> None:
-    with interrupt_flag() as interrupted:
-        assert not interrupted()
-        os.kill(os.getpid(), signal.SIGINT)
-        assert interrupted()
+def _earlier_handler(signum, frame) -> None:  # pragma: no cover - must never run
+    raise AssertionError("the earlier SIGINT handler ran while interrupt_flag was active")
+
+
+@pytest.mark.parametrize("earlier", [_earlier_handler, signal.SIG_IGN])
+def test_ctrl_c_sets_the_stop_flag_instead_of_raising(capsys, earlier) -> None:
+    # Whatever handler was installed before (a caller's own, or SIG_IGN under nohup and
+    # some CI runners) is the one in force again afterwards.
+    outer = signal.signal(signal.SIGINT, earlier)
+    try:
+        with interrupt_flag() as interrupted:
+            assert signal.getsignal(signal.SIGINT) is not earlier
+            assert not interrupted()
+            os.kill(os.getpid(), signal.SIGINT)
+            assert interrupted()
+        assert signal.getsignal(signal.SIGINT) is earlier
+    finally:
+        signal.signal(signal.SIGINT, outer)
     assert "Ctrl-C" in capsys.readouterr().out
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

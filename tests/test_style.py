@@ -1,7 +1,7 @@
 """The repository passes `ruff check` and `ruff format --check` (the project's standards)."""
 
-import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -11,8 +11,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.mark.parametrize("args", [["check", "."], ["format", "--check", "."]])
 def test_ruff_is_clean(args):
-    exe = shutil.which("ruff")
-    if exe is None:
-        pytest.skip("ruff is not installed (pip install -e '.[dev]')")
-    proc = subprocess.run([exe, *args], cwd=ROOT, capture_output=True, text=True)
+    # ruff is a declared dev dependency: run the one installed with this interpreter.
+    proc = subprocess.run(
+        [sys.executable, "-m", "ruff", *args], cwd=ROOT, capture_output=True, text=True
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr

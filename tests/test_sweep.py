@@ -3,6 +3,7 @@
 import subprocess
 import sys
 
+import distributed
 import numpy as np
 import pytest
 
@@ -37,7 +38,6 @@ RUN_COLUMNS = ("controller", "seed", "duration", "num_robots", "init_time", "tot
 
 @pytest.fixture(scope="module")
 def client():
-    distributed = pytest.importorskip("distributed")
     cluster = distributed.LocalCluster(
         n_workers=2,
         threads_per_worker=1,
