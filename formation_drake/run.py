@@ -2,7 +2,9 @@
 
 Writes into the output folder: metrics.json, log.npz, trajectory.png (Fig. 7),
 velocity_errors.png (Fig. 8), fuzzy_gain.png, diagram.dot (+ .svg with Graphviz),
-replay.html (Meshcat recording, unless --no-meshcat) and index.html.
+replay.html (Meshcat recording, unless --no-meshcat) and index.html. Then, with Meshcat
+on and a terminal on stdin, it keeps the live Meshcat showing the recording until Enter
+(formation_drake.meshcat_wait; --no-wait or simulation.meshcat_wait: 0 skip this).
 """
 
 from __future__ import annotations
@@ -43,6 +45,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", type=Path, help="output folder (default runs/<scenario>-<controller>-<UTC>)"
     )
     p.add_argument("--no-meshcat", action="store_true", help="no Meshcat server, no replay.html")
+    p.add_argument(
+        "--no-wait",
+        action="store_true",
+        help="exit once the results are written; by default, with a terminal on stdin, "
+        "Meshcat keeps showing the recording until Enter, Ctrl-C or simulation.meshcat_wait s",
+    )
     p.add_argument("--realtime", action="store_true", help="pace the simulation at real time")
     p.add_argument(
         "--interactive",
@@ -128,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         meshcat=not args.no_meshcat,
         realtime=args.realtime or args.interactive,
         interactive=args.interactive,
+        keep_serving=not args.no_wait,
     )
     return 0
 

@@ -176,6 +176,9 @@ class SimulationConfig:
     control_log_period: float = 0.001
     # Meshcat publish period [s]; a multiple of the control period adds no steps.
     meshcat_period: float = 0.04
+    # After the results are written, `run` keeps Meshcat showing the recording for at
+    # most this long [s] (until Enter or Ctrl-C), when stdin is a terminal; 0 = exit.
+    meshcat_wait: float = 600.0
     # A robot whose |v| exceeds this [m/s] (or any non-finite state) stops the run.
     divergence_speed: float = 50.0
 
@@ -388,6 +391,7 @@ def validate_scenario(s: Scenario) -> None:
     _require(m.log_period > 0, "simulation.log_period: must be positive")
     _require(m.control_log_period > 0, "simulation.control_log_period: must be positive")
     _require(m.meshcat_period > 0, "simulation.meshcat_period: must be positive")
+    _require(m.meshcat_wait >= 0, "simulation.meshcat_wait: must be >= 0 s (0 = do not wait)")
     _require(m.divergence_speed > 0, "simulation.divergence_speed: must be positive")
     _require_len(s.metrics.settle_band, 2, "metrics.settle_band")
     _require(s.metrics.skip_transient >= 0, "metrics.skip_transient: must be >= 0")

@@ -189,3 +189,44 @@ def test_live_sliders_and_stop_button_in_the_browser(browser) -> None:
     # in tests/test_live_tuning.py), and the click ended the 3-s run early.
     assert tuner.values()["C2"] == pytest.approx(12.0)
     assert clicked and result.duration < 0.5
+
+
+def test_live_url_shows_the_recording_while_run_waits(browser, tmp_path: Path) -> None:
+    """Issue 16: the URL that `run` prints still shows the run once the results are written."""
+    from terminal_run import WAIT_RE, TerminalRun
+
+    live = 2.0  # s of initialization: the robots drive towards their targets at 2 m/s
+    with TerminalRun("triangle_line", "--duration", f"{live:g}", "--out", str(tmp_path)) as run:
+        m = run.read_until(WAIT_RE, timeout=120)
+        assert m, run.text
+        page = browser.new_page(viewport=VIEWPORT)
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        try:
+            page.goto(m.group(1))
+            page.wait_for_selector("canvas", timeout=20_000)
+            # The finished recording was published to the live server: it is playable.
+            page.wait_for_function(
+                "() => window.viewer && viewer.animator.actions.length > 0", timeout=20_000
+            )
+            duration = page.evaluate(
+                "() => Math.max(...viewer.animator.actions.map(a => a._clip.duration))"
+            )
+            shots = []
+            for t in (0.0, live):
+                page.evaluate(f"() => {{ viewer.animator.pause(); viewer.animator.seek({t}); }}")
+                _next_frames(page)
+                shots.append(page.screenshot())
+        finally:
+            page.close()
+        assert run.proc.poll() is None, run.text  # still serving
+        run.type(b"\n")
+        assert run.finish(timeout=30) == 0, run.text
+    assert not errors, errors
+    assert duration == pytest.approx(live, abs=0.1)
+    before, after = _robot_pixels(shots[0], 3), _robot_pixels(shots[1], 3)
+    for i in range(3):
+        assert len(before[i]) > 50 and len(after[i]) > 50, (i, len(before[i]), len(after[i]))
+        # 2 s at 2 m/s towards the targets near the leader, i.e. to +x.
+        c0, c1 = before[i].mean(axis=0), after[i].mean(axis=0)
+        assert c1[0] > c0[0] + 20, (i, c0, c1)

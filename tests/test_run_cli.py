@@ -8,11 +8,13 @@ import re
 import shutil
 import subprocess
 import sys
+import urllib.request
 from html.parser import HTMLParser
 from pathlib import Path
 
 import numpy as np
 import pytest
+from terminal_run import WAIT_RE, TerminalRun
 
 REPO = Path(__file__).resolve().parents[1]
 FILES = (
@@ -37,10 +39,12 @@ INERT_REPLAY_URLS = (
 
 
 def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    """`run` as a script runs it: no terminal on stdin (even when pytest has one)."""
     env = dict(os.environ, PYTHONWARNINGS="error::DeprecationWarning:formation_drake")
     return subprocess.run(
         [sys.executable, "-m", "formation_drake.run", *args],
         cwd=REPO,
+        stdin=subprocess.DEVNULL,
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -206,6 +210,46 @@ def test_replay_is_self_contained(tracking_run) -> None:
     assert not unexpected, unexpected
 
 
+def test_without_a_terminal_run_does_not_wait(tracking_run) -> None:
+    # Meshcat was on and stdin was /dev/null: the run exited as soon as it had written
+    # its files (run_cli's timeout would have failed a wait of simulation.meshcat_wait).
+    proc, out = tracking_run
+    assert proc.returncode == 0, proc.stderr
+    assert "Meshcat (localhost only): http://localhost:" in proc.stdout
+    assert "press Enter" not in proc.stdout
+    assert (out / "replay.html").is_file()
+
+
+def test_on_a_terminal_run_serves_the_recording_until_enter(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    with TerminalRun("triangle_line", "--duration", "1", "--out", str(out)) as run:
+        m = run.read_until(WAIT_RE, timeout=120)
+        assert m, run.text
+        url = m.group(1)
+        assert url.startswith("http://localhost:")  # bound to localhost only
+        # Every file is written before the wait starts.
+        assert (out / "index.html").is_file() and (out / "replay.html").is_file()
+        assert run.proc.poll() is None, run.text  # waiting
+        with urllib.request.urlopen(url, timeout=10) as resp:
+            assert resp.status == 200
+            assert b"meshcat" in resp.read().lower()
+        assert run.proc.poll() is None, run.text  # still waiting
+        run.type(b"\n")
+        assert run.finish(timeout=30) == 0, run.text
+    assert "Traceback" not in run.text
+
+
+@pytest.mark.parametrize(("flag", "keep"), [([], True), (["--no-wait"], False)])
+def test_no_wait_option_reaches_execute_run(flag: list[str], keep: bool, monkeypatch) -> None:
+    from formation_drake import run
+    from formation_drake.report import run_outputs
+
+    seen = {}
+    monkeypatch.setattr(run_outputs, "execute_run", lambda s, **kw: seen.update(kw))
+    assert run.main(["triangle_line", *flag]) == 0
+    assert seen["keep_serving"] is keep and seen["meshcat"] is True
+
+
 @pytest.mark.parametrize(
     ("args", "field"),
     [
@@ -217,6 +261,7 @@ def test_replay_is_self_contained(tracking_run) -> None:
         (["triangle_line", "--duration", "-1"], "--duration"),
         (["triangle_line", "--controller", "bogus"], "--controller"),
         (["triangle_line", "--duration", "abc"], "--duration"),
+        (["triangle_line", "--set", "simulation.meshcat_wait=-1"], "simulation.meshcat_wait"),
     ],
 )
 def test_bad_input_is_one_error_line(args: list[str], field: str, tmp_path: Path) -> None:

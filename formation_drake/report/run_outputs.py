@@ -122,6 +122,7 @@ def execute_run(
     quiet: bool = False,
     browser_wait: float = BROWSER_WAIT,
     tuner_hook=None,
+    keep_serving: bool = False,
 ) -> RunResult:
     """Simulate `s` and write all outputs into `out_dir`; returns the result.
 
@@ -139,6 +140,10 @@ def execute_run(
         browser_wait: with `interactive`, wait up to this long for a browser [s].
         tuner_hook: with `interactive`, called with the LiveTuner before the run
             (tests use it to press the button or move a slider).
+        keep_serving: with Meshcat, once every file is written, keep serving the
+            recording until Enter, Ctrl-C or `simulation.meshcat_wait` seconds
+            (`formation_drake.meshcat_wait`); only when stdin is a terminal, and not
+            after an interactive run that Ctrl-C stopped (the user asked to quit).
     """
     out_dir = Path(out_dir)
     if interactive and not meshcat:
@@ -173,6 +178,7 @@ def execute_run(
             set_visualizations_while_recording=True,
         )
     bar, update = _progress_bar(s.simulation.duration)
+    ctrl_c = False
     try:
         if tuner is None:
             result = simulate(built, realtime=realtime, progress=update)
@@ -188,6 +194,7 @@ def execute_run(
                     on_chunk=tuner.apply,
                     stop_requested=lambda: tuner.stop_requested() or interrupted(),
                 )
+                ctrl_c = interrupted()
     finally:
         bar.close()
     if not quiet:
@@ -208,6 +215,10 @@ def execute_run(
     write_outputs(s, built, result, out_dir, mc, tuner=tuner, quiet=quiet)
     if not quiet:
         print(f"results written to {out_dir}/ (open {out_dir / 'index.html'})")
+    if keep_serving and mc is not None and not ctrl_c:
+        from formation_drake.meshcat_wait import wait_for_exit
+
+        wait_for_exit(mc.web_url(), s.simulation.meshcat_wait)
     return result
 
 
