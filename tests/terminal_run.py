@@ -16,7 +16,9 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-WAIT_RE = re.compile(r"Meshcat is showing the recording at (http://\S+) \u2014 press Enter to exit")
+WAIT_RE = re.compile(
+    r"Meshcat is showing the recording at (http://\S+) \u2014 press Enter to exit"
+)
 
 
 class TerminalRun:

@@ -77,10 +77,11 @@ def test_interactive_run_waits_after_stop_not_after_ctrl_c(
     how: str, waits: bool, tmp_path, monkeypatch
 ) -> None:
     """`run --interactive`: the Stop button leaves the recording on show, Ctrl-C quits."""
+    from test_live_tuning import press
+
     import formation_drake.meshcat_wait as meshcat_wait
     from formation_drake.report.run_outputs import execute_run
     from formation_drake.scenario import load_scenario
-    from test_live_tuning import press
 
     calls = []
     monkeypatch.setattr(meshcat_wait, "wait_for_exit", lambda *a: calls.append(a))
