@@ -1,15 +1,16 @@
-"""Scenario + controller name -> Drake Diagram: the registry of swappable blocks (SPEC 2).
+"""Scenario + block names -> Drake Diagram: composes blocks by their contract (SPEC 2).
 
 The diagram reads like the paper's Fig. 4 (three closed loops) and Fig. 6 (fuzzy
 sliding-mode structure):
 
-    target_allocator -> virtual_leader -> position_loop -> linear_speed_loop  (u_S)
-                                                        -> angular_speed_loop (u_D)
-    fuzzy_gain_scheduler <-> both speed loops (s -> q(t))
-    u_S, u_D -> wheel_torque_mix -> wheeled_robot_plant <- disturbance_source
+    target_allocator -> virtual_leader -> position_loop -> speed loops (u_S, u_D)
+    gain scheduler <-> speed loops (s -> q(t))
+    u_S, u_D -> wheel_torque_mix -> plant <- disturbance_source
 
-Swapping a controller is rewiring: `smc`/`smc_sat` feed the speed loops' switching_gain
-ports from ConstantVectorSources; `fagntsmc` replaces both speed loops.
+The controller, the gain scheduler and the plant are blocks (`formation_drake.blocks`)
+found by name in `formation_drake.registry`; this module wires them by their contract
+ports and knows no block by name. A ``controller`` block replaces the position loop and
+the speed loops; a ``speed_loops`` block sits behind the paper's position loop.
 """
 
 from __future__ import annotations
@@ -20,10 +21,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.common import RandomDistribution
 from pydrake.geometry import Meshcat
-from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
+from pydrake.systems.framework import (
+    Context,
+    Diagram,
+    DiagramBuilder,
+    InputPort,
+    OutputPort,
+    System,
+)
 from pydrake.systems.primitives import (
     Adder,
-    ConstantVectorSource,
     DiscreteTimeDelay,
     Gain,
     Multiplexer,
@@ -32,22 +39,17 @@ from pydrake.systems.primitives import (
     VectorLogSink,
 )
 
+from formation_drake.blocks import LOG_KEYS, Block, check_ports
 from formation_drake.errors import UserError
 from formation_drake.formations import formation_slots
-from formation_drake.laws.plant import plant_coefficients
-from formation_drake.scenario import CONTROLLERS, Scenario
+from formation_drake.registry import Entry, make_block, resolve
+from formation_drake.scenario import Scenario
 from formation_drake.systems.disturbance_source import (
     disturbance_phases,
     make_disturbance_source,
 )
-from formation_drake.systems.fagntsmc_speed_loops import (
-    FagntsmcAngularSpeedLoop,
-    FagntsmcLinearSpeedLoop,
-)
 from formation_drake.systems.formation_visualizer import FormationVisualizer
-from formation_drake.systems.fuzzy_gain_scheduler import FuzzyGainScheduler
 from formation_drake.systems.position_loop import PositionLoop
-from formation_drake.systems.speed_loops import AngularSpeedLoop, LinearSpeedLoop
 from formation_drake.systems.target_allocator import TargetAllocator
 from formation_drake.systems.virtual_leader import VirtualLeader
 from formation_drake.systems.wheel_torque_mix import (
@@ -55,7 +57,9 @@ from formation_drake.systems.wheel_torque_mix import (
     WheelTorqueMix,
     make_dense_mix,
 )
-from formation_drake.systems.wheeled_robot_plant import WheeledRobotPlant
+
+SWITCHING_GAINS = ("linear_switching_gain", "angular_switching_gain")
+SLIDING_VARIABLES = ("linear_sliding_variable", "angular_sliding_variable")
 
 
 @dataclass
@@ -69,11 +73,17 @@ class BuiltDiagram:
     targets: np.ndarray  # (M, 2) target points at the leader's start pose
     initial_state: np.ndarray  # (5N,)
     disturbance_phases: np.ndarray  # (2N,)
-    plant: WheeledRobotPlant
+    plant: object  # the plant block's System (None for a block of several systems)
     allocator: TargetAllocator
     leader: VirtualLeader
     loggers: dict[str, VectorLogSink] = field(default_factory=dict)
     systems: dict[str, object] = field(default_factory=dict)
+    controller_name: str = ""  # the controller block's name (tables, folders)
+    plant_name: str = ""
+    gain_scheduler: str | None = None  # the speed loops' gain scheduler block, if any
+    # (log key, width) of the control-rate log's columns, in order.
+    control_layout: tuple[tuple[str, int], ...] = ()
+    plant_block: object = None  # the placed plant block (`set_initial_state`)
 
 
 def scenario_slots(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -126,9 +136,106 @@ def initial_state(
     return state.reshape(-1)
 
 
-# Columns of the control-rate log, in multiples of N: wheel torque (2N, robot-major),
-# q_v (N), q_w (N), [s_v, s_v'] (2N), [s_w, s_w'] (2N).
-CONTROL_LOG_LAYOUT = (("torque", 2), ("q_v", 1), ("q_w", 1), ("s_v", 2), ("s_w", 2))
+# Log keys that are not a block's own signals (a signal may not take one of these names).
+RESERVED_LOG_KEYS = frozenset(
+    {"t", "state", "reference", "leader", "v_c", "w_c", "t_control", "torque", "errors"}
+    | {"q_v", "q_w", "s_v", "s_w", "s_v_dot", "s_w_dot"}
+)
+
+
+@dataclass
+class PlacedBlock:
+    """A block added to the top-level builder: its contract ports, by name."""
+
+    name: str
+    kind: str
+    block: Block
+    inputs: dict[str, tuple[InputPort, ...]]
+    outputs: dict[str, OutputPort]
+    systems: dict[str, System]
+
+
+def _port(system: System, port_name: str, direction: str, block_name: str, where: str):
+    has = system.HasInputPort if direction == "input" else system.HasOutputPort
+    get = system.GetInputPort if direction == "input" else system.GetOutputPort
+    if not has(port_name):
+        raise UserError(
+            f"block {block_name!r}: {where} names {direction} port {port_name!r}, which "
+            f"{system.get_name()!r} does not have"
+        )
+    return get(port_name)
+
+
+def place_block(
+    builder: DiagramBuilder, entry: Entry, block: Block, kind: str, num_robots: int
+) -> PlacedBlock:
+    """Add the block's systems to `builder`, wire its internal wires, check its ports.
+
+    A single System is added under its own name (or the block's name); a dict of systems
+    is added under the dict's names, so that the built-ins keep the paper's system names.
+    """
+    name = entry.name
+    if isinstance(block.system, dict):
+        parts = dict(block.system)
+    elif isinstance(block.system, System):
+        parts = {block.system.get_name() or name: block.system}
+    else:
+        raise UserError(
+            f"block {name!r}: Block.system must be a Drake System or a dict of them, got "
+            f"{type(block.system).__name__}"
+        )
+    for part_name, system in parts.items():
+        if not isinstance(system, System):
+            raise UserError(f"block {name!r}: system {part_name!r} is not a Drake System")
+        if builder.HasSubsystemNamed(part_name):
+            raise UserError(
+                f"block {name!r}: system name {part_name!r} is already used in the diagram"
+            )
+        builder.AddNamedSystem(part_name, system)
+
+    def lookup(ref: str, direction: str, where: str):
+        part_name, dot, port_name = ref.rpartition(".")
+        if not dot:
+            if len(parts) != 1:
+                raise UserError(f"block {name!r}: {where}: write SYSTEM.PORT, got {ref!r}")
+            part_name = next(iter(parts))
+        if part_name not in parts:
+            raise UserError(f"block {name!r}: {where}: no system {part_name!r} in the block")
+        return _port(parts[part_name], port_name, direction, name, where)
+
+    internal: set[tuple[int, int]] = set()  # inputs fed by the block's own wires
+    for src, dst in block.wires:
+        dst_port = lookup(dst, "input", f"wire {dst!r}")
+        builder.Connect(lookup(src, "output", f"wire {src!r}"), dst_port)
+        internal.add((id(dst_port.get_system()), int(dst_port.get_index())))
+    inputs: dict[str, tuple[InputPort, ...]] = {}
+    outputs: dict[str, OutputPort] = {}
+    if block.ports:
+        for port_name, ref in block.ports.items():
+            refs = ref if isinstance(ref, tuple) else (ref,)
+            part_name, _, leaf = refs[0].rpartition(".")
+            part = parts.get(part_name or next(iter(parts)))
+            if len(refs) == 1 and part is not None and part.HasOutputPort(leaf):
+                outputs[port_name] = lookup(refs[0], "output", f"ports[{port_name!r}]")
+            else:
+                where = f"ports[{port_name!r}]"
+                inputs[port_name] = tuple(lookup(r, "input", where) for r in refs)
+    elif len(parts) == 1:
+        (system,) = parts.values()
+        for i in range(system.num_input_ports()):
+            port = system.get_input_port(i)
+            if (id(system), i) not in internal:
+                inputs[port.get_name()] = (port,)
+        for i in range(system.num_output_ports()):
+            port = system.get_output_port(i)
+            outputs[port.get_name()] = port
+    else:
+        raise UserError(
+            f"block {name!r}: a Block of several systems needs ports= mapping its contract "
+            "ports to SYSTEM.PORT"
+        )
+    check_ports(name, kind, num_robots, inputs, outputs, tuple(block.signals))
+    return PlacedBlock(name, kind, block, inputs, outputs, parts)
 
 
 def _stack(builder: DiagramBuilder, name: str, ports: list[OutputPort]) -> OutputPort:
@@ -144,28 +251,40 @@ def _log(builder: DiagramBuilder, port: OutputPort, period: float, name: str) ->
     return logger
 
 
+def _connect(builder: DiagramBuilder, src: OutputPort, placed: PlacedBlock, port: str) -> None:
+    for dst in placed.inputs.get(port, ()):
+        builder.Connect(src, dst)
+
+
 def build_diagram(
     scenario: Scenario,
     controller: str | None = None,
     meshcat: Meshcat | None = None,
     with_loggers: bool = True,
+    plant: str | None = None,
 ) -> BuiltDiagram:
-    """Assemble the closed loop of Fig. 4/6 for `scenario` with controller `controller`.
+    """Assemble the closed loop of Fig. 4/6 for `scenario` with its blocks.
 
     Args:
         scenario: a validated scenario.
-        controller: overrides scenario.controller.name (fsmc | smc | smc_sat | fagntsmc).
-        meshcat: if given, a FormationVisualizer publishes to it.
+        controller: overrides scenario.controller.name (any block name, see
+            `formation_drake.registry`).
+        meshcat: if given, a FormationVisualizer publishes to it (and Drake's
+            MeshcatVisualizer, for a plant with a ``geometry_query`` port).
         with_loggers: add the VectorLogSinks a simulation needs; the picture of the
             diagram is drawn without them so that it reads like Fig. 4 and 6.
+        plant: overrides scenario.plant.name.
     """
     s = scenario
-    name = controller or s.controller.name
-    if name not in CONTROLLERS:
-        raise UserError(
-            f"--controller: unknown controller {name!r} (known: {', '.join(CONTROLLERS)})"
-        )
-    s = dataclasses.replace(s, controller=dataclasses.replace(s.controller, name=name))
+    ctrl_spec = controller or s.controller.name
+    plant_spec = plant or s.plant.name
+    s = dataclasses.replace(
+        s,
+        controller=dataclasses.replace(s.controller, name=ctrl_spec),
+        plant=dataclasses.replace(s.plant, name=plant_spec),
+    )
+    ctrl_entry = resolve("controller", ctrl_spec)
+    plant_entry = resolve("plant", plant_spec)
     rng = np.random.default_rng(s.simulation.seed)
     slots, targets = scenario_slots(s)
     n = s.formation.num_robots if s.formation.shape != "explicit" else len(s.formation.slots)
@@ -174,28 +293,31 @@ def build_diagram(
     x0 = initial_state(s, targets, n, rng)
     period = 1.0 / s.controller.rate_hz
     c = s.controller
-    coeffs = plant_coefficients(s.robot)
 
     builder = DiagramBuilder()
-    plant = builder.AddNamedSystem("wheeled_robot_plant", WheeledRobotPlant(n, s.robot))
+    plant_block, kind = make_block(plant_entry, s, n, period, s.plant.params, "plant.params")
+    robots = place_block(builder, plant_entry, plant_block, kind, n)
     phases = disturbance_phases(s.disturbance, n, rng)
-    disturbance = builder.AddNamedSystem(
-        "disturbance_source", make_disturbance_source(s.disturbance, phases)
-    )
-    builder.Connect(disturbance.get_output_port(0), plant.GetInputPort("disturbance"))
+    if "disturbance" in robots.inputs:
+        disturbance = builder.AddNamedSystem(
+            "disturbance_source", make_disturbance_source(s.disturbance, phases)
+        )
+        _connect(builder, disturbance.get_output_port(0), robots, "disturbance")
+    state = robots.outputs["state"]
 
     allocator = builder.AddNamedSystem(
         "target_allocator", TargetAllocator(n, targets, s.allocation)
     )
-    builder.Connect(plant.GetOutputPort("state"), allocator.GetInputPort("initial_robot_state"))
+    builder.Connect(state, allocator.GetInputPort("initial_robot_state"))
     leader = builder.AddNamedSystem(
         "virtual_leader",
         VirtualLeader(slots, s.leader.start, s.leader.linear_speed, s.leader.angular_speed, n),
     )
     builder.Connect(allocator.GetOutputPort("allocation"), leader.GetInputPort("allocation"))
+    reference = leader.GetOutputPort("reference")
 
     # What the controllers see: the true state, or the state plus seeded sensor noise.
-    measured = plant.GetOutputPort("state")
+    measured = state
     noise_std = np.tile(np.asarray(s.environment.sensor_noise, dtype=float), n)
     if np.any(noise_std > 0):
         noise = builder.AddNamedSystem(
@@ -208,90 +330,75 @@ def build_diagram(
         builder.Connect(scale.get_output_port(), adder.get_input_port(1))
         measured = adder.get_output_port()
 
-    position = builder.AddNamedSystem(
-        "position_loop", PositionLoop(n, period, c.loop_gains[0], c.position)
-    )
-    builder.Connect(leader.GetOutputPort("reference"), position.GetInputPort("reference"))
-    builder.Connect(measured, position.GetInputPort("robot_state"))
-
     systems: dict[str, object] = {}
-    if name == "fagntsmc":
-        lim = s.environment.torque_limit
-        linear = FagntsmcLinearSpeedLoop(
-            n, period, coeffs.a_v, coeffs.f_v, c.fagntsmc.linear, c.command_filter_hz, lim
+    ctrl_block, ctrl_kind = make_block(
+        ctrl_entry, s, n, period, c.params, "controller.params"
+    )
+    commands: dict[str, OutputPort] = {}  # v_c, w_c as logged
+    if ctrl_kind == "speed_loops":
+        position = builder.AddNamedSystem(
+            "position_loop", PositionLoop(n, period, c.loop_gains[0], c.position)
         )
-        angular = FagntsmcAngularSpeedLoop(
-            n, period, coeffs.a_w, coeffs.f_w, c.fagntsmc.angular, c.command_filter_hz, lim
-        )
-        builder.AddNamedSystem("fagntsmc_linear_speed_loop", linear)
-        builder.AddNamedSystem("fagntsmc_angular_speed_loop", angular)
-        gain_v = linear.GetOutputPort("switching_gain")
-        gain_w = angular.GetOutputPort("switching_gain")
+        builder.Connect(reference, position.GetInputPort("reference"))
+        builder.Connect(measured, position.GetInputPort("robot_state"))
+        systems["position_loop"] = position
+        loops = place_block(builder, ctrl_entry, ctrl_block, ctrl_kind, n)
+        for port in ("linear_velocity_command", "angular_velocity_command"):
+            commands[port] = position.GetOutputPort(port)
+            _connect(builder, commands[port], loops, port)
+        _connect(builder, measured, loops, "robot_state")
+        gains = {k: loops.outputs[k] for k in SWITCHING_GAINS if k in loops.outputs}
+        needs = [k for k in SWITCHING_GAINS if k in loops.inputs]
+        if ctrl_block.gain_scheduler is not None:
+            entry = resolve("gain_scheduler", ctrl_block.gain_scheduler)
+            made, sched_kind = make_block(entry, s, n, period, {}, "controller.params")
+            scheduler = place_block(builder, entry, made, sched_kind, n)
+            systems.update(scheduler.systems)
+            for port in SLIDING_VARIABLES:
+                if port in loops.outputs:
+                    _connect(builder, loops.outputs[port], scheduler, port)
+                elif port in scheduler.inputs:
+                    raise UserError(
+                        f"block {scheduler.name!r}: needs input {port!r}, which the speed "
+                        f"loops {loops.name!r} do not output"
+                    )
+            gains = {k: scheduler.outputs[k] for k in SWITCHING_GAINS}
+        for port in needs:
+            if port not in gains or port in loops.outputs:
+                raise UserError(
+                    f"block {loops.name!r}: input port {port!r} needs a gain scheduler "
+                    "(set Block(gain_scheduler=...))"
+                )
+            _connect(builder, gains[port], loops, port)
+        ctrl = loops
     else:
-        phi_v, phi_w = c.boundary_layer if name == "smc_sat" else (0.0, 0.0)
-        linear = builder.AddNamedSystem(
-            "linear_speed_loop",
-            LinearSpeedLoop(
-                n, period, coeffs.a_v, coeffs.f_v, c.loop_gains[1], phi_v, c.command_filter_hz
-            ),
-        )
-        angular = builder.AddNamedSystem(
-            "angular_speed_loop",
-            AngularSpeedLoop(
-                n, period, coeffs.a_w, coeffs.f_w, c.loop_gains[2], phi_w, c.command_filter_hz
-            ),
-        )
-        if name == "fsmc":
-            fuzzy = builder.AddNamedSystem(
-                "fuzzy_gain_scheduler", FuzzyGainScheduler(n, period, c.fuzzy)
-            )
-            builder.Connect(
-                linear.GetOutputPort("sliding_variable"),
-                fuzzy.GetInputPort("linear_sliding_variable"),
-            )
-            builder.Connect(
-                angular.GetOutputPort("sliding_variable"),
-                fuzzy.GetInputPort("angular_sliding_variable"),
-            )
-            gain_v = fuzzy.GetOutputPort("linear_switching_gain")
-            gain_w = fuzzy.GetOutputPort("angular_switching_gain")
-            systems["fuzzy_gain_scheduler"] = fuzzy
-        else:
-            q_v, q_w = constant_gains(s)
-            src_v = builder.AddNamedSystem(
-                "constant_linear_switching_gain", ConstantVectorSource(np.full(n, q_v))
-            )
-            src_w = builder.AddNamedSystem(
-                "constant_angular_switching_gain", ConstantVectorSource(np.full(n, q_w))
-            )
-            gain_v, gain_w = src_v.get_output_port(), src_w.get_output_port()
-        builder.Connect(gain_v, linear.GetInputPort("switching_gain"))
-        builder.Connect(gain_w, angular.GetInputPort("switching_gain"))
-    builder.Connect(
-        position.GetOutputPort("linear_velocity_command"),
-        linear.GetInputPort("linear_velocity_command"),
-    )
-    builder.Connect(
-        position.GetOutputPort("angular_velocity_command"),
-        angular.GetInputPort("angular_velocity_command"),
-    )
-    builder.Connect(measured, linear.GetInputPort("robot_state"))
-    builder.Connect(measured, angular.GetInputPort("robot_state"))
+        ctrl = place_block(builder, ctrl_entry, ctrl_block, ctrl_kind, n)
+        _connect(builder, reference, ctrl, "reference")
+        _connect(builder, measured, ctrl, "robot_state")
+        for port in ("linear_velocity_command", "angular_velocity_command"):
+            if port in ctrl.outputs:
+                commands[port] = ctrl.outputs[port]
+        gains = {k: ctrl.outputs[k] for k in SWITCHING_GAINS if k in ctrl.outputs}
+    systems.update(ctrl.systems)
+    if ctrl_kind == "speed_loops":
+        # Keep the names live tuning and the report know for the paper's loops.
+        systems.setdefault("linear_speed_loop", ctrl.systems.get("linear_speed_loop"))
+        systems.setdefault("angular_speed_loop", ctrl.systems.get("angular_speed_loop"))
 
-    # u_R = (u_S + u_D)/2, u_L = (u_S - u_D)/2 (SPEC section 5).
-    if n <= DENSE_MIX_MAX_ROBOTS:
+    if "wheel_torque" in ctrl.outputs:
+        torque = ctrl.outputs["wheel_torque"]
+    elif n <= DENSE_MIX_MAX_ROBOTS:
+        # u_R = (u_S + u_D)/2, u_L = (u_S - u_D)/2 (SPEC section 5).
         mux = builder.AddNamedSystem("torque_sum_difference", Multiplexer([n, n]))
-        builder.Connect(linear.GetOutputPort("torque_sum"), mux.get_input_port(0))
-        builder.Connect(angular.GetOutputPort("torque_difference"), mux.get_input_port(1))
+        builder.Connect(ctrl.outputs["torque_sum"], mux.get_input_port(0))
+        builder.Connect(ctrl.outputs["torque_difference"], mux.get_input_port(1))
         mix = builder.AddNamedSystem("wheel_torque_mix", make_dense_mix(n))
         builder.Connect(mux.get_output_port(0), mix.get_input_port())
         torque = mix.get_output_port()
     else:
         mix = builder.AddNamedSystem("wheel_torque_mix", WheelTorqueMix(n))
-        builder.Connect(linear.GetOutputPort("torque_sum"), mix.GetInputPort("torque_sum"))
-        builder.Connect(
-            angular.GetOutputPort("torque_difference"), mix.GetInputPort("torque_difference")
-        )
+        builder.Connect(ctrl.outputs["torque_sum"], mix.GetInputPort("torque_sum"))
+        builder.Connect(ctrl.outputs["torque_difference"], mix.GetInputPort("torque_difference"))
         torque = mix.GetOutputPort("wheel_torque")
     if s.environment.actuation_delay:
         delay = builder.AddNamedSystem("actuation_delay", DiscreteTimeDelay(period, 1, 2 * n))
@@ -304,53 +411,57 @@ def build_diagram(
         )
         builder.Connect(torque, sat.get_input_port())
         torque = sat.get_output_port()
-    builder.Connect(torque, plant.GetInputPort("wheel_torque"))
+    _connect(builder, torque, robots, "wheel_torque")
+
+    # The control-rate log: the applied torque, then whichever of q_v, q_w, s_v, s_w the
+    # blocks provide, then the blocks' own signals under their port names.
+    control_ports: list[tuple[str, OutputPort]] = [("torque", torque)]
+    for port, key in LOG_KEYS.items():
+        if port in gains and port in SWITCHING_GAINS:
+            control_ports.append((key, gains[port]))
+        elif port in ctrl.outputs and port in SLIDING_VARIABLES:
+            control_ports.append((key, ctrl.outputs[port]))
+    for placed in (ctrl, robots):
+        for sig in placed.block.signals:
+            if sig in RESERVED_LOG_KEYS or any(k == sig for k, _ in control_ports):
+                raise UserError(
+                    f"block {placed.name!r}: signal {sig!r} clashes with a logged signal "
+                    "of the same name; rename the port"
+                )
+            control_ports.append((sig, placed.outputs[sig]))
+    control_layout = tuple((key, port.size()) for key, port in control_ports)
 
     sim = s.simulation
     loggers: dict[str, VectorLogSink] = {}
     if with_loggers:
-        commands = _stack(
-            builder,
-            "velocity_commands",
-            [
-                position.GetOutputPort("linear_velocity_command"),
-                position.GetOutputPort("angular_velocity_command"),
-            ],
-        )
-        # One sink at the control rate instead of five: each sink is one more event per
-        # control tick. Layout: CONTROL_LOG_LAYOUT.
-        control = _stack(
-            builder,
-            "control_signals",
-            [
-                torque,
-                gain_v,
-                gain_w,
-                linear.GetOutputPort("sliding_variable"),
-                angular.GetOutputPort("sliding_variable"),
-            ],
-        )
+        # One sink at the control rate for all control signals: each sink is one more
+        # event per control tick.
+        control = _stack(builder, "control_signals", [p for _, p in control_ports])
         loggers = {
-            "state": _log(builder, plant.GetOutputPort("state"), sim.log_period, "state"),
-            "reference": _log(
-                builder, leader.GetOutputPort("reference"), sim.log_period, "reference"
-            ),
+            "state": _log(builder, state, sim.log_period, "state"),
+            "reference": _log(builder, reference, sim.log_period, "reference"),
             "leader": _log(builder, leader.GetOutputPort("leader_pose"), sim.log_period, "leader"),
-            "commands": _log(builder, commands, sim.log_period, "velocity_commands"),
             "control": _log(builder, control, sim.control_log_period, "control_signals"),
         }
+        if len(commands) == 2:
+            stacked = _stack(builder, "velocity_commands", list(commands.values()))
+            loggers["commands"] = _log(builder, stacked, sim.log_period, "velocity_commands")
     if meshcat is not None:
         viz = builder.AddNamedSystem(
             "meshcat_visualizer", FormationVisualizer(meshcat, n, sim.meshcat_period)
         )
-        builder.Connect(plant.GetOutputPort("state"), viz.GetInputPort("robot_state"))
-        builder.Connect(leader.GetOutputPort("reference"), viz.GetInputPort("reference"))
+        builder.Connect(state, viz.GetInputPort("robot_state"))
+        builder.Connect(reference, viz.GetInputPort("reference"))
         builder.Connect(leader.GetOutputPort("leader_pose"), viz.GetInputPort("leader_pose"))
         systems["meshcat_visualizer"] = viz
-    systems.update(position_loop=position, linear_speed_loop=linear, angular_speed_loop=angular)
+        if "geometry_query" in robots.outputs:
+            from pydrake.geometry import MeshcatVisualizer
+
+            MeshcatVisualizer.AddToBuilder(builder, robots.outputs["geometry_query"], meshcat)
 
     diagram = builder.Build()
-    diagram.set_name(f"formation_{s.name}_{name}")
+    diagram.set_name(f"formation_{s.name}_{ctrl_entry.name}")
+    (plant_system,) = robots.systems.values() if len(robots.systems) == 1 else (None,)
     return BuiltDiagram(
         diagram=diagram,
         scenario=s,
@@ -359,16 +470,48 @@ def build_diagram(
         targets=targets,
         initial_state=x0,
         disturbance_phases=phases,
-        plant=plant,
+        plant=plant_system,
         allocator=allocator,
         leader=leader,
         loggers=loggers,
-        systems=systems,
+        systems={k: v for k, v in systems.items() if v is not None},
+        controller_name=ctrl_entry.name,
+        plant_name=plant_entry.name,
+        gain_scheduler=ctrl_block.gain_scheduler,
+        control_layout=control_layout,
+        plant_block=robots,
+    )
+
+
+def set_initial_state(built: BuiltDiagram, root_context: Context) -> None:
+    """Write `built.initial_state` into the plant block's part of `root_context`.
+
+    The block's own `set_initial_state` gets its system's context (the root context for
+    a block of several systems); by default, the plant's 5N continuous states are set.
+    """
+    placed = built.plant_block
+    block = placed.block
+    x0 = built.initial_state
+    systems = list(placed.systems.values())
+    if block.set_initial_state is not None:
+        ctx = systems[0].GetMyMutableContextFromRoot(root_context) if len(systems) == 1 else (
+            root_context
+        )
+        block.set_initial_state(ctx, x0.copy())
+        return
+    for system in systems:
+        ctx = system.GetMyMutableContextFromRoot(root_context)
+        if ctx.num_continuous_states() == x0.size:
+            ctx.SetContinuousState(x0)
+            return
+    raise UserError(
+        f"block {placed.name!r}: no system with {x0.size} continuous states to start from; "
+        "give the plant Block a set_initial_state(context, x0)"
     )
 
 
 def constant_gains(s: Scenario) -> tuple[float, float]:
-    """[q_v, q_w] of smc/smc_sat: the scenario's, or the fuzzy q_max of each channel."""
-    if s.controller.constant_gain:
-        return float(s.controller.constant_gain[0]), float(s.controller.constant_gain[1])
-    return s.controller.fuzzy.linear.q_max, s.controller.fuzzy.angular.q_max
+    """[q_v, q_w] of smc/smc_sat (see `formation_drake.gain_schedulers.constant`)."""
+    from formation_drake.gain_schedulers.constant import constant_gains as gains
+
+    return gains(s)

@@ -161,8 +161,8 @@ def compute_metrics(
     t: np.ndarray,
     state: np.ndarray,
     reference: np.ndarray,
-    v_c: np.ndarray,
-    w_c: np.ndarray,
+    v_c: np.ndarray | None,
+    w_c: np.ndarray | None,
     t_control: np.ndarray,
     torque: np.ndarray,
     tracking_start: float,
@@ -173,7 +173,9 @@ def compute_metrics(
     """All indices of SPEC section 9 for one run.
 
     Args:
-        t: (T,) log times; state, reference: (T, N, 5); v_c, w_c: (T, N) commands.
+        t: (T,) log times; state, reference: (T, N, 5); v_c, w_c: (T, N) commands, or
+            None for a controller block without velocity commands (ave_sv, ave_sw are
+            then left out, not faked).
         t_control: (Tc,) control-rate log times; torque: (Tc, 2N) applied wheel torques.
         tracking_start: end of the initialization phase [s].
         settle_band: bands of |e_v| and |e_w| for the settling times.
@@ -198,9 +200,10 @@ def compute_metrics(
         "ave_theta": ae[..., 2].mean(axis=0),
         "ave_v": ae[..., 3].mean(axis=0),
         "ave_w": ae[..., 4].mean(axis=0),
-        "ave_sv": np.abs(v_c[avg] - state[avg][..., 3]).mean(axis=0),
-        "ave_sw": np.abs(w_c[avg] - state[avg][..., 4]).mean(axis=0),
     }
+    if v_c is not None and w_c is not None:
+        per["ave_sv"] = np.abs(v_c[avg] - state[avg][..., 3]).mean(axis=0)
+        per["ave_sw"] = np.abs(w_c[avg] - state[avg][..., 4]).mean(axis=0)
     per["ave_c_pos"] = (per["ave_x"] + per["ave_y"] + per["ave_theta"]) / 3.0
     per["ave_c_vel"] = (per["ave_v"] + per["ave_w"]) / 2.0
     per["ave_c"] = (3.0 * per["ave_c_pos"] + 2.0 * per["ave_c_vel"]) / 5.0

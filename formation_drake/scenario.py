@@ -22,7 +22,6 @@ from formation_drake.laws.fuzzy import FuzzyGainConfig
 from formation_drake.laws.plant import RobotParams
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
-CONTROLLERS = ("fsmc", "smc", "smc_sat", "fagntsmc")
 POSITION_LAWS = ("smc", "kanayama")
 
 
@@ -112,9 +111,14 @@ class PositionLoopConfig:
 class ControllerConfig:
     """The three closed loops and the switching gain (Fig. 4, 6; Eq. (13)-(16))."""
 
-    # fsmc (fuzzy SMC, the paper) | smc (constant gain) | smc_sat (boundary layer) |
-    # fagntsmc (the paper's comparison "F algorithm").
+    # The controller block (formation_drake.registry): a built-in, fsmc (fuzzy SMC, the
+    # paper) | smc (constant gain) | smc_sat (boundary layer) | fagntsmc (the paper's
+    # comparison "F algorithm"); or an entry point name, package.module:factory,
+    # path/to/file.py[:factory] (docs/extending.md).
     name: str = "fsmc"
+    # Numeric parameters passed to the block's factory (the built-ins take none: they
+    # read the fields below).
+    params: dict[str, float] = field(default_factory=dict)
     # Sample rate of every controller block [Hz].
     rate_hz: float = 1000.0
     # C = [C1, C2, C3]: outer, middle (linear speed) and inner (angular speed) loop gains
@@ -131,6 +135,17 @@ class ControllerConfig:
     command_filter_hz: float = 0.0
     fuzzy: FuzzyGainConfig = field(default_factory=FuzzyGainConfig)
     fagntsmc: FagntsmcConfig = field(default_factory=FagntsmcConfig)
+
+
+@dataclass
+class PlantConfig:
+    """The plant block: the robots the controller drives (docs/extending.md)."""
+
+    # "wheeled" (the paper's robots, parameters in the robot section) or any plant block
+    # name (entry point, package.module:factory, path/to/file.py[:factory]).
+    name: str = "wheeled"
+    # Numeric parameters passed to the plant block's factory.
+    params: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -210,6 +225,7 @@ class Scenario:
     initial: InitialConfig = field(default_factory=InitialConfig)
     allocation: AllocationConfig = field(default_factory=AllocationConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
@@ -238,6 +254,14 @@ def _check_value(value: object, tp: object, path: str) -> None:
         (item_tp,) = typing.get_args(tp)
         for i, item in enumerate(value):
             _check_value(item, item_tp, f"{path}[{i}]")
+    elif origin is dict:
+        if not isinstance(value, dict):
+            raise UserError(f"{path}: expected a mapping of names to values, got {value!r}")
+        _, item_tp = typing.get_args(tp)
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise UserError(f"{path}: keys must be names, got {key!r}")
+            _check_value(item, item_tp, f"{path}.{key}")
     elif tp is bool:
         if not isinstance(value, bool):
             raise UserError(f"{path}: expected true or false, got {value!r}")
@@ -346,10 +370,9 @@ def validate_scenario(s: Scenario) -> None:
     for i, tg in enumerate(a.extra_targets):
         _require_len(tg, 2, f"allocation.extra_targets[{i}]")
     c = s.controller
-    _require(
-        c.name in CONTROLLERS,
-        f"controller.name: unknown controller {c.name!r} (known: {', '.join(CONTROLLERS)})",
-    )
+    # The block names are resolved (and their params checked) by the builder.
+    _require(bool(c.name.strip()), "controller.name: must name a controller block")
+    _require(bool(s.plant.name.strip()), "plant.name: must name a plant block")
     _require(c.rate_hz > 0, f"controller.rate_hz: must be positive, got {c.rate_hz}")
     _require_len(c.loop_gains, 3, "controller.loop_gains")
     _require(min(c.loop_gains) > 0, "controller.loop_gains: gains must be positive")
@@ -406,6 +429,15 @@ def apply_override(s: Scenario, dotted: str, value: str) -> None:
     """
     parts = dotted.split(".")
     obj: object = s
+    if len(parts) == 3 and parts[0] in ("controller", "plant") and parts[1] == "params":
+        # A block's parameters are a free mapping; the block's factory checks the names.
+        try:
+            parsed = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise UserError(f"{dotted}: cannot parse value {value!r}") from None
+        _check_value(parsed, float, dotted)
+        getattr(s, parts[0]).params[parts[2]] = float(parsed)
+        return
     for i, part in enumerate(parts[:-1]):
         if not dataclasses.is_dataclass(obj) or not hasattr(obj, part):
             raise UserError(f"{'.'.join(parts[: i + 1])}: unknown scenario field")

@@ -10,7 +10,7 @@ import numpy as np
 from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
-from formation_drake.builder import CONTROL_LOG_LAYOUT, BuiltDiagram
+from formation_drake.builder import BuiltDiagram, set_initial_state
 from formation_drake.errors import DivergenceError, UserError
 from formation_drake.metrics import compute_metrics
 from formation_drake.scenario import MetricsConfig
@@ -32,6 +32,8 @@ class RunResult:
     tracking_start: float
     wall_time: float
     metrics: dict = field(default_factory=dict)
+    plant: str = "wheeled"  # the plant block's name
+    gain_scheduler: str | None = None  # the speed loops' gain scheduler block, if any
 
     @property
     def realtime_factor(self) -> float:
@@ -100,7 +102,7 @@ def simulate(
     context = simulator.get_mutable_context()
     # Random sources (sensor noise) draw from the context's generator, seeded per run.
     diagram.SetRandomContext(context, RandomGenerator(sim.seed))
-    built.plant.GetMyMutableContextFromRoot(context).SetContinuousState(built.initial_state)
+    set_initial_state(built, context)
     config = SimulatorConfig(
         integration_scheme=sim.integrator,
         max_step_size=sim.max_step,
@@ -137,7 +139,7 @@ def simulate(
     logs = collect_logs(built, context)
     result = RunResult(
         scenario_name=s.name,
-        controller=s.controller.name,
+        controller=built.controller_name,
         num_robots=n,
         seed=sim.seed,
         duration=duration,
@@ -145,6 +147,8 @@ def simulate(
         allocation=allocation,
         tracking_start=float(allocation.init_time),
         wall_time=wall,
+        plant=built.plant_name,
+        gain_scheduler=built.gain_scheduler,
     )
     result.metrics = compute_run_metrics(built, result)
     return result
@@ -164,19 +168,23 @@ def collect_logs(built: BuiltDiagram, context) -> dict[str, np.ndarray]:
     out["state"] = state.reshape(-1, n, 5)
     out["reference"] = get("reference")[1].reshape(-1, n, 5)
     out["leader"] = get("leader")[1]
-    commands = get("commands")[1]
-    out["v_c"], out["w_c"] = commands[:, :n], commands[:, n:]
+    keys = ["t", "state", "reference", "leader"]
+    if "commands" in built.loggers:  # v_c, w_c: absent for a controller without them
+        commands = get("commands")[1]
+        out["v_c"], out["w_c"] = commands[:, :n], commands[:, n:]
+        keys += ["v_c", "w_c"]
     tc, control = get("control")
     out["t_control"] = tc
     start = 0
-    for key, width in CONTROL_LOG_LAYOUT:
-        out[key] = control[:, start : start + width * n]
-        start += width * n
-    out["s_v"], out["s_v_dot"] = out["s_v"][:, :n], out["s_v"][:, n:]
-    out["s_w"], out["s_w_dot"] = out["s_w"][:, :n], out["s_w"][:, n:]
+    for key, width in built.control_layout:
+        out[key] = control[:, start : start + width]
+        start += width
+    for key in ("s_v", "s_w"):  # [s (N), s' (N)]
+        if key in out:
+            out[key], out[f"{key}_dot"] = out[key][:, :n], out[key][:, n:]
     # Every log starts at t = 0 and shares its period, so sizes agree; trim defensively.
-    k = min(len(out["t"]), len(out["reference"]), len(out["v_c"]), len(out["w_c"]))
-    for key in ("t", "state", "reference", "leader", "v_c", "w_c"):
+    k = min(len(out[key]) for key in keys)
+    for key in keys:
         out[key] = out[key][:k]
     return out
 
@@ -189,8 +197,8 @@ def logged_metrics(
         logs["t"],
         logs["state"],
         logs["reference"],
-        logs["v_c"],
-        logs["w_c"],
+        logs.get("v_c"),
+        logs.get("w_c"),
         logs["t_control"],
         logs["torque"],
         tracking_start,

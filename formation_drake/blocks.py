@@ -1,0 +1,330 @@
+"""The block contract: what a swappable layer of Fig. 4/6 is, and how the builder checks it.
+
+A *block* is a Drake System (a LeafSystem or a Diagram, or a few named systems wired
+together) whose ports follow one of four contracts. N is the number of robots; every
+per-robot vector is robot-major (robot 0's entries first), exactly as the built-ins'.
+
+``controller``: the whole controller.
+    inputs  ``reference`` 5N (x_r, y_r, theta_r, v_r, w_r per robot),
+            ``robot_state`` 5N (x, y, theta, v, w per robot; the measured state);
+    output  ``wheel_torque`` 2N ([u_R, u_L] per robot) [N m].
+``speed_loops``: the middle and inner loops of Fig. 4, behind the paper's position loop.
+    inputs  ``linear_velocity_command`` N (v_c), ``angular_velocity_command`` N (w_c),
+            ``robot_state`` 5N; optional ``linear_switching_gain`` N and
+            ``angular_switching_gain`` N, fed by the block's `gain_scheduler`;
+    outputs ``wheel_torque`` 2N, or ``torque_sum`` N (u_S) and ``torque_difference`` N
+            (u_D) that the builder mixes into u_R = (u_S + u_D)/2, u_L = (u_S - u_D)/2;
+            optional ``linear_sliding_variable`` 2N and ``angular_sliding_variable`` 2N
+            ([s (N), s' (N)]) for a gain scheduler and the logs.
+``gain_scheduler``: the switching-gain scheduler of Fig. 6.
+    inputs  optional ``linear_sliding_variable`` 2N, ``angular_sliding_variable`` 2N;
+    outputs ``linear_switching_gain`` N (q_v), ``angular_switching_gain`` N (q_w).
+``plant``: the robots.
+    inputs  ``wheel_torque`` 2N, optional ``disturbance`` 2N ([d_R, d_L] per robot);
+    outputs ``state`` 5N; optional ``geometry_query`` (a SceneGraph QueryObject: the
+            builder then adds Drake's MeshcatVisualizer on it when Meshcat is on).
+
+A block never has to declare a port it does not use: an optional port it lacks is simply
+not wired (and its signal not logged). A port it has that the contract does not know is
+an error, as is a port of the wrong size: `check_ports` raises one line naming the
+block, the port, the size expected and the size found.
+
+Logged signals: the contract ports above that a block has are logged under their usual
+names (q_v, q_w, s_v, s_w, v_c, w_c). A block names further output ports in
+`Block.signals`; they are logged at the control log rate into log.npz under the port's
+own name.
+
+A factory makes a block: ``factory(ctx: BlockContext) -> Block``. Mark it with
+`block` so that a file or module can be named on the command line::
+
+    @block("speed_loops", params={"kp": 2.0, "ki": 5.0})
+    def pi_speed_loops(ctx: BlockContext) -> Block:
+        p = ctx.params            # the scenario's controller.params over these defaults
+        ...
+        return Block(system=MyPiLoops(ctx.num_robots, ctx.period, p["kp"], p["ki"]))
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from pydrake.systems.framework import Context, System
+
+from formation_drake.errors import UserError
+
+KINDS = ("controller", "speed_loops", "gain_scheduler", "plant")
+
+
+@dataclass(frozen=True)
+class PortSpec:
+    """One contract port: its name, its size in multiples of N (None: abstract), required."""
+
+    name: str
+    per_robot: int | None
+    required: bool = False
+
+
+# The contract of each kind: (inputs, outputs). Sizes in multiples of N.
+CONTRACT: dict[str, tuple[tuple[PortSpec, ...], tuple[PortSpec, ...]]] = {
+    "controller": (
+        (PortSpec("reference", 5), PortSpec("robot_state", 5)),
+        (
+            PortSpec("wheel_torque", 2, required=True),
+            PortSpec("linear_velocity_command", 1),
+            PortSpec("angular_velocity_command", 1),
+            PortSpec("linear_switching_gain", 1),
+            PortSpec("angular_switching_gain", 1),
+            PortSpec("linear_sliding_variable", 2),
+            PortSpec("angular_sliding_variable", 2),
+        ),
+    ),
+    "speed_loops": (
+        (
+            PortSpec("linear_velocity_command", 1),
+            PortSpec("angular_velocity_command", 1),
+            PortSpec("robot_state", 5),
+            PortSpec("linear_switching_gain", 1),
+            PortSpec("angular_switching_gain", 1),
+        ),
+        (
+            PortSpec("wheel_torque", 2),
+            PortSpec("torque_sum", 1),
+            PortSpec("torque_difference", 1),
+            PortSpec("linear_switching_gain", 1),
+            PortSpec("angular_switching_gain", 1),
+            PortSpec("linear_sliding_variable", 2),
+            PortSpec("angular_sliding_variable", 2),
+        ),
+    ),
+    "gain_scheduler": (
+        (PortSpec("linear_sliding_variable", 2), PortSpec("angular_sliding_variable", 2)),
+        (
+            PortSpec("linear_switching_gain", 1, required=True),
+            PortSpec("angular_switching_gain", 1, required=True),
+        ),
+    ),
+    "plant": (
+        (PortSpec("wheel_torque", 2, required=True), PortSpec("disturbance", 2)),
+        (PortSpec("state", 5, required=True), PortSpec("geometry_query", None)),
+    ),
+}
+
+# Contract outputs that are logged, and the key they get in log.npz.
+LOG_KEYS = {
+    "linear_switching_gain": "q_v",
+    "angular_switching_gain": "q_w",
+    "linear_sliding_variable": "s_v",
+    "angular_sliding_variable": "s_w",
+}
+
+
+@dataclass(frozen=True)
+class BlockContext:
+    """What a factory is given to build its block for one scenario.
+
+    Args:
+        name: the block's name (for error messages: ``BlockError(ctx.name, ...)``).
+        scenario: the validated `formation_drake.scenario.Scenario` of the run.
+        num_robots: N.
+        period: the control period 1/controller.rate_hz [s]; discrete blocks sample at it.
+        params: the block's parameters: its declared defaults updated by the scenario's
+            ``controller.params`` (``plant.params`` for a plant).
+        field: where the parameters come from in the scenario (``controller.params``).
+    """
+
+    name: str
+    scenario: Any
+    num_robots: int
+    period: float
+    params: Mapping[str, float]
+    field: str = "controller.params"
+
+    def error(self, message: str, param: str | None = None) -> UserError:
+        """A one-line UserError naming this block (and parameter), for a factory to raise."""
+        where = f"{self.field}.{param}: " if param else ""
+        return UserError(f"{where}block {self.name!r}: {message}")
+
+
+@dataclass
+class Block:
+    """A swappable block: a Drake System (or several named ones) with contract ports.
+
+    Args:
+        system: a LeafSystem or Diagram whose port names follow the contract of `kind`;
+            or a dict {name: System} of systems that the builder adds to the top-level
+            diagram under those names, wired by `wires`, with contract ports mapped by
+            `ports`.
+        kind: overrides the kind given to `block` (rarely needed).
+        ports: for a dict `system`: contract port -> "system_name.port_name" (an input
+            may map to a tuple of several inputs, all fed by the same signal). For a
+            single System, a port of a different name can be mapped the same way
+            ("port_name").
+        wires: for a dict `system`: ("a.output", "b.input") connections between them.
+        signals: further output ports to log at the control log rate, under their names.
+        tunables: numeric parameters offered as live-tuning sliders: name -> (value,
+            setter(root_context, value)).
+        set_initial_state: plants only: writes the (5N,) start state into the block's
+            context (the root context for a dict `system`); default: SetContinuousState,
+            when the system has exactly 5N continuous states.
+        gain_scheduler: speed_loops only: the block name of the switching-gain scheduler
+            that feeds the linear/angular_switching_gain inputs (e.g. "fuzzy").
+        name: the name a block declares for itself (tables, folders, figures).
+    """
+
+    system: System | dict[str, System]
+    kind: str | None = None
+    ports: dict[str, str | tuple[str, ...]] = field(default_factory=dict)
+    wires: tuple[tuple[str, str], ...] = ()
+    signals: tuple[str, ...] = ()
+    tunables: dict[str, tuple[float, Callable[[Context, float], None]]] = field(
+        default_factory=dict
+    )
+    set_initial_state: Callable[[Context, Any], None] | None = None
+    gain_scheduler: str | None = None
+    name: str | None = None
+
+
+@dataclass(frozen=True)
+class BlockInfo:
+    """What `block` attaches to a factory: its kind, declared name and parameter defaults."""
+
+    kind: str
+    name: str | None
+    params: Mapping[str, float]
+    description: str = ""
+
+
+Factory = Callable[[BlockContext], Block]
+BLOCK_ATTRIBUTE = "__formation_block__"
+
+
+def block(
+    kind: str,
+    name: str | None = None,
+    params: Mapping[str, float] | None = None,
+    description: str = "",
+) -> Callable[[Factory], Factory]:
+    """Mark `factory(ctx) -> Block` as a block factory of `kind`.
+
+    Args:
+        kind: one of KINDS ("controller", "speed_loops", "gain_scheduler", "plant").
+        name: the block's name in tables and folders (default: the file's or function's).
+        params: the numeric parameters and their defaults; the scenario's
+            ``controller.params`` (or ``plant.params``) may set these and no others.
+        description: one line for listings.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"block kind {kind!r} unknown (known: {', '.join(KINDS)})")
+    info = BlockInfo(kind, name, dict(params or {}), description)
+
+    def mark(factory: Factory) -> Factory:
+        setattr(factory, BLOCK_ATTRIBUTE, info)
+        return factory
+
+    return mark
+
+
+def block_info(factory: object) -> BlockInfo | None:
+    """The `BlockInfo` of a factory marked by `block`, else None."""
+    info = getattr(factory, BLOCK_ATTRIBUTE, None)
+    return info if isinstance(info, BlockInfo) else None
+
+
+def merge_params(
+    name: str, defaults: Mapping[str, float], given: Mapping[str, float], field_name: str
+) -> dict[str, float]:
+    """The block's defaults updated by the scenario's values; UserError on an unknown key."""
+    out = dict(defaults)
+    for key, value in given.items():
+        if key not in defaults:
+            close = difflib.get_close_matches(key, list(defaults), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            known = ", ".join(sorted(defaults)) or "none"
+            raise UserError(
+                f"{field_name}.{key}: block {name!r} has no such parameter{hint} (known: {known})"
+            )
+        out[key] = float(value)
+    return out
+
+
+def check_ports(
+    name: str,
+    kind: str,
+    num_robots: int,
+    inputs: Mapping[str, Any],
+    outputs: Mapping[str, Any],
+    signals: tuple[str, ...] = (),
+) -> None:
+    """Check a block's ports against the contract of `kind`; UserError in one line.
+
+    Args:
+        name: the block's name; kind: its kind; num_robots: N.
+        inputs, outputs: port name -> a Drake port (or a tuple of input ports).
+        signals: extra output ports the block logs (any size, must exist, vector-valued).
+    """
+    ins, outs = CONTRACT[kind]
+    for direction, have, specs, extra in (
+        ("input", inputs, ins, ()),
+        ("output", outputs, outs, signals),
+    ):
+        known = {p.name: p for p in specs}
+        for port_name, port in have.items():
+            if port_name not in known:
+                if port_name in extra:
+                    continue
+                raise UserError(
+                    f"block {name!r}: {direction} port {port_name!r} is not in the {kind} "
+                    f"contract (known: {', '.join(known)})"
+                    + ("; list it in Block.signals to log it" if direction == "output" else "")
+                )
+            spec = known[port_name]
+            for p in port if isinstance(port, tuple) else (port,):
+                _check_size(name, direction, port_name, p, spec, num_robots)
+        for spec in specs:
+            if spec.required and spec.name not in have:
+                size = f"{spec.per_robot * num_robots}" if spec.per_robot else "abstract"
+                raise UserError(
+                    f"block {name!r}: missing required {direction} port {spec.name!r} "
+                    f"(expected size {size})"
+                )
+    for sig in signals:
+        if sig not in outputs:
+            raise UserError(f"block {name!r}: signal {sig!r} is not one of its output ports")
+    if kind == "speed_loops":
+        if "wheel_torque" not in outputs and not (
+            "torque_sum" in outputs and "torque_difference" in outputs
+        ):
+            raise UserError(
+                f"block {name!r}: missing output port 'wheel_torque' (expected size "
+                f"{2 * num_robots}), or both 'torque_sum' and 'torque_difference' "
+                f"(expected size {num_robots} each)"
+            )
+
+
+def _check_size(
+    name: str, direction: str, port_name: str, port: Any, spec: PortSpec, n: int
+) -> None:
+    from pydrake.systems.framework import PortDataType
+
+    vector = port.get_data_type() == PortDataType.kVectorValued
+    if spec.per_robot is None:
+        if vector:
+            raise UserError(
+                f"block {name!r}: {direction} port {port_name!r} must be abstract-valued "
+                f"(found a vector of size {port.size()})"
+            )
+        return
+    expected = spec.per_robot * n
+    if not vector:
+        raise UserError(
+            f"block {name!r}: {direction} port {port_name!r}: expected a vector of size "
+            f"{expected}, found an abstract-valued port"
+        )
+    if port.size() != expected:
+        raise UserError(
+            f"block {name!r}: {direction} port {port_name!r}: expected size {expected} "
+            f"({spec.per_robot} x N, N = {n}), found {port.size()}"
+        )

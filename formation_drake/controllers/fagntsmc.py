@@ -1,0 +1,40 @@
+"""fagntsmc: the paper's comparison "F algorithm", adaptive fast nonsingular terminal SMC."""
+
+from __future__ import annotations
+
+from formation_drake.blocks import Block, BlockContext, block
+from formation_drake.laws.plant import plant_coefficients
+from formation_drake.systems.fagntsmc_speed_loops import (
+    FagntsmcAngularSpeedLoop,
+    FagntsmcLinearSpeedLoop,
+)
+
+
+@block("speed_loops", description="adaptive fast nonsingular terminal SMC speed loops")
+def fagntsmc(ctx: BlockContext) -> Block:
+    """Both speed loops of FAGNTSMC; each adapts its own switching gain (logged as q)."""
+    s, n, period = ctx.scenario, ctx.num_robots, ctx.period
+    c = s.controller
+    k = plant_coefficients(s.robot)
+    lim = s.environment.torque_limit
+    lin = FagntsmcLinearSpeedLoop(
+        n, period, k.a_v, k.f_v, c.fagntsmc.linear, c.command_filter_hz, lim
+    )
+    ang = FagntsmcAngularSpeedLoop(
+        n, period, k.a_w, k.f_w, c.fagntsmc.angular, c.command_filter_hz, lim
+    )
+    lname, aname = "fagntsmc_linear_speed_loop", "fagntsmc_angular_speed_loop"
+    return Block(
+        system={lname: lin, aname: ang},
+        ports={
+            "linear_velocity_command": f"{lname}.linear_velocity_command",
+            "angular_velocity_command": f"{aname}.angular_velocity_command",
+            "robot_state": (f"{lname}.robot_state", f"{aname}.robot_state"),
+            "torque_sum": f"{lname}.torque_sum",
+            "torque_difference": f"{aname}.torque_difference",
+            "linear_switching_gain": f"{lname}.switching_gain",
+            "angular_switching_gain": f"{aname}.switching_gain",
+            "linear_sliding_variable": f"{lname}.sliding_variable",
+            "angular_sliding_variable": f"{aname}.sliding_variable",
+        },
+    )

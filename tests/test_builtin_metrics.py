@@ -1,0 +1,51 @@
+"""The built-in controllers give the metrics recorded before the block-contract refactor.
+
+tests/data/builtin_metrics.json was written by tests/data/record_builtin_metrics.py at
+main 5875e65, before the builder composed blocks. Each case is built through the normal
+load + override path (`batch.RunSpec`, `batch.prepare_scenario`), so a later issue that
+changes a default on purpose pins the old behaviour here with a scenario override instead
+of re-recording. Compared with np.testing.assert_allclose(rtol=1e-9, atol=1e-12): the
+refactor itself reproduces the values exactly (checked when it landed), the tolerance
+leaves room for compiled kernels that differ by ~1e-13; every printed digit is held.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formation_drake.batch import RunSpec, flatten_metrics, prepare_scenario
+from formation_drake.builder import build_diagram
+from formation_drake.simulate import simulate
+
+DATA = json.loads((Path(__file__).parent / "data" / "builtin_metrics.json").read_text())
+CASES = {
+    "triangle_line": ("triangle_line", ()),
+    "triangle_curve": ("triangle_curve", ()),
+    "triangle_curve_env": (
+        "triangle_curve",
+        (
+            ("environment.sensor_noise", "[0.002, 0.002, 0.002, 0.01, 0.01]"),
+            ("environment.actuation_delay", "true"),
+            ("environment.torque_limit", "20"),
+        ),
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("controller", ["fsmc", "smc", "smc_sat", "fagntsmc"])
+def test_builtin_metrics_unchanged(case: str, controller: str) -> None:
+    scenario, overrides = CASES[case]
+    spec = RunSpec(scenario, overrides, DATA["seed"], controller, DATA["duration"])
+    result = simulate(build_diagram(prepare_scenario(spec)))
+    got = flatten_metrics(result.metrics)
+    want = DATA["metrics"][case][controller]
+    assert sorted(got) == sorted(want)
+    keys = sorted(want)
+    np.testing.assert_allclose(
+        [got[k] for k in keys], [want[k] for k in keys], rtol=1e-9, atol=1e-12
+    )
