@@ -272,7 +272,7 @@ def run_one(spec: RunSpec, log_dir: str | None = None) -> dict:
     a = result.allocation
     row = _spec_row(spec)
     row.update(
-        controller=s.controller.name,
+        controller=result.controller,  # the block's own name (``my_ctrl``), not its path
         duration=float(result.duration),
         status=STATUS_OK,
         error="",

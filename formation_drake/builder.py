@@ -84,6 +84,8 @@ class BuiltDiagram:
     # (log key, width) of the control-rate log's columns, in order.
     control_layout: tuple[tuple[str, int], ...] = ()
     plant_block: object = None  # the placed plant block (`set_initial_state`)
+    # Live-tuning sliders the blocks declare: name -> (value, setter(root_context, value)).
+    tunables: dict[str, tuple] = field(default_factory=dict)
 
 
 def scenario_slots(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -331,9 +333,7 @@ def build_diagram(
         measured = adder.get_output_port()
 
     systems: dict[str, object] = {}
-    ctrl_block, ctrl_kind = make_block(
-        ctrl_entry, s, n, period, c.params, "controller.params"
-    )
+    ctrl_block, ctrl_kind = make_block(ctrl_entry, s, n, period, c.params, "controller.params")
     commands: dict[str, OutputPort] = {}  # v_c, w_c as logged
     if ctrl_kind == "speed_loops":
         position = builder.AddNamedSystem(
@@ -480,7 +480,17 @@ def build_diagram(
         gain_scheduler=ctrl_block.gain_scheduler,
         control_layout=control_layout,
         plant_block=robots,
+        tunables={**ctrl_block.tunables, **plant_block.tunables},
     )
+
+
+def check_blocks(scenario: Scenario) -> None:
+    """Resolve and build the scenario's blocks once, so a bad block fails before any run.
+
+    Raises:
+        UserError: one line naming the block (and port and size) at fault.
+    """
+    build_diagram(scenario, with_loggers=False)
 
 
 def set_initial_state(built: BuiltDiagram, root_context: Context) -> None:
@@ -494,8 +504,10 @@ def set_initial_state(built: BuiltDiagram, root_context: Context) -> None:
     x0 = built.initial_state
     systems = list(placed.systems.values())
     if block.set_initial_state is not None:
-        ctx = systems[0].GetMyMutableContextFromRoot(root_context) if len(systems) == 1 else (
-            root_context
+        ctx = (
+            systems[0].GetMyMutableContextFromRoot(root_context)
+            if len(systems) == 1
+            else (root_context)
         )
         block.set_initial_state(ctx, x0.copy())
         return

@@ -33,7 +33,8 @@ from formation_drake.batch import (
     scenario_field_paths,
 )
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
-from formation_drake.scenario import CONTROLLERS, load_scenario, resolve_scenario_path
+from formation_drake.registry import block_name, resolve_option, shippable
+from formation_drake.scenario import load_scenario, resolve_scenario_path
 
 # Turned on unless the scenario file or --set sets the key: without them every seed would
 # be the same run (the shipped scenarios have fixed start poses and phases).
@@ -100,8 +101,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--controllers",
         nargs="+",
         required=True,
-        metavar="NAME",
-        help=f"two or more of {', '.join(CONTROLLERS)}; the first is the reference of the t-tests",
+        metavar="BLOCK",
+        help="two or more controller blocks: fsmc, smc, smc_sat, fagntsmc, an entry point "
+        "name, package.module:factory or path/to/file.py[:factory]; the first is the "
+        "reference of the t-tests",
+    )
+    p.add_argument(
+        "--plant",
+        metavar="BLOCK",
+        help="plant block of every run (default: the scenario's, the paper's wheeled robots)",
     )
     p.add_argument(
         "--seeds", type=int, default=5, metavar="K", help="seeds 0..K-1 per controller (default 5)"
@@ -174,7 +182,8 @@ def parse_sets(items: Sequence[str]) -> list[tuple[str, str]]:
         key, value = key.strip(), value.strip()
         if not eq or not key or not value:
             raise UserError(f"--set: expected KEY=VALUE, got {item!r}")
-        if key not in fields:
+        block_param = key.startswith(("controller.params.", "plant.params."))
+        if key not in fields and not (block_param and key.count(".") == 2):
             close = difflib.get_close_matches(key, fields, n=1)
             hint = f" (did you mean '{close[0]}'?)" if close else ""
             raise UserError(f"--set: {key}: unknown scenario field{hint}")
@@ -216,20 +225,33 @@ def comparison_specs(
 
 
 def check_controllers(controllers: Sequence[str]) -> list[str]:
-    """The controller list, or UserError naming an unknown or repeated one."""
-    for c in controllers:
-        if c not in CONTROLLERS:
+    """The controller blocks' names, or UserError naming an unknown or repeated one.
+
+    A block named by a file or module is shown under its own name (``my_ctrl`` for
+    ``./my_ctrl.py``); `shippable_controllers` gives what the runs resolve.
+    """
+    try:
+        names = [block_name("controller", c) for c in controllers]
+    except UserError as e:
+        raise UserError(f"--controllers: {e}") from None
+    seen: dict[str, str] = {}
+    for c, name in zip(controllers, names, strict=True):
+        if name in seen:
+            if seen[name] == c:
+                raise UserError(f"--controllers: {c!r} given twice")
             raise UserError(
-                f"--controllers: unknown controller {c!r} (known: {', '.join(CONTROLLERS)})"
+                f"--controllers: {c!r} and {seen[name]!r} are both named {name!r}; give one "
+                "another name with @block(..., name=...)"
             )
-    seen = set()
-    for c in controllers:
-        if c in seen:
-            raise UserError(f"--controllers: {c!r} given twice")
-        seen.add(c)
+        seen[name] = c
     if len(controllers) < 2:
         raise UserError(f"--controllers: need at least two to compare, got {len(controllers)}")
-    return list(controllers)
+    return names
+
+
+def shippable_controllers(controllers: Sequence[str]) -> list[str]:
+    """The controller names as every process resolves them (a file by its absolute path)."""
+    return [shippable("controller", c) for c in controllers]
 
 
 def check_numbers(
@@ -404,14 +426,21 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.compare`."""
     args = build_parser().parse_args(argv)
     controllers = check_controllers(args.controllers)
+    blocks = shippable_controllers(args.controllers)
     check_numbers(args.seeds, args.first_seed, args.duration, args.workers, args.scheduler)
     load_scenario(args.scenario)  # an unknown scenario or bad YAML fails here, named
     sets = parse_sets(args.set)
     overrides = comparison_overrides(args.scenario, sets, args.actual_environment)
+    if args.plant:
+        plant = resolve_option("--plant", "plant", args.plant).spec
+        overrides = (("plant.name", plant),) + overrides
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    for c in controllers:  # every bad value fails before any run starts
-        prepare_scenario(RunSpec(args.scenario, overrides, seeds[0], c, args.duration))
-    specs = comparison_specs(args.scenario, controllers, seeds, args.duration, overrides)
+    from formation_drake.builder import check_blocks
+
+    for c in blocks:  # every bad value or block fails before any run starts
+        spec = RunSpec(args.scenario, overrides, seeds[0], c, args.duration)
+        check_blocks(prepare_scenario(spec))
+    specs = comparison_specs(args.scenario, blocks, seeds, args.duration, overrides)
     out = args.out or default_out_dir(args.scenario)
     table_path, log_dir = out / "runs.csv", out / "runs"
     done = ResultTable(table_path).completed_run_ids()

@@ -12,6 +12,8 @@ can change them between two simulation chunks without rebuilding the diagram:
 * ``q``: the constant switching gain of each channel, for ``smc`` and ``smc_sat``.
 
 ``fagntsmc`` adapts its own switching gain and has no loop gain C, so only C1 is offered.
+A user's block offers a slider for each of its `Block.tunables` (named after the
+parameter), written through the block's own setter.
 `simulate(..., on_chunk=tuner.apply, stop_requested=tuner.stop_requested)` reads the
 sliders after every chunk; a change acts at the next control step.
 """
@@ -91,19 +93,20 @@ class LiveTuner:
         self._built = built
         s = built.scenario
         c = s.controller
-        self.controller = c.name
+        self.controller = built.controller_name or c.name
         systems = built.systems
         self._position = systems["position_loop"]
-        linear, angular = systems["linear_speed_loop"], systems["angular_speed_loop"]
+        linear, angular = systems.get("linear_speed_loop"), systems.get("angular_speed_loop")
         self._linear = linear if isinstance(linear, LinearSpeedLoop) else None
         self._angular = angular if isinstance(angular, AngularSpeedLoop) else None
         self._fuzzy = systems.get("fuzzy_gain_scheduler")
         self._const_v = self._const_w = None
-        if c.name in ("smc", "smc_sat"):
+        if "constant_linear_switching_gain" in systems:
             self._const_v = built.diagram.GetSubsystemByName("constant_linear_switching_gain")
             self._const_w = built.diagram.GetSubsystemByName("constant_angular_switching_gain")
         self._sliders: dict[str, _Slider] = {}
-        if c.position.law == "smc":
+        self._setters = {}  # slider key -> a block's setter(root_context, value)
+        if c.position.law == "smc" and "position_loop" in systems:
             self._add("C1", c.loop_gains[0], 30.0)
         if self._linear is not None:
             self._add("C2", c.loop_gains[1], 30.0)
@@ -123,12 +126,15 @@ class LiveTuner:
             q_v, q_w = constant_gains(s)
             self._add("q_v", q_v, 3.0)
             self._add("q_w", q_w, 20.0)
+        for param, (value, setter) in built.tunables.items():
+            self._setters[param] = setter
+            self._add(param, value, 1.0)
         meshcat.AddButton(STOP_BUTTON)
         self._clicks0 = meshcat.GetButtonClicks(STOP_BUTTON)
 
     def _add(self, key: str, value: float, floor: float) -> None:
         lo, hi, step = _slider_range(value, floor)
-        name = SLIDER_NAMES[key]
+        name = SLIDER_NAMES.get(key, key)
         self._meshcat.AddSlider(name, lo, hi, step, float(value))
         shown = self._meshcat.GetSliderValue(name)
         self._sliders[key] = _Slider(key, name, float(value), shown)
@@ -184,6 +190,8 @@ class LiveTuner:
             for src, key in ((self._const_v, "q_v"), (self._const_w, "q_w")):
                 ctx = src.GetMyMutableContextFromRoot(root_context)
                 src.get_mutable_source_value(ctx).SetFromVector(np.full(n, v[key]))
+        for key, setter in self._setters.items():
+            setter(root_context, v[key])
         return True
 
     def stop_requested(self) -> bool:
@@ -226,8 +234,11 @@ class LiveTuner:
             "are at the bottom of the panel (type a value in a slider's box for precision).",
         ]
         for key, sl in self._sliders.items():
-            lines.append(f"  {sl.name} = {sl.value:g} {SLIDER_UNITS[key]}: {what[key]}")
-        if self._linear is None:
+            unit = SLIDER_UNITS.get(key, "")
+            info = what.get(key, f"parameter of the block {self.controller}")
+            unit = f" {unit}" if unit else ""
+            lines.append(f"  {sl.name} = {sl.value:g}{unit}: {info}")
+        if self._linear is None and self.controller == "fagntsmc":
             lines.append("  (fagntsmc adapts its switching gain itself: only C1 is tunable)")
         lines.append(
             "A change acts at the next control step. Press the 'Stop' button (or Ctrl-C) "

@@ -287,6 +287,14 @@ def _from_file(group: str, spec: str, path: Path, attr: str | None) -> Entry:
     return Entry(info.name or path.stem, group, factory, info, absolute)
 
 
+def resolve_option(option: str, group: str, spec: str) -> Entry:
+    """`resolve`, with the error prefixed by the option or field that gave the name."""
+    try:
+        return resolve(group, spec)
+    except UserError as e:
+        raise UserError(f"{option}: {e}") from None
+
+
 def shippable(group: str, spec: str) -> str:
     """`spec` as a string that resolves to the same block in another process (a worker)."""
     return resolve(group, spec).spec

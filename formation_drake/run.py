@@ -18,13 +18,15 @@ import numpy as np
 from formation_drake import atomic_io
 from formation_drake.atomic_io import atomic_path
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
-from formation_drake.scenario import CONTROLLERS, Scenario, apply_override, load_scenario
+from formation_drake.scenario import Scenario, apply_override, load_scenario
 
 EPILOG = """\
 examples:
   python -m formation_drake.run triangle_curve
   python -m formation_drake.run triangle_line --controller smc --duration 10 --no-meshcat
   python -m formation_drake.run my_scenario.yaml --set controller.rate_hz=500 --out runs/a
+  python -m formation_drake.run triangle_curve --controller ./my_ctrl.py \\
+      --set controller.params.kp=2
 """
 
 
@@ -38,7 +40,18 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scenario", help="shipped scenario name (e.g. triangle_curve) or YAML path")
-    p.add_argument("--controller", choices=CONTROLLERS, help="controller (default: scenario's)")
+    p.add_argument(
+        "--controller",
+        metavar="BLOCK",
+        help="controller block: fsmc | smc | smc_sat | fagntsmc, an entry point name, "
+        "package.module:factory or path/to/file.py[:factory] (default: scenario's)",
+    )
+    p.add_argument(
+        "--plant",
+        metavar="BLOCK",
+        help="plant block: wheeled (the paper's robots) or a name/path as for --controller "
+        "(default: scenario's)",
+    )
     p.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
     p.add_argument("--seed", type=int, help="random seed (default: scenario's)")
     p.add_argument(
@@ -77,8 +90,14 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
             raise UserError(f"--set: expected KEY=VALUE, got {item!r}")
         key, value = item.split("=", 1)
         apply_override(s, key.strip(), value.strip())
+    from formation_drake.registry import resolve_option
+
     if args.controller:
+        resolve_option("--controller", "controller", args.controller)
         s.controller.name = args.controller
+    if args.plant:
+        resolve_option("--plant", "plant", args.plant)
+        s.plant.name = args.plant
     if args.duration is not None:
         if not np.isfinite(args.duration) or args.duration <= 0:
             raise UserError(
@@ -94,8 +113,10 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
 
 
 def default_out_dir(s: Scenario) -> Path:
-    """runs/<scenario>-<controller>-<UTC time>/"""
-    return atomic_io.default_out_dir(s.name, s.controller.name)
+    """runs/<scenario>-<controller block's name>-<UTC time>/"""
+    from formation_drake.registry import block_name
+
+    return atomic_io.default_out_dir(s.name, block_name("controller", s.controller.name))
 
 
 def save_logs(path: Path, logs: dict[str, np.ndarray]) -> None:

@@ -370,9 +370,12 @@ def validate_scenario(s: Scenario) -> None:
     for i, tg in enumerate(a.extra_targets):
         _require_len(tg, 2, f"allocation.extra_targets[{i}]")
     c = s.controller
-    # The block names are resolved (and their params checked) by the builder.
-    _require(bool(c.name.strip()), "controller.name: must name a controller block")
-    _require(bool(s.plant.name.strip()), "plant.name: must name a plant block")
+    # Resolving a name finds (imports) the block; its params and ports are checked by the
+    # builder, which calls its factory.
+    from formation_drake.registry import resolve_option
+
+    resolve_option("controller.name", "controller", c.name)
+    resolve_option("plant.name", "plant", s.plant.name)
     _require(c.rate_hz > 0, f"controller.rate_hz: must be positive, got {c.rate_hz}")
     _require_len(c.loop_gains, 3, "controller.loop_gains")
     _require(min(c.loop_gains) > 0, "controller.loop_gains: gains must be positive")

@@ -28,7 +28,8 @@ from formation_drake.batch import (
     scenario_field_paths,
 )
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
-from formation_drake.scenario import CONTROLLERS, load_scenario
+from formation_drake.registry import resolve_option, shippable
+from formation_drake.scenario import load_scenario
 
 EPILOG = """\
 examples:
@@ -95,7 +96,18 @@ def build_parser() -> argparse.ArgumentParser:
         "serially in this process",
     )
     p.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
-    p.add_argument("--controller", choices=CONTROLLERS, help="controller (default: scenario's)")
+    p.add_argument(
+        "--controller",
+        metavar="BLOCK",
+        help="controller block: fsmc | smc | smc_sat | fagntsmc, an entry point name, "
+        "package.module:factory or path/to/file.py[:factory] (default: scenario's)",
+    )
+    p.add_argument(
+        "--plant",
+        metavar="BLOCK",
+        help="plant block: wheeled (the paper's robots) or a name/path as for --controller "
+        "(default: scenario's)",
+    )
     p.add_argument("--out", type=Path, help="output folder (default runs/sweep-<scenario>-<UTC>)")
     p.add_argument(
         "--save-logs", action="store_true", help="also write <out>/logs/<run_id>/log.npz"
@@ -148,6 +160,8 @@ def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
 
 def _check_key(key: str, args: argparse.Namespace) -> None:
     fields = scenario_field_paths()
+    if key.startswith(("controller.params.", "plant.params.")) and key.count(".") == 2:
+        return  # a block's own parameter: its factory checks the name
     if key not in fields:
         close = difflib.get_close_matches(key, fields, n=1)
         hint = f" (did you mean '{close[0]}'?)" if close else ""
@@ -158,6 +172,8 @@ def _check_key(key: str, args: argparse.Namespace) -> None:
         raise UserError("--grid: simulation.duration: conflicts with --duration")
     if key == "controller.name" and args.controller is not None:
         raise UserError("--grid: controller.name: conflicts with --controller")
+    if key == "plant.name" and args.plant is not None:
+        raise UserError("--grid: plant.name: conflicts with --plant")
 
 
 def make_specs(args: argparse.Namespace) -> tuple[list[tuple[tuple[str, str], ...]], list]:
@@ -173,23 +189,40 @@ def make_specs(args: argparse.Namespace) -> tuple[list[tuple[tuple[str, str], ..
     grid = parse_grid(args.grid)
     for key, _ in grid:
         _check_key(key, args)
+    from formation_drake.builder import check_blocks
+
+    grid = [(key, shippable_values(key, vals)) for key, vals in grid]
+    controller = None
+    if args.controller:
+        controller = resolve_option("--controller", "controller", args.controller).spec
+    extra = ()
+    if args.plant:
+        extra = (("plant.name", resolve_option("--plant", "plant", args.plant).spec),)
     base = load_scenario(args.scenario)
     points = [
         tuple(zip([k for k, _ in grid], combo, strict=True))
         for combo in itertools.product(*[vals for _, vals in grid])
     ]
-    for point in points:
-        spec = RunSpec(args.scenario, point, 0, args.controller, args.duration)
+    for i, point in enumerate(points):
+        spec = RunSpec(args.scenario, extra + point, 0, controller, args.duration)
         try:
-            prepare_scenario(spec, base)
+            s = prepare_scenario(spec, base)
+            if i == 0 or any(k.startswith(("controller.", "plant.")) for k, _ in point):
+                check_blocks(s)  # a bad block fails here, not in every worker
         except UserError as e:
             raise UserError(f"--grid {_label(point)}: {e}") from None
     specs = [
-        RunSpec(args.scenario, point, seed, args.controller, args.duration)
+        RunSpec(args.scenario, extra + point, seed, controller, args.duration)
         for point in points
         for seed in range(args.seeds)
     ]
     return points, specs
+
+
+def shippable_values(key: str, values: list[str]) -> list[str]:
+    """--grid values of controller.name / plant.name as names a Dask worker resolves too."""
+    group = {"controller.name": "controller", "plant.name": "plant"}.get(key)
+    return values if group is None else [shippable(group, v) for v in values]
 
 
 def _label(point: tuple[tuple[str, str], ...]) -> str:

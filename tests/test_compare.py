@@ -263,7 +263,8 @@ def test_cli_end_to_end_files_and_identical_numbers_on_rerun(tmp_path, capsys):
     [
         (
             ["--controllers", "fsmc", "pid"],
-            "error: --controllers: unknown controller 'pid' (known: fsmc, smc, smc_sat, fagntsmc)",
+            "error: --controllers: controller block 'pid': unknown name; known: fsmc, smc, "
+            "smc_sat, fagntsmc; or give path/to/file.py[:factory] or package.module:factory",
         ),
         (
             ["--controllers", "fsmc", "--seeds", "2"],

@@ -16,10 +16,12 @@ from pydrake.systems.analysis import Simulator
 from formation_drake.batch import RunSpec, prepare_scenario
 from formation_drake.builder import build_diagram
 from formation_drake.compare import ACTUAL_ENVIRONMENT, PAIRING_DEFAULTS, comparison_overrides
-from formation_drake.scenario import CONTROLLERS
 from formation_drake.simulate import simulate
 
 SCENARIO = "triangle_curve"
+
+
+CONTROLLERS = ("fsmc", "smc", "smc_sat", "fagntsmc")
 
 
 def paired_scenario(seed: int, controller: str, actual: bool = False, extra=()):

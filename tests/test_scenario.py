@@ -46,7 +46,7 @@ def test_scenario_by_path(tmp_path):
         ("robot: {mass: .nan}", "robot.mass: must be a finite number, got nan"),
         (
             "controller: {name: pid}",
-            "controller.name: unknown controller 'pid' (known: fsmc, smc, smc_sat, fagntsmc)",
+            "controller.name: controller block 'pid': unknown name",
         ),
         ("controller: {loop_gains: [10, 10]}", "controller.loop_gains: expected 3 values, got 2"),
         (

@@ -24,12 +24,8 @@ def sliding_mode_speed_loops(
     c = s.controller
     k = plant_coefficients(s.robot)
     phi_v, phi_w = boundary_layer
-    lin = LinearSpeedLoop(
-        n, period, k.a_v, k.f_v, c.loop_gains[1], phi_v, c.command_filter_hz
-    )
-    ang = AngularSpeedLoop(
-        n, period, k.a_w, k.f_w, c.loop_gains[2], phi_w, c.command_filter_hz
-    )
+    lin = LinearSpeedLoop(n, period, k.a_v, k.f_v, c.loop_gains[1], phi_v, c.command_filter_hz)
+    ang = AngularSpeedLoop(n, period, k.a_w, k.f_w, c.loop_gains[2], phi_w, c.command_filter_hz)
     return Block(
         system={"linear_speed_loop": lin, "angular_speed_loop": ang},
         ports={

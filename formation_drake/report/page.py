@@ -439,11 +439,17 @@ def write_run_page(
     """
     s, r = scenario, result
     c = s.controller
-    title = f"{s.name}: {c.name}"
+    title = f"{s.name}: {r.controller}"
+    params = ", ".join(f"{k} = {v:g}" for k, v in c.params.items())
     facts = [
         ("Scenario", s.name),
         ("Description", s.description or "(none)"),
-        ("Controller", f"{c.name} at {c.rate_hz:g} Hz, loop gains C = {list(c.loop_gains)}"),
+        (
+            "Controller",
+            f"{r.controller} at {c.rate_hz:g} Hz, loop gains C = {list(c.loop_gains)}"
+            + (f"; params {params}" if params else ""),
+        ),
+        ("Plant", getattr(r, "plant", s.plant.name)),
         ("Robots", r.num_robots),
         ("Seed", r.seed),
         ("Simulated", f"{r.duration:g} s of {s.simulation.duration:g} s planned"),

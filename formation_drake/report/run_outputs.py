@@ -201,7 +201,7 @@ def execute_run(
         if result.duration < s.simulation.duration - 1e-9:
             print(f"stopped early at t = {result.duration:g} s")
         print(
-            f"{s.name} with {s.controller.name}: {result.num_robots} robots, "
+            f"{s.name} with {result.controller}: {result.num_robots} robots, "
             f"{result.duration:g} s simulated in {result.wall_time:.2f} s "
             f"(real-time factor {result.realtime_factor:.1f})"
         )
@@ -209,7 +209,7 @@ def execute_run(
         print(
             metrics_table(
                 result.metrics,
-                title=f"Metrics ({s.controller.name}, paper units; f = mean over robots)",
+                title=f"Metrics ({result.controller}, paper units; f = mean over robots)",
             )
         )
     write_outputs(s, built, result, out_dir, mc, tuner=tuner, quiet=quiet)
@@ -258,14 +258,15 @@ def write_gain_figure(
     The figure shows the fuzzy configuration the run ended with (after live tuning, the
     tuned q_min, q_max).
     """
-    if s.controller.name != "fsmc":
+    lg = result.logs
+    if result.gain_scheduler != "fuzzy" or not all(k in lg for k in ("q_v", "q_w", "s_v", "s_w")):
+        logged = [k for k in ("q_v", "q_w") if k in lg]
+        where = f" (its gains {', '.join(logged)} are in log.npz)" if logged else ""
         return (
-            f"fuzzy_gain.png: not drawn, {s.controller.name} has no fuzzy switching gain "
-            "(its constant or adaptive gains q_v, q_w are in log.npz)."
+            f"fuzzy_gain.png: not drawn, {result.controller} has no fuzzy switching gain{where}."
         )
     from formation_drake.report.fuzzy_figures import plot_gain_history
 
-    lg = result.logs
     idx = _gain_subset(result.num_robots)
     config = s.controller.fuzzy
     if tuned and "q_min_v" in tuned:
@@ -314,18 +315,18 @@ def write_outputs(
         result.allocation,
         s.allocation.obstacles,
         out_dir / "trajectory.png",
-        title=f"{s.name}: formation trajectories ({s.controller.name})",
+        title=f"{s.name}: formation trajectories ({result.controller})",
     )
     t = result.logs["t"]
     if t.size and t[-1] >= result.tracking_start:
         settle = {
-            s.controller.name: (
+            result.controller: (
                 result.metrics.get("mean", {}).get("settle_v", float("nan")),
                 result.metrics.get("mean", {}).get("settle_w", float("nan")),
             )
         }
         plot_velocity_errors(
-            {s.controller.name: result.logs},
+            {result.controller: result.logs},
             result.tracking_start,
             out_dir / "velocity_errors.png",
             settle=settle,
@@ -372,7 +373,8 @@ def write_outputs(
         out_dir / "metrics.json",
         {
             "scenario": s.name,
-            "controller": s.controller.name,
+            "controller": result.controller,
+            "plant": result.plant,
             "seed": result.seed,
             "num_robots": result.num_robots,
             "duration": result.duration,
