@@ -360,7 +360,8 @@ def test_python_m_compare_unknown_controller_real_process():
     )
     assert proc.returncode == 2
     assert proc.stderr == (
-        "error: --controllers: unknown controller 'lqr' (known: fsmc, smc, smc_sat, fagntsmc)\n"
+        "error: --controllers: controller block 'lqr': unknown name; known: fsmc, smc, "
+        "smc_sat, fagntsmc; or give path/to/file.py[:factory] or package.module:factory\n"
     )
 
 
