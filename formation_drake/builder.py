@@ -86,6 +86,9 @@ class BuiltDiagram:
     plant_block: object = None  # the placed plant block (`set_initial_state`)
     # Live-tuning sliders the blocks declare: name -> (value, setter(root_context, value)).
     tunables: dict[str, tuple] = field(default_factory=dict)
+    # Names of the blocks that are not built-ins (an exception they raise while the
+    # simulation runs is reported as one line naming them).
+    user_blocks: tuple[str, ...] = ()
 
 
 def scenario_slots(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -481,6 +484,7 @@ def build_diagram(
         control_layout=control_layout,
         plant_block=robots,
         tunables={**ctrl_block.tunables, **plant_block.tunables},
+        user_blocks=tuple(e.name for e in (ctrl_entry, plant_entry) if not e.builtin),
     )
 
 

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from pydrake.common import RandomGenerator
@@ -112,7 +114,8 @@ def simulate(
     )
     ApplySimulatorConfig(config, simulator)
     wall0 = time.perf_counter()
-    simulator.Initialize()
+    with _user_block_errors(built, context):
+        simulator.Initialize()
     allocation = built.allocator.get_allocation(built.allocator.GetMyContextFromRoot(context))
     state_log = built.loggers["state"]
     n = built.num_robots
@@ -122,7 +125,7 @@ def simulate(
         t = min(t + chunk, duration)
         # A diverging run overflows inside the controllers before the check below sees it;
         # the check reports it with time and robot, so numpy's warnings are not needed.
-        with np.errstate(over="ignore", invalid="ignore"):
+        with np.errstate(over="ignore", invalid="ignore"), _user_block_errors(built, context):
             simulator.AdvanceTo(t)
         log = state_log.FindLog(context)
         fresh = log.data()[:, checked:].T.reshape(-1, n, 5)
@@ -152,6 +155,33 @@ def simulate(
     )
     result.metrics = compute_run_metrics(built, result)
     return result
+
+
+@contextlib.contextmanager
+def _user_block_errors(built: BuiltDiagram, context) -> Iterator[None]:
+    """An exception a user's block raises mid-run -> one UserError line naming it.
+
+    A built-in block's exception is a bug of formation_drake and keeps its traceback.
+    """
+    try:
+        yield
+    except (UserError, DivergenceError, KeyboardInterrupt):
+        raise
+    except Exception as e:
+        if not built.user_blocks:
+            raise
+        where = ""
+        tb = e.__traceback__
+        while tb is not None:
+            name = tb.tb_frame.f_code.co_filename
+            if "formation_drake" not in Path(name).parts[-2:-1] and "pydrake" not in name:
+                where = f" in {Path(name).name}:{tb.tb_lineno}"
+            tb = tb.tb_next
+        text = " ".join(str(e).split())
+        raise UserError(
+            f"block {' or '.join(map(repr, built.user_blocks))}: raised {type(e).__name__} "
+            f"at t = {context.get_time():.4f} s{where}: {text}"
+        ) from None
 
 
 def collect_logs(built: BuiltDiagram, context) -> dict[str, np.ndarray]:

@@ -194,6 +194,23 @@ def mine(ctx): pass
         "its name 'fsmc' clashes with a built-in controller",
     ),
     "syntax": ("def broken(:\n", "importing syntax.py raised SyntaxError (line 1)"),
+    "runtime": (
+        """
+from pydrake.systems.framework import LeafSystem
+from formation_drake.blocks import Block, block
+class Bad(LeafSystem):
+    def __init__(self, n):
+        super().__init__()
+        self.DeclareVectorInputPort("robot_state", 5 * n)
+        self.DeclareVectorOutputPort("wheel_torque", 2 * n, self._calc)
+    def _calc(self, context, out):
+        raise KeyError("gain table")
+@block("controller")
+def bad(ctx):
+    return Block(system=Bad(ctx.num_robots))
+""",
+        "error: block 'runtime': raised KeyError at t = 0.0000 s in runtime.py:10: 'gain table'",
+    ),
 }
 
 
@@ -222,6 +239,17 @@ def test_bad_block_is_one_line(case: str, tmp_path: Path, capsys) -> None:
 def test_unknown_block_is_one_line(name: str, message: str, capsys) -> None:
     rc, err = run_main(capsys, "triangle_curve", "--controller", name)
     assert rc == 2 and len(err.strip().splitlines()) == 1 and message in err, err
+
+
+def test_the_tutorial_controller_runs(tmp_path: Path) -> None:
+    """The code of docs/extending.md, as a reader would save it, runs and tracks."""
+    text = (EXAMPLES.parent / "docs" / "extending.md").read_text()
+    start = text.index('```python\n"""My speed loops') + len("```python\n")
+    path = write(tmp_path, "my_ctrl.py", text[start : text.index("```", start)])
+    r = simulate(build_diagram(scenario_with(str(path))))
+    assert r.controller == "my_ctrl"
+    # Robots start at rest and the loops drive them to their commands within 2 s.
+    assert np.abs(r.logs["v_c"][-1] - r.logs["state"][-1, :, 3]).max() < 0.3
 
 
 def test_plant_block_errors_name_the_option(capsys) -> None:
