@@ -42,7 +42,7 @@ from pydrake.systems.primitives import (
 from formation_drake.blocks import LOG_KEYS, Block, check_ports
 from formation_drake.errors import UserError
 from formation_drake.formations import formation_slots
-from formation_drake.registry import Entry, make_block, resolve
+from formation_drake.registry import Entry, make_block, resolve, resolve_option
 from formation_drake.scenario import Scenario
 from formation_drake.systems.disturbance_source import (
     disturbance_phases,
@@ -288,8 +288,10 @@ def build_diagram(
         controller=dataclasses.replace(s.controller, name=ctrl_spec),
         plant=dataclasses.replace(s.plant, name=plant_spec),
     )
-    ctrl_entry = resolve("controller", ctrl_spec)
-    plant_entry = resolve("plant", plant_spec)
+    ctrl_entry = resolve_option(
+        "--controller" if controller else "controller.name", "controller", ctrl_spec
+    )
+    plant_entry = resolve_option("--plant" if plant else "plant.name", "plant", plant_spec)
     rng = np.random.default_rng(s.simulation.seed)
     slots, targets = scenario_slots(s)
     n = s.formation.num_robots if s.formation.shape != "explicit" else len(s.formation.slots)

@@ -138,5 +138,5 @@ def test_a_diverging_run_stops_with_time_and_robot():
 
 
 def test_unknown_controller_is_a_user_error():
-    with pytest.raises(UserError, match=r"^--controller: unknown controller 'pd'"):
+    with pytest.raises(UserError, match=r"^--controller: controller block 'pd': unknown name"):
         build_diagram(_short(), "pd")
