@@ -106,8 +106,10 @@ def test_params_reach_the_factory_and_are_checked(capsys) -> None:
     s = scenario_with(path)
     s.controller.params = {"kp_v": 1.5}
     built = build_diagram(s)
-    (loop,) = [v for k, v in built.systems.items() if k == "pi"]
-    assert loop._kp.tolist() == [1.5, 4.0]
+    ctx = built.diagram.CreateDefaultContext()
+    loops = built.systems["pi"]
+    gains = loops.GetMyContextFromRoot(ctx).get_numeric_parameter(0).get_value()
+    assert gains.tolist() == [1.5, 4.0, 200.0, 20.0]  # kp_v, kp_w, ki_v, ki_w
     rc, err = run_main(
         capsys, "triangle_curve", "--controller", path, "--set", "controller.params.kpv=2"
     )
@@ -319,3 +321,25 @@ def test_compare_file_block_on_a_local_cluster(tmp_path: Path, capsys) -> None:
     assert "| pi" in table or " pi " in table
     runs = (tmp_path / "runs.csv").read_text()
     assert runs.count(",ok,") == 2 and ",pi," in runs
+
+
+def test_block_tunables_become_sliders() -> None:
+    """A block's declared tunables get sliders; a moved slider reaches its parameter."""
+    from formation_drake.live_tuning import LiveTuner
+    from formation_drake.systems.formation_visualizer import start_meshcat
+
+    meshcat = start_meshcat()
+    built = build_diagram(scenario_with(str(EXAMPLES / "pi_speed_loops.py")), meshcat=meshcat)
+    tuner = LiveTuner(meshcat, built)
+    try:
+        assert set(tuner.slider_names) == {"C1", "kp_v", "kp_w", "ki_v", "ki_w"}
+        assert meshcat.GetSliderValue("kp_w") == pytest.approx(4.0)
+        meshcat.SetSliderValue("kp_w", 7.5)
+        ctx = built.diagram.CreateDefaultContext()
+        assert tuner.apply(ctx)
+        loops = built.systems["pi"]
+        gains = loops.GetMyContextFromRoot(ctx).get_numeric_parameter(0).get_value()
+        assert gains.tolist() == [40.0, 7.5, 200.0, 20.0]
+        assert "kp_w = 7.5: parameter of the block pi" in tuner.instructions()
+    finally:
+        tuner.close()
