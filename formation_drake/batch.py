@@ -82,6 +82,8 @@ class RunSpec:
         seed: sets ``simulation.seed`` (jitter, phases, sensor noise).
         controller: sets ``controller.name``; None keeps the scenario's (after overrides).
         duration: sets ``simulation.duration`` [s]; None keeps the scenario's.
+        block_files: (absolute path, text) of the block files the run names
+            (`registry.file_texts`), so that a worker on another machine can load them.
     """
 
     scenario: str
@@ -89,6 +91,7 @@ class RunSpec:
     seed: int = 0
     controller: str | None = None
     duration: float | None = None
+    block_files: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         # Normalise so that equal runs get equal ids: lists -> tuples, 1 -> 1.0 s.
@@ -98,18 +101,28 @@ class RunSpec:
         object.__setattr__(self, "seed", int(self.seed))
         if self.duration is not None:
             object.__setattr__(self, "duration", float(self.duration))
+        files = tuple((str(p), str(t)) for p, t in self.block_files)
+        object.__setattr__(self, "block_files", files)
 
     @property
     def run_id(self) -> str:
-        """A short hash of every field, the same in every process and on every machine."""
+        """A short hash of every field, the same in every process and on every machine.
+
+        A block file counts by its text: an edited file is a new run.
+        """
+        fields: dict = {
+            "scenario": self.scenario,
+            "overrides": [list(p) for p in self.overrides],
+            "seed": self.seed,
+            "controller": self.controller,
+            "duration": self.duration,
+        }
+        if self.block_files:
+            fields["block_files"] = [
+                [p, hashlib.sha256(t.encode()).hexdigest()] for p, t in self.block_files
+            ]
         canonical = json.dumps(
-            {
-                "scenario": self.scenario,
-                "overrides": [list(p) for p in self.overrides],
-                "seed": self.seed,
-                "controller": self.controller,
-                "duration": self.duration,
-            },
+            fields,
             sort_keys=True,
             separators=(",", ":"),
         )
@@ -257,6 +270,10 @@ def run_one(spec: RunSpec, log_dir: str | None = None) -> dict:
         from formation_drake.builder import build_diagram
         from formation_drake.simulate import simulate
 
+        if spec.block_files:
+            from formation_drake.registry import ship_files
+
+            ship_files(spec.block_files)
         s = prepare_scenario(spec)
         built = build_diagram(s)
         num_robots = built.num_robots

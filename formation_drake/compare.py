@@ -33,7 +33,7 @@ from formation_drake.batch import (
     scenario_field_paths,
 )
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
-from formation_drake.registry import block_name, resolve_option, shippable
+from formation_drake.registry import block_name, file_texts, resolve_option, shippable
 from formation_drake.scenario import load_scenario, resolve_scenario_path
 
 # Turned on unless the scenario file or --set sets the key: without them every seed would
@@ -215,10 +215,14 @@ def comparison_specs(
     seeds: Sequence[int],
     duration: float | None,
     overrides: tuple[tuple[str, str], ...],
+    block_files: tuple[tuple[str, str], ...] = (),
 ) -> list[RunSpec]:
-    """The paired runs, seed-major, so an interrupted comparison holds whole pairs."""
+    """The paired runs, seed-major, so an interrupted comparison holds whole pairs.
+
+    `block_files` (`registry.file_texts`) travel with every run, for remote workers.
+    """
     return [
-        RunSpec(scenario, overrides, seed, controller, duration)
+        RunSpec(scenario, overrides, seed, controller, duration, block_files)
         for seed in seeds
         for controller in controllers
     ]
@@ -440,7 +444,10 @@ def main(argv: list[str] | None = None) -> int:
     for c in blocks:  # every bad value or block fails before any run starts
         spec = RunSpec(args.scenario, overrides, seeds[0], c, args.duration)
         check_blocks(prepare_scenario(spec))
-    specs = comparison_specs(args.scenario, blocks, seeds, args.duration, overrides)
+    files = file_texts("controller", args.controllers)
+    if args.plant:
+        files += file_texts("plant", [args.plant])
+    specs = comparison_specs(args.scenario, blocks, seeds, args.duration, overrides, files)
     out = args.out or default_out_dir(args.scenario)
     table_path, log_dir = out / "runs.csv", out / "runs"
     done = ResultTable(table_path).completed_run_ids()

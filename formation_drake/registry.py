@@ -81,12 +81,31 @@ class Entry:
     info: BlockInfo | None
     spec: str
     builtin: bool = False
+    file: str | None = None  # the absolute path of a block defined in a file
 
 
 _registry: dict[str, dict[str, Entry]] = {g: {} for g in GROUPS}
 _builtins_loaded = False
 _loading_builtins = False
-_file_modules: dict[tuple[str, float], ModuleType] = {}
+_file_modules: dict[tuple[str, str], ModuleType] = {}
+# Block files shipped to this process (a Dask worker): absolute path -> text. A shipped
+# text is used where the path is missing or holds other text (a remote worker).
+_shipped: dict[str, str] = {}
+
+
+def ship_files(files: tuple[tuple[str, str], ...]) -> None:
+    """Make the (absolute path, text) block files of a run loadable in this process."""
+    _shipped.update(dict(files))
+
+
+def file_texts(group: str, specs: list[str]) -> tuple[tuple[str, str], ...]:
+    """(absolute path, text) of every block file among `specs`, to ship with a run."""
+    out = {}
+    for spec in specs:
+        entry = resolve(group, spec)
+        if entry.file is not None:
+            out[entry.file] = Path(entry.file).read_text()
+    return tuple(sorted(out.items()))
 
 
 def _group_label(group: str) -> str:
@@ -226,9 +245,13 @@ def _from_module(group: str, spec: str, module_name: str, attr: str) -> Entry:
 def _load_file(group: str, spec: str, path: Path) -> ModuleType:
     label = _group_label(group)
     path = path.expanduser().resolve()
-    if not path.is_file():
+    shipped = _shipped.get(str(path))
+    if shipped is not None and path.is_file() and path.read_text() == shipped:
+        shipped = None  # the same file is here: load it as usual
+    if shipped is None and not path.is_file():
         raise UserError(f"{label} block {spec!r}: no such file {str(path)!r}")
-    key = (str(path), path.stat().st_mtime)
+    text = shipped if shipped is not None else path.read_text()
+    key = (str(path), hashlib.sha256(text.encode()).hexdigest())
     if key in _file_modules:
         return _file_modules[key]
     digest = hashlib.sha256(str(path).encode()).hexdigest()[:10]
@@ -237,7 +260,10 @@ def _load_file(group: str, spec: str, path: Path) -> ModuleType:
     module = importlib.util.module_from_spec(module_spec)
     sys.modules[module_name] = module  # dataclasses and pickling look the module up
     try:
-        module_spec.loader.exec_module(module)
+        if shipped is None:
+            module_spec.loader.exec_module(module)
+        else:
+            exec(compile(shipped, str(path), "exec"), module.__dict__)
     except Exception as e:
         del sys.modules[module_name]
         where = ""
@@ -265,7 +291,8 @@ def _from_file(group: str, spec: str, path: Path, attr: str | None) -> Entry:
         if not callable(factory):
             raise UserError(f"{label} block {spec!r}: {path.name} has no factory {attr!r}")
         info = block_info(factory)
-        return Entry((info and info.name) or attr, group, factory, info, f"{absolute}:{attr}")
+        name = (info and info.name) or attr
+        return Entry(name, group, factory, info, f"{absolute}:{attr}", file=absolute)
     found = [
         (name, obj)
         for name, obj in vars(module).items()
@@ -284,7 +311,7 @@ def _from_file(group: str, spec: str, path: Path, attr: str | None) -> Entry:
         )
     _, factory = found[0]
     info = block_info(factory)
-    return Entry(info.name or path.stem, group, factory, info, absolute)
+    return Entry(info.name or path.stem, group, factory, info, absolute, file=absolute)
 
 
 def resolve_option(option: str, group: str, spec: str) -> Entry:

@@ -28,7 +28,7 @@ from formation_drake.batch import (
     scenario_field_paths,
 )
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
-from formation_drake.registry import resolve_option, shippable
+from formation_drake.registry import file_texts, resolve_option, shippable
 from formation_drake.scenario import load_scenario
 
 EPILOG = """\
@@ -198,6 +198,11 @@ def make_specs(args: argparse.Namespace) -> tuple[list[tuple[tuple[str, str], ..
     extra = ()
     if args.plant:
         extra = (("plant.name", resolve_option("--plant", "plant", args.plant).spec),)
+    files = file_texts("controller", [args.controller] if args.controller else [])
+    files += file_texts("plant", [args.plant] if args.plant else [])
+    for key, vals in grid:
+        if key in ("controller.name", "plant.name"):
+            files += file_texts(key.partition(".")[0], vals)
     base = load_scenario(args.scenario)
     points = [
         tuple(zip([k for k, _ in grid], combo, strict=True))
@@ -212,7 +217,7 @@ def make_specs(args: argparse.Namespace) -> tuple[list[tuple[tuple[str, str], ..
         except UserError as e:
             raise UserError(f"--grid {_label(point)}: {e}") from None
     specs = [
-        RunSpec(args.scenario, extra + point, seed, controller, args.duration)
+        RunSpec(args.scenario, extra + point, seed, controller, args.duration, files)
         for point in points
         for seed in range(args.seeds)
     ]

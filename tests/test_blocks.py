@@ -343,3 +343,17 @@ def test_block_tunables_become_sliders() -> None:
         assert "kp_w = 7.5: parameter of the block pi" in tuner.instructions()
     finally:
         tuner.close()
+
+
+def test_a_worker_without_the_file_loads_the_shipped_text(tmp_path: Path) -> None:
+    """A remote worker has no copy of the file: run_one loads the text shipped in the spec."""
+    from formation_drake.batch import RunSpec, run_one
+
+    text = (EXAMPLES / "pi_speed_loops.py").read_text().replace('name="pi"', 'name="pi_far"')
+    missing = str(tmp_path / "elsewhere" / "far_pi.py")  # never written on this machine
+    spec = RunSpec("triangle_curve", (), 0, missing, 0.2, ((missing, text),))
+    row = run_one(spec)
+    assert row["status"] == "ok", row["error"]
+    assert row["controller"] == "pi_far"
+    assert spec.run_id != RunSpec("triangle_curve", (), 0, missing, 0.2).run_id
+    assert RunSpec("triangle_curve", seed=1).run_id == RunSpec("triangle_curve", (), 1).run_id
