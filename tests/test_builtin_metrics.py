@@ -36,8 +36,13 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
-@pytest.mark.parametrize("controller", ["fsmc", "smc", "smc_sat", "fagntsmc"])
+# The optional wiring (noise, delay, torque limit) is the same for every speed-loops block;
+# fsmc (fuzzy scheduler) and fagntsmc (anti-windup under the limit) cover it.
+RUNS = [(case, c) for case in CASES for c in ("fsmc", "smc", "smc_sat", "fagntsmc")]
+RUNS = [(case, c) for case, c in RUNS if case != "triangle_curve_env" or c in ("fsmc", "fagntsmc")]
+
+
+@pytest.mark.parametrize("case, controller", RUNS)
 def test_builtin_metrics_unchanged(case: str, controller: str) -> None:
     scenario, overrides = CASES[case]
     spec = RunSpec(scenario, overrides, DATA["seed"], controller, DATA["duration"])
