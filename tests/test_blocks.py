@@ -357,3 +357,40 @@ def test_a_worker_without_the_file_loads_the_shipped_text(tmp_path: Path) -> Non
     assert row["controller"] == "pi_far"
     assert spec.run_id != RunSpec("triangle_curve", (), 0, missing, 0.2).run_id
     assert RunSpec("triangle_curve", seed=1).run_id == RunSpec("triangle_curve", (), 1).run_id
+
+
+def test_plant_geometry_query_gets_a_meshcat_visualizer(tmp_path: Path) -> None:
+    """A plant with a geometry_query output is shown by Drake's MeshcatVisualizer."""
+    from pydrake.geometry import MeshcatVisualizer
+
+    from formation_drake.systems.formation_visualizer import start_meshcat
+
+    path = write(
+        tmp_path,
+        "scene_plant.py",
+        """
+from pydrake.geometry import SceneGraph
+from pydrake.systems.framework import DiagramBuilder
+from formation_drake import WheeledRobotPlant
+from formation_drake.blocks import Block, block
+
+@block("plant")
+def scene_plant(ctx):
+    b = DiagramBuilder()
+    robots = b.AddNamedSystem("robots", WheeledRobotPlant(ctx.num_robots))
+    scene = b.AddNamedSystem("scene_graph", SceneGraph())
+    for name in ("wheel_torque", "disturbance"):
+        b.ExportInput(robots.GetInputPort(name), name)
+    b.ExportOutput(robots.GetOutputPort("state"), "state")
+    b.ExportOutput(scene.get_query_output_port(), "geometry_query")
+    return Block(system=b.Build())
+""",
+    )
+    meshcat = start_meshcat()
+    built = build_diagram(scenario_with(plant=str(path), duration=0.1), meshcat=meshcat)
+    kinds = [type(s) for s in built.diagram.GetSystems()]
+    assert MeshcatVisualizer in kinds
+    r = simulate(built)
+    assert r.plant == "scene_plant" and np.isfinite(r.logs["state"]).all()
+    no_viz = build_diagram(scenario_with(plant=str(path), duration=0.1))
+    assert MeshcatVisualizer not in [type(s) for s in no_viz.diagram.GetSystems()]
