@@ -28,7 +28,7 @@ from formation_drake.batch import (
     scenario_field_paths,
 )
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
-from formation_drake.registry import file_texts, resolve_option, shippable
+from formation_drake.registry import file_texts, resolve_option
 from formation_drake.scenario import load_scenario
 
 EPILOG = """\
@@ -227,7 +227,9 @@ def make_specs(args: argparse.Namespace) -> tuple[list[tuple[tuple[str, str], ..
 def shippable_values(key: str, values: list[str]) -> list[str]:
     """--grid values of controller.name / plant.name as names a Dask worker resolves too."""
     group = {"controller.name": "controller", "plant.name": "plant"}.get(key)
-    return values if group is None else [shippable(group, v) for v in values]
+    if group is None:
+        return values
+    return [resolve_option(f"--grid {key}", group, v).spec for v in values]
 
 
 def _label(point: tuple[tuple[str, str], ...]) -> str:
