@@ -1,30 +1,68 @@
-"""`python -m formation_drake.diagram SCENARIO`: the Drake diagram as Graphviz DOT and SVG."""
+"""`python -m formation_drake.diagram SCENARIO...`: the Drake diagram as Graphviz DOT and SVG.
+
+    python -m formation_drake.diagram triangle_curve                  # runs/diagram-...
+    python -m formation_drake.diagram triangle_curve --style drake    # Drake's own view
+    python -m formation_drake.diagram triangle_curve triangle_line --every-controller \
+        --out diagrams/                                               # the shipped ones
+"""
 
 import argparse
 import sys
 from pathlib import Path
 
-from formation_drake.errors import ArgumentParser, cli_entry
+from formation_drake.errors import ArgumentParser, UserError, cli_entry
 from formation_drake.scenario import CONTROLLERS
+
+STYLES = ("paper", "drake")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Command-line interface of `diagram` (SPEC section 1)."""
     p = ArgumentParser(
         prog="python -m formation_drake.diagram",
-        description="Write the scenario's Drake diagram (Fig. 4 three closed loops, Fig. 6 "
-        "fuzzy sliding-mode structure) as diagram.dot and, with Graphviz installed, "
-        "diagram.svg.",
-        epilog="example: python -m formation_drake.diagram triangle_curve --controller smc "
-        "--out diagrams/",
+        description="Write the scenario's Drake diagram as <scenario>-<controller>.dot and, "
+        "with Graphviz installed, .svg. The default `paper` style is computed from the "
+        "built Diagram and reads like the paper's Fig. 4 (three closed loops) and Fig. 6 "
+        "(fuzzy sliding-mode structure): allocation and virtual leader, outer position "
+        "loop, speed loops with the gain scheduler, torque mix, plant and disturbance, "
+        "left to right, with the measured state fed back along the bottom and the log "
+        "sinks left out. `--style drake` writes Drake's own GetGraphvizString output.",
+        epilog="example: python -m formation_drake.diagram triangle_curve triangle_line "
+        "--every-controller --out diagrams/  (regenerates the committed diagrams)",
     )
-    p.add_argument("scenario", help="shipped scenario name or YAML path")
-    p.add_argument("--controller", choices=CONTROLLERS, help="controller (default: scenario's)")
-    p.add_argument("--out", type=Path, default=Path("."), help="output folder (default: .)")
+    p.add_argument("scenario", nargs="+", help="shipped scenario name(s) or YAML path(s)")
+    who = p.add_mutually_exclusive_group()
+    who.add_argument("--controller", choices=CONTROLLERS, help="controller (default: scenario's)")
+    who.add_argument(
+        "--every-controller",
+        action="store_true",
+        help=f"one diagram per controller ({', '.join(CONTROLLERS)})",
+    )
     p.add_argument(
-        "--stem", default=None, help="file name stem (default: <scenario>-<controller>)"
+        "--style",
+        choices=STYLES,
+        default="paper",
+        help="paper (default): Fig. 4/6 layout; drake: Drake's GetGraphvizString",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default runs/diagram-<scenario>-<UTC>)",
+    )
+    p.add_argument(
+        "--stem",
+        default=None,
+        help="file name stem (default: <scenario>-<controller>; one diagram only)",
     )
     return p
+
+
+def default_out_dir(scenario: str) -> Path:
+    """runs/diagram-<scenario>-<UTC>/, like run, compare and sweep."""
+    from formation_drake import atomic_io
+
+    return atomic_io.default_out_dir("diagram", Path(scenario).stem)
 
 
 @cli_entry
@@ -35,11 +73,23 @@ def main(argv: list[str] | None = None) -> int:
     from formation_drake.report.diagram_render import write_diagram
     from formation_drake.scenario import load_scenario
 
-    s = load_scenario(args.scenario)
-    built = build_diagram(s, controller=args.controller, with_loggers=False)
-    stem = args.stem or f"{s.name}-{built.scenario.controller.name}"
-    for path in write_diagram(built.diagram, args.out, stem=stem):
-        print(path)
+    scenarios = [load_scenario(name) for name in args.scenario]
+    jobs = []
+    for s in scenarios:
+        names = CONTROLLERS if args.every_controller else [args.controller or s.controller.name]
+        jobs += [(s, c) for c in names]
+    if args.stem and len(jobs) > 1:
+        raise UserError(f"--stem: one stem for {len(jobs)} diagrams; drop --stem")
+    out = args.out or default_out_dir(args.scenario[0])
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out: {str(out)!r} is not a folder")
+    for s, controller in jobs:
+        built = build_diagram(s, controller=controller, with_loggers=False)
+        stem = args.stem or f"{s.name}-{controller}"
+        for path in write_diagram(
+            built.diagram, out, stem=stem, style=args.style, num_robots=built.num_robots
+        ):
+            print(path)
     return 0
 
 

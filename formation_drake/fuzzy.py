@@ -5,7 +5,8 @@
     python -m formation_drake.fuzzy --rule-base my_rules.yaml
     python -m formation_drake.fuzzy --example two_input --dump-yaml > my_rules.yaml
 
-Writes ``fuzzy_rule_base.png`` into --out and prints its path.
+Writes ``fuzzy_rule_base.png`` into --out (default runs/fuzzy-<source>-<UTC>/, like every
+other verb) and prints its path.
 """
 
 from __future__ import annotations
@@ -107,6 +108,14 @@ def scenario_config(name_or_path: str) -> tuple[FuzzyGainConfig, tuple[float, fl
     return scenario.controller.fuzzy, bounds
 
 
+def default_out_dir(args: argparse.Namespace) -> Path:
+    """runs/fuzzy-<source>-<UTC>/, like run, compare, sweep and diagram."""
+    from formation_drake import atomic_io
+
+    source = args.scenario or args.rule_base or args.example or "default"
+    return atomic_io.default_out_dir("fuzzy", Path(source).stem)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(
         prog="python -m formation_drake.fuzzy",
@@ -143,8 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--out",
         metavar="DIR",
-        default=".",
-        help="folder for the figure (default: the current folder)",
+        default=None,
+        help="folder for the figure (default runs/fuzzy-<scenario, file or example>-<UTC>)",
     )
     parser.add_argument(
         "--dump-yaml",
@@ -174,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     from formation_drake.report.fuzzy_figures import plot_rule_base
 
-    out = Path(args.out)
+    out = Path(args.out) if args.out else default_out_dir(args)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out: {str(out)!r} is not a folder")
     path = plot_rule_base(config, out / FIGURE_NAME, disturbance_bounds=bounds)

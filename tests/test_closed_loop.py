@@ -118,12 +118,16 @@ def test_fixed_step_integration_hits_the_control_ticks(max_step):
 
 
 def test_diagram_names_every_component_of_fig4_and_fig6():
-    dot = diagram_dot(build_diagram(_short(), "fsmc").diagram)
+    # Drake's own view names every system; the paper view keeps each one's name as its
+    # tooltip (tests/test_diagram_view.py checks the paper layout itself).
+    dot = diagram_dot(build_diagram(_short(), "fsmc").diagram, style="drake")
+    paper = diagram_dot(build_diagram(_short(), "fsmc").diagram)
     for name in COMPONENTS:
         assert f"name={name}" in dot, name
-    smc = diagram_dot(build_diagram(_short(), "smc").diagram)
+        assert f'tooltip="{name}"' in paper, name
+    smc = diagram_dot(build_diagram(_short(), "smc").diagram, style="drake")
     assert "fuzzy_gain_scheduler" not in smc and "constant_linear_switching_gain" in smc
-    fag = diagram_dot(build_diagram(_short(), "fagntsmc").diagram)
+    fag = diagram_dot(build_diagram(_short(), "fagntsmc").diagram, style="drake")
     assert "fagntsmc_linear_speed_loop" in fag and "name=linear_speed_loop" not in fag
 
 

@@ -95,12 +95,14 @@ def test_page_escapes_and_has_no_network() -> None:
     assert "<script" not in page
 
 
-def test_diagram_svg_else_dot_source(tmp_path: Path) -> None:
+def test_diagram_svg_else_a_one_line_note(tmp_path: Path) -> None:
     assert "No diagram" in diagram_html(tmp_path)
     (tmp_path / "diagram.dot").write_text('digraph { a -> b [label="<x>"]; }')
     html = diagram_html(tmp_path)
-    assert "<pre>digraph { a -&gt; b [label=&quot;&lt;x&gt;&quot;]; }</pre>" in html
-    assert "not found" in html
+    # Without Graphviz: one note that links the DOT file, and no DOT source on the page.
+    assert html.count("<p") == 1 and "not found" in html
+    assert '<a href="diagram.dot">' in html
+    assert "digraph" not in html and "<pre>" not in html
     (tmp_path / "diagram.svg").write_text("<svg/>")
     html = diagram_html(tmp_path)
     assert '<img class="diagram" src="diagram.svg"' in html and "<pre>" not in html

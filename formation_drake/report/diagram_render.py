@@ -1,4 +1,15 @@
-"""The Drake diagram as Graphviz DOT and, when Graphviz's `dot` is installed, SVG."""
+"""The Drake diagram as Graphviz DOT and, when Graphviz's `dot` is installed, SVG.
+
+Two styles:
+
+* ``paper`` (default): the closed loop as the paper draws it (Fig. 4 three closed loops,
+  Fig. 6 fuzzy sliding-mode structure), computed from the built Diagram by
+  `report.signal_flow`: four clusters left to right (allocation and virtual leader;
+  outer position loop; speed loops with the gain scheduler; torque mix, plant and
+  disturbance), short block names, port names and signal sizes (`5N`) on the edges,
+  the measured state fed back along the bottom, logging sinks and visualizers hidden.
+* ``drake``: Drake's own `Diagram.GetGraphvizString` (every port of every system).
+"""
 
 from __future__ import annotations
 
@@ -9,34 +20,328 @@ from pathlib import Path
 from pydrake.systems.framework import Diagram
 
 from formation_drake.atomic_io import atomic_path, write_text
+from formation_drake.diagram import STYLES
+from formation_drake.report.signal_flow import STAGES, SignalFlow, edge_port_name, signal_flow
 
 MISSING_DOT = (
     "note: Graphviz's `dot` is not installed, so diagram.svg was not written "
     "(install it with `apt-get install graphviz`); diagram.dot is there."
 )
 
+# Titles and paper references of the built-in blocks (a user's block gets its own name
+# and class). Keys are system names as builder.py adds them.
+BLOCK_LABELS = {
+    "target_allocator": ("Target allocator", "Sec. 3.1, Eq. (1)-(3)"),
+    "virtual_leader": ("Virtual leader", "q_d, u_d"),
+    "position_loop": ("Position loop", "outer loop, Eq. (10)"),
+    "linear_speed_loop": ("Linear speed loop", "middle loop, SMC Eq. (13)-(16)"),
+    "angular_speed_loop": ("Angular speed loop", "inner loop, SMC Eq. (13)-(16)"),
+    "fagntsmc_linear_speed_loop": ("Linear speed loop", "middle loop, FAGNTSMC"),
+    "fagntsmc_angular_speed_loop": ("Angular speed loop", "inner loop, FAGNTSMC"),
+    "fuzzy_gain_scheduler": ("Fuzzy gain scheduler", "q(t) from s, Eq. (16)"),
+    "constant_linear_switching_gain": ("Constant gain q_v", "smc / smc_sat"),
+    "constant_angular_switching_gain": ("Constant gain q_ω", "smc / smc_sat"),
+    "torque_sum_difference": ("mux", "[u_S; u_D]"),
+    "wheel_torque_mix": ("Wheel torque mix", "u_R,L = (u_S ± u_D) / 2"),
+    "actuation_delay": ("Actuation delay", "one control period"),
+    "torque_limit": ("Torque limit", "saturation"),
+    "wheeled_robot_plant": ("Wheeled robot plant", "Eq. (7)-(9)"),
+    "disturbance_source": ("Disturbance", "d_R, d_L"),
+    "sensor_noise": ("Sensor noise", "Gaussian"),
+    "sensor_noise_std": ("Noise std", "gain"),
+    "measured_state": ("Measured state", "state + noise"),
+}
+# Paper symbols of the built-in port names, printed under the port name on an edge.
+PORT_SYMBOLS = {
+    "allocation": "assignment, paths",
+    "reference": "q_d, u_d per slot",
+    "linear_velocity_command": "v_c",
+    "angular_velocity_command": "ω_c",
+    "linear_sliding_variable": "s_v, s_v'",
+    "angular_sliding_variable": "s_ω, s_ω'",
+    "linear_switching_gain": "q_v(t)",
+    "angular_switching_gain": "q_ω(t)",
+    "torque_sum": "u_S",
+    "torque_difference": "u_D",
+    "wheel_torque": "u_R, u_L",
+    "disturbance": "d_R, d_L",
+    "state": "x, y, θ, v, ω",
+}
+# Fill and frame colours of the four clusters, and of the feedback edges.
+CLUSTER_COLORS = {
+    1: ("#f3f6fb", "#8da4c4"),
+    2: ("#f4faf3", "#8fb58a"),
+    3: ("#fbf6ee", "#c9a46a"),
+    4: ("#f7f3f8", "#a48bb0"),
+}
+FEEDBACK_COLOR = "#b03a2e"
 
-def diagram_dot(diagram: Diagram) -> str:
-    """Graphviz source of the diagram, one box per named system (Fig. 4 and Fig. 6)."""
+
+def _q(text: str) -> str:
+    """A DOT double-quoted string."""
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _h(text: str) -> str:
+    """Text for a DOT HTML-like label."""
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def block_label(flow: SignalFlow, name: str) -> tuple[str, str]:
+    """(title, subtitle) of a block: the built-in table, else its name and class."""
+    if name in BLOCK_LABELS:
+        return BLOCK_LABELS[name]
+    b = flow.blocks[name]
+    title = name.replace("_", " ").strip() or b.type_name
+    title = title[:1].upper() + title[1:]
+    sub = b.type_name
+    if b.num_subsystems:
+        k = b.num_subsystems
+        sub += f" (Diagram of {k} system{'' if k == 1 else 's'})"
+    return title, sub
+
+
+def _edge_label(flow: SignalFlow, g) -> str:
+    port = edge_port_name(g)
+    sym = PORT_SYMBOLS.get(g.src_port) or PORT_SYMBOLS.get(g.dst_port, "")
+    size = flow.size_text(g.size)
+    lines = [port] if port else []
+    tail = " · ".join(x for x in (sym, size) if x)
+    if tail:
+        lines.append(tail)
+    return "\\n".join(_q(x)[1:-1] for x in lines)
+
+
+def paper_dot(diagram: Diagram, num_robots: int | None = None) -> str:
+    """Graphviz source of `diagram` in the paper's layout (Fig. 4 and Fig. 6).
+
+    Computed from the built Diagram's systems and connections (`signal_flow`), so a
+    user's block lands in the cluster of its place in the loop. The DOT text lists the
+    clusters in stage order 1..4 and the forward edges in signal order, then the
+    feedback edges (the measured state), which leave and enter the blocks at their
+    bottom (`:s`) and do not constrain the left-to-right layout.
+    """
+    flow = signal_flow(diagram, num_robots)
+    ids = {b: f"b{k}" for k, b in enumerate(flow.order)}
+    out = [
+        f"digraph {_q(diagram.get_name() or 'diagram')} {{",
+        "  graph [rankdir=LR, newrank=true, splines=spline, forcelabels=true, nodesep=0.45, "
+        'ranksep=0.45, fontname="Helvetica", fontsize=12, labeljust=l, pad=0.25, '
+        f"label={_q(_caption(flow))}, labelloc=b];",
+        '  node [shape=box, style="rounded,filled", fillcolor=white, color="#444444", '
+        'fontname="Helvetica", fontsize=11, margin="0.12,0.05"];',
+        '  edge [fontname="Helvetica", fontsize=8, arrowsize=0.6, color="#333333"];',
+    ]
+    for k, title in STAGES.items():
+        members = flow.blocks_in(k)
+        if not members:
+            continue
+        fill, frame = CLUSTER_COLORS[k]
+        out.append(f"  subgraph cluster_{k} {{")
+        heading = _h(title[:1].upper() + title[1:])
+        out.append(
+            f'    label=<<B>{k}  {heading}</B>>; style="rounded,filled"; '
+            f'fillcolor="{fill}"; color="{frame}"; fontsize=11; labelloc=t;'
+        )
+        for b in members:
+            t, sub = block_label(flow, b)
+            label = f'<<B>{_h(t)}</B><BR/><FONT POINT-SIZE="8">{_h(sub)}</FONT>>'
+            extra = ", penwidth=2" if flow.role[b] == "plant" else ""
+            out.append(f"    {ids[b]} [label={label}, tooltip={_q(b)}{extra}];")
+        out.append("  }")
+    rank_of = _ranks(flow)
+    # The columns: rank=same per column, and an invisible edge from each column to the
+    # next so that they keep their order (rank=same alone does not order them).
+    top_down = _column_order(flow)
+    columns = [[b for b in top_down if rank_of[b] == c] for c in sorted(set(rank_of.values()))]
+    for k, col in enumerate(columns):
+        out.append(f"  {{rank=same; {'; '.join(ids[b] for b in col)};}}")
+        if k:
+            out.append(f"  {ids[columns[k - 1][0]]} -> {ids[col[0]]} [style=invis, weight=0];")
+        # Top to bottom inside a column (with rankdir=LR a flat edge puts its tail
+        # below its head).
+        for a, b in zip(col, col[1:], strict=False):
+            if flow.stage[a] == flow.stage[b] == 3:
+                out.append(f"  {ids[b]} -> {ids[a]} [style=invis];")
+    for g in flow.signals:
+        if g in flow.feedback:
+            continue
+        attrs = [f"tooltip={_q(_edge_tip(g))}"]
+        if rank_of[g.src] == rank_of[g.dst]:
+            # s -> q(t) -> s inside the speed column: a flat edge, its label beside it.
+            attrs = [f'xlabel="{_edge_label(flow, g)}"', "constraint=false", *attrs]
+        else:
+            attrs.insert(0, f'label="{_edge_label(flow, g)}"')
+            if flow.role[g.src] != "environment":
+                attrs.append("weight=6")  # the main line straight: reference -> plant
+        out.append(f"  {ids[g.src]} -> {ids[g.dst]} [{', '.join(attrs)}];")
+    out += _feedback_buses(flow, ids, rank_of, [b for col in columns for b in col])
+    out.append("}")
+    return "\n".join(out) + "\n"
+
+
+def _edge_tip(g) -> str:
+    return f"{g.src}.{g.src_port} -> {g.dst}.{g.dst_port}"
+
+
+def _is_forward(flow: SignalFlow, g) -> bool:
+    return (
+        g not in flow.feedback
+        and g.src != g.dst
+        and "gain_scheduler" not in (flow.role[g.src], flow.role[g.dst])
+    )
+
+
+def _ranks(flow: SignalFlow) -> dict[str, int]:
+    """Column of each block: forward signals run left to right, stage by stage.
+
+    A block's column is one past its forward predecessors' and at least one past every
+    block of an earlier stage; a source (no forward input) sits just left of the block
+    it feeds (the disturbance beside the plant). The gain scheduler shares the column
+    of the speed loops it serves (Fig. 6: s -> q(t) -> s closes inside the column).
+    """
+    forward = [g for g in flow.signals if _is_forward(flow, g)]
+    preds = {b: {g.src for g in forward if g.dst == b} for b in flow.order}
+    succs = {b: {g.dst for g in forward if g.src == b} for b in flow.order}
+    rank: dict[str, int] = {}
+    floor = 0
+    for k in sorted(set(flow.stage.values())):
+        members = [b for b in flow.order if flow.stage[b] == k]
+        for _ in range(len(members) + 1):
+            for b in members:
+                before = [rank[p] + 1 for p in preds[b] if p in rank]
+                rank[b] = max([floor, *before])
+        for b in members:
+            if not preds[b] and succs[b] and all(s in rank for s in succs[b]):
+                rank[b] = max(floor, min(rank[s] for s in succs[b]) - 1)
+        for b in members:
+            if flow.role[b] == "gain_scheduler":
+                served = [g.dst for g in flow.signals if g.src == b and g.dst in rank]
+                served += [g.src for g in flow.signals if g.dst == b and g.src in rank]
+                served = [x for x in served if flow.role[x] == "speed_loop"]
+                if served:
+                    rank[b] = min(rank[x] for x in served)
+        floor = max(rank[b] for b in members) + 1
+    return rank
+
+
+def _column_order(flow: SignalFlow) -> list[str]:
+    """Blocks in their top-to-bottom order: a scheduler serving several speed loops
+    between the first two, one serving a single loop beside it (above the first loop,
+    below the last); the rest in signal order."""
+    speed = [b for b in flow.order if flow.role[b] == "speed_loop"]
+    order = [b for b in flow.order if flow.role[b] != "gain_scheduler"]
+    for sched in (b for b in flow.order if flow.role[b] == "gain_scheduler"):
+        served = [x for x in speed if any({g.src, g.dst} == {sched, x} for g in flow.signals)]
+        if not served:
+            order.append(sched)
+            continue
+        first = order.index(served[0])
+        if len(served) > 1 or served[0] != speed[0]:
+            order.insert(first + 1, sched)
+        else:
+            order.insert(first, sched)
+    return order
+
+
+def _feedback_buses(
+    flow: SignalFlow, ids: dict[str, str], rank: dict[str, int], top_down: list[str]
+) -> list[str]:
+    """The measured state fed back along the bottom: one bus per feedback source.
+
+    Each bus is a chain of junction points, one in the column of each consumer, that
+    runs right to left under the diagram; every consumer takes a branch from its
+    junction: into its bottom side if it is the lowest block of its column, else into
+    its left side (so the branch does not cross the blocks below it). The bus itself is
+    written as left-to-right edges drawn backwards (`dir=back`), so that it keeps the
+    columns of the forward layout.
+    """
+    below = {b: k for k, b in enumerate(top_down)}
+    out: list[str] = []
+    sources: dict[tuple[str, str], list] = {}
+    for g in flow.signals:
+        if g in flow.feedback:
+            sources.setdefault((g.src, g.src_port), []).append(g)
+    for k, ((src, _port), sigs) in enumerate(sources.items()):
+        columns: dict[int, list] = {}
+        for g in sigs:
+            columns.setdefault(rank[g.dst], []).append(g)
+        junctions = []
+        for col in sorted(columns):
+            j = f"fb{k}_{col}"
+            junctions.append(j)
+            out.append(f'  {j} [shape=point, width=0.06, color="{FEEDBACK_COLOR}"];')
+            members = "; ".join([j, *(ids[g.dst] for g in columns[col])])
+            out.append(f"  {{rank=same; {members};}}")
+            lowest = max((g.dst for g in columns[col]), key=below.__getitem__)
+            for g in columns[col]:
+                side = "s" if g.dst == lowest else "w"
+                out.append(
+                    f'  {j} -> {ids[g.dst]}:{side} [color="{FEEDBACK_COLOR}", '
+                    f"tooltip={_q(_edge_tip(g))}];"
+                )
+        label = _edge_label(flow, sigs[0])
+        chain = [*junctions, f"{ids[src]}:s"]
+        for a, b in zip(chain, chain[1:], strict=False):
+            lab = f', label="{label}", fontcolor="{FEEDBACK_COLOR}"' if b == chain[-1] else ""
+            out.append(
+                f'  {a} -> {b} [dir=back, arrowtail=none, color="{FEEDBACK_COLOR}", '
+                f"penwidth=1.4, weight=6{lab}];"
+            )
+    return out
+
+
+def _caption(flow: SignalFlow) -> str:
+    n = f"N = {flow.num_robots} robots; " if flow.num_robots else ""
+    return (
+        f"{n}signal sizes in multiples of N; red: the measured state fed back "
+        "(Fig. 4: outer position, middle linear-speed and inner angular-speed loops)"
+    )
+
+
+def drake_dot(diagram: Diagram) -> str:
+    """Drake's own Graphviz source of the diagram (`GetGraphvizString`, one level)."""
     return diagram.GetGraphvizString(max_depth=1)
 
 
-def write_diagram(diagram: Diagram, out_dir: str | Path, stem: str = "diagram") -> list[Path]:
-    """Write `<stem>.dot` and, if `dot` exists, `<stem>.svg`; returns the written paths.
+def diagram_dot(diagram: Diagram, style: str = "paper", num_robots: int | None = None) -> str:
+    """Graphviz source of the diagram in `style` (STYLES: paper | drake)."""
+    if style == "drake":
+        return drake_dot(diagram)
+    if style != "paper":
+        raise ValueError(f"style: unknown diagram style {style!r} (known: {', '.join(STYLES)})")
+    return paper_dot(diagram, num_robots)
 
-    Prints a one-line note when Graphviz is missing instead of failing.
-    """
-    out = Path(out_dir)
-    dot_path = write_text(out / f"{stem}.dot", diagram_dot(diagram))
-    written = [dot_path]
+
+def render_svg(dot_path: Path, svg_path: Path) -> Path | None:
+    """`dot -Tsvg` of `dot_path` into `svg_path` atomically; None without Graphviz."""
     exe = shutil.which("dot")
     if exe is None:
-        print(MISSING_DOT)
-        return written
-    svg_path = out / f"{stem}.svg"
+        return None
     with atomic_path(svg_path) as tmp:
         subprocess.run(
             [exe, "-Tsvg", str(dot_path), "-o", str(tmp)], check=True, capture_output=True
         )
-    written.append(svg_path)
-    return written
+    return svg_path
+
+
+def write_diagram(
+    diagram: Diagram,
+    out_dir: str | Path,
+    stem: str = "diagram",
+    style: str = "paper",
+    num_robots: int | None = None,
+    quiet: bool = False,
+) -> list[Path]:
+    """Write `<stem>.dot` and, if `dot` exists, `<stem>.svg`; returns the written paths.
+
+    Prints a one-line note when Graphviz is missing instead of failing (unless quiet).
+    """
+    out = Path(out_dir)
+    dot_path = write_text(out / f"{stem}.dot", diagram_dot(diagram, style, num_robots))
+    svg = render_svg(dot_path, out / f"{stem}.svg")
+    if svg is None:
+        if not quiet:
+            print(MISSING_DOT)
+        return [dot_path]
+    return [dot_path, svg]

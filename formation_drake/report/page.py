@@ -155,29 +155,32 @@ def figures_html(out_dir: str | Path, names: Sequence[str], captions: dict | Non
 
 
 def diagram_html(out_dir: str | Path, stem: str = "diagram") -> str:
-    """The Drake diagram: the SVG (linked and shown), else the DOT source in a <pre>."""
+    """The closed loop's diagram: the SVG (linked and shown), else a one-line note.
+
+    Without Graphviz there is no SVG; the page then says so in one line and links the
+    DOT file (its source is not pasted into the page).
+    """
     out = Path(out_dir)
     svg, dot = f"{stem}.svg", f"{stem}.dot"
-    links = []
     if (out / svg).is_file():
-        links.append(f'<a href="{svg}">{svg}</a>')
-    if (out / dot).is_file():
-        links.append(f'<a href="{dot}">{dot}</a> (Graphviz source)')
-    head = (
-        f"<p>Drake diagram of the closed loop (Fig. 4/6; the log sinks and the Meshcat "
-        f"visualizer are left out; scroll sideways): {', '.join(links)}.</p>"
-    )
-    if (out / svg).is_file():
-        return head + (
+        dot_link = (
+            f', <a href="{dot}">{dot}</a> (Graphviz source)' if (out / dot).is_file() else ""
+        )
+        return (
+            "<p>The closed loop as built (Fig. 4 three loops, Fig. 6 fuzzy sliding-mode "
+            "structure), read from the Drake Diagram: allocation and virtual leader, outer "
+            "position loop, speed loops with the gain scheduler, torque mix, plant and "
+            "disturbance, left to right; the measured state is fed back along the bottom "
+            "(red); edges carry port names and sizes in multiples of N; log sinks and the "
+            f'visualizer are left out: <a href="{svg}">{svg}</a>{dot_link}.</p>'
             f'<div class="diagram"><a href="{svg}">'
-            f'<img class="diagram" src="{svg}" alt="diagram"></a></div>'
+            f'<img class="diagram" src="{svg}" alt="block diagram of the closed loop"></a></div>'
         )
     if (out / dot).is_file():
-        note = (
-            '<p class="note">Graphviz\'s <code>dot</code> was not found, so there is no '
-            "SVG; the DOT source follows (render it with <code>dot -Tsvg</code>).</p>"
+        return (
+            f'<p class="note">No picture: Graphviz\'s <code>dot</code> was not found; '
+            f'<a href="{dot}">{dot}</a> renders with <code>dot -Tsvg {dot}</code>.</p>'
         )
-        return head + note + f"<pre>{esc((out / dot).read_text())}</pre>"
     return '<p class="note">No diagram was written.</p>'
 
 

@@ -7,7 +7,7 @@ Files of a run folder, each written atomically, index.html last:
     trajectory.png       paper Fig. 7
     velocity_errors.png  paper Fig. 8/9
     fuzzy_gain.png       q_v(t), q_w(t) and the sliding variables (fsmc only)
-    diagram.dot/.svg     the Drake diagram (SVG when Graphviz is installed)
+    diagram.dot/.svg     the closed loop in the layout of Fig. 4/6 (SVG with Graphviz)
     replay.html          the recorded Meshcat animation (unless meshcat is off)
     index.html           the page that shows all of the above (report/page.py)
 """
@@ -345,9 +345,8 @@ def write_outputs(
     note = write_gain_figure(s, result, out_dir / "fuzzy_gain.png", tuned)
     if note:
         notes.append(note)
-    # Drawn without the log sinks and the visualizer, like the `diagram` verb, so that the
-    # picture reads like the paper's Fig. 4 and 6.
-    write_diagram(build_diagram(built.scenario, with_loggers=False).diagram, out_dir)
+    # The live diagram in the paper's layout; its log sinks and visualizer are hidden.
+    write_diagram(built.diagram, out_dir, num_robots=built.num_robots, quiet=quiet)
     if mc is not None:
         viz = built.systems["meshcat_visualizer"]
         viz.frame(_logged_extent(s, result.logs), _min_slot_spacing(built.slots))
