@@ -79,15 +79,15 @@ def test_fsmc_reads_like_fig4_and_fig6_left_to_right() -> None:
     # Port names and sizes in multiples of N on the edges; short block names.
     assert 'label="reference\\nq_d, u_d per slot · 5N"' in dot
     assert 'label="torque_sum\\nu_S · N"' in dot
-    assert 'xlabel="sliding_variable\\ns_v, s_v\' · 2N"' in dot
+    assert 'headlabel="sliding_variable\\ns_v, s_v\' · 2N"' in dot
     assert "<B>Position loop</B>" in dot and "formation_drake.systems" not in dot
 
 
 @pytest.mark.parametrize(
     ("controller", "stage3"),
     [
-        ("smc", ["constant_linear_switching_gain", "linear_speed_loop", "angular_speed_loop",
-                 "constant_angular_switching_gain"]),
+        ("smc", ["constant_linear_switching_gain", "linear_speed_loop",
+                 "constant_angular_switching_gain", "angular_speed_loop"]),
         ("fagntsmc", ["fagntsmc_linear_speed_loop", "fagntsmc_angular_speed_loop"]),
     ],
 )  # fmt: skip

@@ -168,8 +168,13 @@ def paper_dot(diagram: Diagram, num_robots: int | None = None) -> str:
             continue
         attrs = [f"tooltip={_q(_edge_tip(g))}"]
         if rank_of[g.src] == rank_of[g.dst]:
-            # s -> q(t) -> s inside the speed column: a flat edge, its label beside it.
-            attrs = [f'xlabel="{_edge_label(flow, g)}"', "constraint=false", *attrs]
+            # s -> q(t) -> s inside the speed column: a flat edge, labelled at its head
+            # (two opposite edges share the gap; a mid-edge label would be ambiguous).
+            attrs = [
+                f'headlabel="{_edge_label(flow, g)}"',
+                "labeldistance=2.4, labelangle=35, labelfontsize=8, constraint=false",
+                *attrs,
+            ]
         else:
             attrs.insert(0, f'label="{_edge_label(flow, g)}"')
             if flow.role[g.src] != "environment":
@@ -227,8 +232,9 @@ def _ranks(flow: SignalFlow) -> dict[str, int]:
 
 def _column_order(flow: SignalFlow) -> list[str]:
     """Blocks in their top-to-bottom order: a scheduler serving several speed loops
-    between the first two, one serving a single loop beside it (above the first loop,
-    below the last); the rest in signal order."""
+    between the first two, one serving a single loop (a constant gain) just above it, so
+    the lowest block of the speed column is a loop that takes the feedback from below;
+    the rest in signal order."""
     speed = [b for b in flow.order if flow.role[b] == "speed_loop"]
     order = [b for b in flow.order if flow.role[b] != "gain_scheduler"]
     for sched in (b for b in flow.order if flow.role[b] == "gain_scheduler"):
@@ -237,10 +243,7 @@ def _column_order(flow: SignalFlow) -> list[str]:
             order.append(sched)
             continue
         first = order.index(served[0])
-        if len(served) > 1 or served[0] != speed[0]:
-            order.insert(first + 1, sched)
-        else:
-            order.insert(first, sched)
+        order.insert(first + 1 if len(served) > 1 else first, sched)
     return order
 
 
