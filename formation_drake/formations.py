@@ -68,3 +68,48 @@ def formation_slots(
         radius = spacing / (2 * math.sin(math.pi / n)) if n > 1 else 0.0
         pts = np.stack([radius * np.cos(ang), radius * np.sin(ang)], axis=1)
     return pts - pts.mean(axis=0)
+
+
+def outline_edges(points: np.ndarray) -> list[tuple[int, int]]:
+    """Edges (i, j) of the formation's outline: its convex hull, in order around it.
+
+    Args:
+        points: (N, 2) positions of the robots' slots [m] (any rigid motion of the
+            formation gives the same edges).
+
+    Returns:
+        The hull's edges as index pairs, closed (the last one returns to the first);
+        for collinear points (a line or a column) the open chain along the line; for
+        fewer than two points, none.
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    n = len(p)
+    if n < 2:
+        return []
+    centred = p - p.mean(axis=0)
+    # Principal direction; if the points span no area, they are a chain along it.
+    _, sv, vt = np.linalg.svd(centred, full_matrices=False)
+    scale = max(float(sv[0]), 1e-12)
+    if len(sv) < 2 or sv[1] <= 1e-9 * scale:
+        order = np.argsort(centred @ vt[0], kind="stable")
+        return [(int(a), int(b)) for a, b in zip(order[:-1], order[1:], strict=True)]
+    # Andrew's monotone chain (counter-clockwise), collinear hull points dropped.
+    idx = sorted(range(n), key=lambda k: (p[k, 0], p[k, 1]))
+
+    def cross(o: int, a: int, b: int) -> float:
+        return float(
+            (p[a, 0] - p[o, 0]) * (p[b, 1] - p[o, 1]) - (p[a, 1] - p[o, 1]) * (p[b, 0] - p[o, 0])
+        )
+
+    lower: list[int] = []
+    for k in idx:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], k) <= 1e-12 * scale**2:
+            lower.pop()
+        lower.append(k)
+    upper: list[int] = []
+    for k in reversed(idx):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], k) <= 1e-12 * scale**2:
+            upper.pop()
+        upper.append(k)
+    hull = lower[:-1] + upper[:-1]
+    return [(hull[k], hull[(k + 1) % len(hull)]) for k in range(len(hull))]

@@ -133,6 +133,68 @@ def test_replay_draws_moving_robots(run_dir: Path, browser) -> None:
         assert np.ptp(after[i], axis=0).max() < 80, (i, np.ptp(after[i], axis=0))
 
 
+# The visible trail pieces' x-extent and count, the time readout, the outline bars'
+# lengths against the robots' distances, and the first obstacle's disc and ring radii.
+MAP_PROBE = """(t) => {
+  viewer.animator.pause(); viewer.animator.seek(t);
+  const root = viewer.scene_tree.find(["drake", "formation"]);
+  const shown = o => {
+    for (let q = o; q; q = q.parent) if (!q.visible) return false;
+    return true; };
+  const world = (o, i) => { o.updateMatrixWorld(true);
+    return new o.position.constructor().fromBufferAttribute(o.geometry.attributes.position, i)
+      .applyMatrix4(o.matrixWorld); };
+  let pieces = 0, x0 = Infinity, x1 = -Infinity;
+  root.children.trails.object.traverse(o => {
+    if (!o.geometry || !shown(o)) return;
+    pieces++;
+    for (let i = 0; i < o.geometry.attributes.position.count; i++) {
+      const p = world(o, i); x0 = Math.min(x0, p.x); x1 = Math.max(x1, p.x); } });
+  const robot = i => root.children["robot_" + i].object.position;
+  const bars = Object.values(root.children.outline.children)
+    .map(e => e.children.bar.object.scale.x);
+  const d = (i, j) => robot(i).distanceTo(robot(j));
+  const ob = root.children.obstacles.children.obstacle_0;
+  let ring = 0;  // in the obstacle's own frame (Meshcat's world is turned to y-up)
+  ob.children.margin.object.traverse(o => { if (o.geometry) {
+    const a = o.geometry.attributes.position; ring = Math.hypot(a.getX(0), a.getY(0)); } });
+  let disc = 0;
+  ob.children.disc.object.traverse(o => { if (o.geometry && o.geometry.parameters)
+    disc = o.geometry.parameters.radiusTop; });
+  return { pieces, x0, x1, bars, dists: [d(0, 1), d(1, 2), d(2, 0)], ring, disc,
+           time: document.getElementById("formation-time").textContent };
+}"""
+
+
+def test_replay_is_a_map_that_follows_the_animation_time(run_dir: Path, browser) -> None:
+    """Trails grow with the time, the outline joins the robots, the time is on screen."""
+    page = browser.new_page(viewport=VIEWPORT)
+    page.goto((run_dir / "replay.html").as_uri())
+    page.wait_for_function(
+        "() => window.viewer && viewer.animator.actions.length > 0", timeout=20_000
+    )
+    seen = []
+    for t in TIMES:
+        page.evaluate(MAP_PROBE, t)
+        _next_frames(page)  # the readout updates on the next animation frame
+        seen.append(page.evaluate(MAP_PROBE, t))
+    page.close()
+    early, late = seen
+    assert early["time"] == "t = 1.00 s" and late["time"] == "t = 6.50 s"
+    # The trails start where the robots started (x = -9 m) and end near them: at 1 s they
+    # reach about 2 m further, at 6.5 s past the leader (x >= 1.5 m); more pieces show.
+    assert early["x0"] == pytest.approx(late["x0"], abs=0.05)
+    assert early["x1"] < -4.0 and late["x1"] > 1.5, (early, late)
+    assert late["x1"] - late["x0"] > (early["x1"] - early["x0"]) + 5.0
+    assert 0 < early["pieces"] < late["pieces"]
+    # The outline's three bars span the robots at each time (stretched per frame).
+    for probe in seen:
+        assert sorted(probe["bars"]) == pytest.approx(sorted(probe["dists"]), abs=1e-3)
+    # Obstacle at its true 4-cm radius; its ring at radius + the 0.225-m footprint.
+    assert late["disc"] == pytest.approx(0.04)
+    assert late["ring"] == pytest.approx(0.04 + 0.225, abs=1e-6)
+
+
 def test_page_shows_everything_offline(run_dir: Path, browser) -> None:
     """index.html loads every image and the replay iframe from the folder, nothing else."""
     page = browser.new_page(viewport={"width": 1280, "height": 900})

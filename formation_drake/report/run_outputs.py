@@ -84,6 +84,13 @@ def _planned_extent(s: Scenario, built) -> np.ndarray:
     return np.vstack(pts)
 
 
+def obstacle_ring_margin(s: Scenario) -> float | None:
+    """Margin of the ring around each obstacle in the replay [m]: the robot's footprint
+    radius when the scenario has one (None: the visualizer's default footprint)."""
+    r = getattr(s.robot, "footprint_radius", None)
+    return None if r is None else float(r)
+
+
 def _logged_extent(s: Scenario, logs: dict[str, np.ndarray]) -> np.ndarray:
     """Points the replay must show: every logged robot, slot and leader position."""
     pts = [
@@ -159,7 +166,7 @@ def execute_run(
     built = build_diagram(s, meshcat=mc)
     viz = built.systems.get("meshcat_visualizer")
     if viz is not None:
-        viz.draw_obstacles(s.allocation.obstacles)
+        viz.draw_obstacles(s.allocation.obstacles, obstacle_ring_margin(s))
         viz.draw_state(built.initial_state)
         viz.frame(_planned_extent(s, built), _min_slot_spacing(built.slots))
     tuner = None
@@ -350,12 +357,14 @@ def write_outputs(
     if mc is not None:
         viz = built.systems["meshcat_visualizer"]
         viz.frame(_logged_extent(s, result.logs), _min_slot_spacing(built.slots))
-        viz.draw_trails()
+        viz.record_map()
         mc.StopRecording()
         if tuner is not None:
             tuner.close()
         mc.PublishRecording()
-        write_text(out_dir / "replay.html", mc.StaticHtml())
+        from formation_drake.systems.formation_visualizer import add_time_readout
+
+        write_text(out_dir / "replay.html", add_time_readout(mc.StaticHtml()))
     a = result.allocation
     extra = {}
     if tuner is not None:

@@ -31,6 +31,20 @@ FLAT_LIGHTS = {
 VIEW_ASPECT = 4.0 / 3.0
 # The view is the bounding box of what it frames plus this share of its size per side.
 VIEW_MARGIN = 0.08
+# Radius of the robot's footprint: the circle around its body (half the diagonal of
+# ROBOT_BODY) [m]; the default margin of the ring drawn around each obstacle.
+FOOTPRINT_RADIUS = float(np.hypot(ROBOT_BODY[0], ROBOT_BODY[1]) / 2.0)
+# The replay's trails are cut into pieces that appear one after the other; at most this
+# many pieces in all (a piece is one Meshcat object), at least this many frames each.
+MAX_TRAIL_PIECES = 4000
+MIN_PIECE_FRAMES = 4
+# Colours of the map: formation outline, obstacle, obstacle safety ring.
+OUTLINE_COLOR = Rgba(0.2, 0.2, 0.2, 0.55)
+OBSTACLE_COLOR = Rgba(0.15, 0.15, 0.15, 0.9)
+# Muted (saturation 0.64), so that it is not mistaken for a robot of a red hue.
+OBSTACLE_RING_COLOR = Rgba(0.7, 0.25, 0.25, 1.0)
+# Heights of the layers (the camera looks down the z axis; higher draws on top) [m].
+Z_TRAIL, Z_OUTLINE, Z_SLOT = 0.01, 0.015, 0.2
 
 
 def robot_color(i: int, n: int) -> Rgba:
@@ -47,6 +61,33 @@ def pale(color: Rgba, alpha: float = 1.0, amount: float = PALE) -> Rgba:
     """`color` mixed with `amount` of white, with opacity `alpha`."""
     mix = [c + amount * (1.0 - c) for c in (color.r(), color.g(), color.b())]
     return Rgba(*mix, alpha)
+
+
+def marker_color(color: Rgba) -> Rgba:
+    """A dark, muted version of a robot's colour for its slot ring (saturation 0.6)."""
+    h, _, _ = colorsys.rgb_to_hsv(color.r(), color.g(), color.b())
+    return Rgba(*colorsys.hsv_to_rgb(h, 0.6, 0.5), 1.0)
+
+
+def circle_vertices(radius: float, z: float = 0.0, segments: int = 48) -> np.ndarray:
+    """(3, segments + 1) vertices of a closed circle of `radius` around the origin."""
+    a = np.linspace(0.0, 2.0 * np.pi, segments + 1)
+    return np.vstack([radius * np.cos(a), radius * np.sin(a), np.full_like(a, z)])
+
+
+def trail_pieces(num_frames: int, num_robots: int) -> list[tuple[int, int]]:
+    """[start, end] frame index pairs that cut a trail of `num_frames` into pieces.
+
+    Consecutive pieces share their end frame, so the trail has no gaps; a piece has
+    at least MIN_PIECE_FRAMES frames and all robots together at most MAX_TRAIL_PIECES
+    pieces.
+    """
+    if num_frames < 2:
+        return []
+    per_robot = max(1, MAX_TRAIL_PIECES // max(num_robots, 1))
+    step = max(MIN_PIECE_FRAMES, -(-(num_frames - 1) // per_robot))
+    starts = range(0, num_frames - 1, step)
+    return [(a, min(a + step, num_frames - 1)) for a in starts]
 
 
 def start_meshcat(port: int | None = None) -> Meshcat:
@@ -83,17 +124,29 @@ def view_box(
 
 
 class FormationVisualizer(LeafSystem):
-    """Publishes the formation to Meshcat every `period` seconds, seen from above.
+    """Publishes the formation to Meshcat every `period` seconds, seen from above: a map.
 
     Each robot is an oriented box in its own colour (`robot_color`) with a black nose on
     its front showing its heading, over a pale disc of the same hue (its halo) that keeps
-    it visible when the view frames a long run; its reference (its slot, SPEC section 4)
-    is a pale sphere of its hue; its trail is a pale line of its hue, refreshed every
-    `trail_every` publishes. The virtual leader is a dark grey disc with a bar along its
-    heading; obstacles (`draw_obstacles`) are dark grey discs of their influence radius.
-    The 2-D top-down camera frames `set_view`'s box. Transforms are published with the
-    simulation time, so a Meshcat recording (``Meshcat.StartRecording``) followed by
-    ``StaticHtml()`` replays the run offline.
+    it visible when the view frames a long run. Its slot (its reference, SPEC section 4)
+    is a ring in a dark shade of its hue, drawn above the robot so that both stay
+    visible when the robot sits on its slot. The virtual leader is a dark grey disc
+    with a bar along its heading; obstacles (`draw_obstacles`) are dark discs of their
+    true influence radius inside a red ring at their safety margin. The 2-D top-down
+    camera frames `set_view`'s box. Transforms are published with the simulation time,
+    so a Meshcat recording (``Meshcat.StartRecording``) followed by ``StaticHtml()``
+    replays the run offline.
+
+    While the run goes on, each robot's trail is a pale line of its hue, redrawn every
+    `trail_every` publishes. `record_map()` (after the run, before
+    ``StopRecording``) turns the recording into a map that follows the animation time:
+    each trail grows with it (its pieces appear as the robot passes), and the
+    formation's outline (the convex hull of the slots, `formations.outline_edges`)
+    joins the robots at every frame.
+
+    Layers are separate Meshcat paths under `prefix`: robot_i, slot_i, leader,
+    obstacles, trail_i (live), trails/robot_i/piece_k (replay), outline/edge_k; a
+    further layer (e.g. safety markers) can be added under its own path.
 
     Ports:
         robot_state (input, 5N): robot-major [x, y, theta, v, w].
@@ -104,7 +157,7 @@ class FormationVisualizer(LeafSystem):
         meshcat: the Meshcat to draw in.
         num_robots: N.
         period: publish period [s].
-        trail_every: trails are redrawn every this many publishes.
+        trail_every: live trails are redrawn every this many publishes.
         prefix: the Meshcat path everything is drawn under.
     """
 
@@ -127,6 +180,10 @@ class FormationVisualizer(LeafSystem):
         self._trail_every = trail_every
         self._count = 0
         self._trails: list[list[np.ndarray]] = [[] for _ in range(n)]
+        # What was published, for record_map: times, (N, 2) positions, (N, 2) slots.
+        self._times: list[float] = []
+        self._slots: list[np.ndarray] = []
+        self._line_width = 0.02  # outline thickness [m], set by frame()
         self._setup_scene()
 
     def _setup_scene(self) -> None:
@@ -138,7 +195,6 @@ class FormationVisualizer(LeafSystem):
             m.SetObject(f"{p}/robot_{i}/body", Box(length, width, height), color)
             m.SetObject(f"{p}/robot_{i}/nose", Sphere(width / 4), Rgba(0.05, 0.05, 0.05, 1.0))
             m.SetTransform(f"{p}/robot_{i}/nose", RigidTransform([length / 2, 0, height / 2]))
-            m.SetObject(f"{p}/slot_{i}", Sphere(0.06), pale(color, 0.8))
         self.set_marker_radius(0.3)
         m.SetObject(f"{p}/leader/disc", Cylinder(0.12, 0.02), Rgba(0.25, 0.25, 0.25, 1.0))
         m.SetObject(f"{p}/leader/heading", Box(0.3, 0.04, 0.03), Rgba(0.25, 0.25, 0.25, 1.0))
@@ -146,14 +202,21 @@ class FormationVisualizer(LeafSystem):
         self.set_view(-6.0, 6.0, -6.0, 6.0)
 
     def set_marker_radius(self, radius: float) -> None:
-        """Radius of the pale halo disc under each robot [m] (0 hides the halos)."""
+        """Radius of the pale halo disc under each robot [m] (0 hides the halos).
+
+        The slot rings get 0.8 of it (at least the robot's half width), so a robot on
+        its slot sits inside its ring.
+        """
         m, p, n = self._meshcat, self._prefix, self.num_robots
+        ring = max(0.8 * radius, 0.6 * ROBOT_BODY[1])
         for i in range(n):
+            color = robot_color(i, n)
+            m.SetLine(f"{p}/slot_{i}", circle_vertices(ring), 2.0, marker_color(color))
             path = f"{p}/robot_{i}/halo"
             if radius <= 0:
                 m.Delete(path)
                 continue
-            m.SetObject(path, Cylinder(radius, 0.005), pale(robot_color(i, n), 0.45, 0.4))
+            m.SetObject(path, Cylinder(radius, 0.005), pale(color, 0.45, 0.4))
             m.SetTransform(path, RigidTransform([0.0, 0.0, -ROBOT_BODY[2] / 2]))
 
     def set_view(self, xmin: float, xmax: float, ymin: float, ymax: float) -> None:
@@ -190,20 +253,35 @@ class FormationVisualizer(LeafSystem):
         xmin, xmax, ymin, ymax = view_box(points)
         self.set_view(xmin, xmax, ymin, ymax)
         # About 1.2 % of the view's larger side: a dozen pixels on a typical screen.
-        radius = max(0.25, 0.012 * max(xmax - xmin, ymax - ymin))
+        size = max(xmax - xmin, ymax - ymin)
+        radius = max(0.25, 0.012 * size)
         if min_spacing is not None and np.isfinite(min_spacing) and min_spacing > 0:
             radius = min(radius, 0.45 * min_spacing)
         self.set_marker_radius(radius)
+        # Two to three pixels on a typical screen.
+        self._line_width = max(0.01, 0.0025 * size)
 
-    def draw_obstacles(self, obstacles: Sequence[Sequence[float]]) -> None:
-        """Dark grey discs at the obstacles [x, y, influence radius] (Sec. 3.1, Eq. (2))."""
+    def draw_obstacles(
+        self, obstacles: Sequence[Sequence[float]], margin: float | None = None
+    ) -> None:
+        """Obstacles [x, y, influence radius] (Sec. 3.1, Eq. (2)) at their true size.
+
+        Each is a dark disc of its influence radius inside a red ring of radius
+        influence radius + `margin`: how close a robot's centre may come (default
+        FOOTPRINT_RADIUS, the robot's footprint; a planner margin can be added by the
+        caller). The ring also finds a 4-cm obstacle in a wide view.
+        """
         m, p = self._meshcat, self._prefix
+        margin = FOOTPRINT_RADIUS if margin is None else float(margin)
         m.Delete(f"{p}/obstacles")
         for k, (x, y, r) in enumerate(obstacles):
             path = f"{p}/obstacles/obstacle_{k}"
-            # The paper's influence radius is 4 cm; draw at least 8 cm so it is seen.
-            m.SetObject(path, Cylinder(max(float(r), 0.08), 0.02), Rgba(0.15, 0.15, 0.15, 0.8))
-            m.SetTransform(path, RigidTransform([float(x), float(y), 0.01]))
+            m.SetObject(f"{path}/disc", Cylinder(float(r), 0.02), OBSTACLE_COLOR)
+            m.SetTransform(f"{path}/disc", RigidTransform([0.0, 0.0, 0.01]))
+            if margin > 0:
+                ring = circle_vertices(float(r) + margin, 0.02, 96)
+                m.SetLine(f"{path}/margin", ring, 2.0, OBSTACLE_RING_COLOR)
+            m.SetTransform(path, RigidTransform([float(x), float(y), 0.0]))
 
     def draw_state(self, state: np.ndarray) -> None:
         """Show the robots at the stacked (5N,) `state` now (before the first publish).
@@ -215,7 +293,7 @@ class FormationVisualizer(LeafSystem):
         for i in range(self.num_robots):
             pose = RigidTransform(RollPitchYaw(0, 0, x[i, 2]), [x[i, 0], x[i, 1], 0.05])
             m.SetTransform(f"{p}/robot_{i}", pose)
-            m.SetTransform(f"{p}/slot_{i}", RigidTransform([x[i, 0], x[i, 1], 0.12]))
+            m.SetTransform(f"{p}/slot_{i}", RigidTransform([x[i, 0], x[i, 1], Z_SLOT]))
 
     def _publish(self, context: Context) -> None:
         t = context.get_time()
@@ -226,8 +304,10 @@ class FormationVisualizer(LeafSystem):
         for i in range(self.num_robots):
             pose = RigidTransform(RollPitchYaw(0, 0, x[i, 2]), [x[i, 0], x[i, 1], 0.05])
             m.SetTransform(f"{p}/robot_{i}", pose, t)
-            m.SetTransform(f"{p}/slot_{i}", RigidTransform([r[i, 0], r[i, 1], 0.12]), t)
+            m.SetTransform(f"{p}/slot_{i}", RigidTransform([r[i, 0], r[i, 1], Z_SLOT]), t)
             self._trails[i].append(x[i, :2].copy())
+        self._times.append(t)
+        self._slots.append(r[:, :2].copy())
         m.SetTransform(
             f"{p}/leader",
             RigidTransform(RollPitchYaw(0, 0, leader[2]), [leader[0], leader[1], 0.03]),
@@ -246,5 +326,87 @@ class FormationVisualizer(LeafSystem):
             if len(pts) < 2:
                 continue
             xy = np.asarray(pts).T
-            vertices = np.vstack([xy, np.full((1, xy.shape[1]), 0.01)])
+            vertices = np.vstack([xy, np.full((1, xy.shape[1]), Z_TRAIL)])
             m.SetLine(f"{p}/trail_{i}", vertices, 2.0, pale(robot_color(i, n), 1.0, 0.35))
+
+    def record_map(self) -> None:
+        """Make the recording a map that follows the animation time (call it after the
+        run, while still recording).
+
+        The live trails give way to trails cut into pieces (`trail_pieces`) that are
+        hidden at t = 0 and appear when the robot has driven them, so a trail always
+        ends at most one piece behind its robot; and the formation's outline joins the
+        robots at every published frame (a bar per hull edge, moved and stretched).
+        """
+        m, p, n = self._meshcat, self._prefix, self.num_robots
+        times = self._times
+        if not times:
+            return
+        t0 = times[0]
+        for i in range(n):
+            m.Delete(f"{p}/trail_{i}")
+        m.Delete(f"{p}/trails")
+        xy = np.stack([np.asarray(tr) for tr in self._trails], axis=1)  # (T, N, 2)
+        for i in range(n):
+            color = pale(robot_color(i, n), 1.0, 0.35)
+            for k, (a, b) in enumerate(trail_pieces(len(times), n)):
+                path = f"{p}/trails/robot_{i}/piece_{k}"
+                seg = xy[a : b + 1, i, :].T
+                m.SetLine(path, np.vstack([seg, np.full((1, seg.shape[1]), Z_TRAIL)]), 2.0, color)
+                m.SetProperty(path, "visible", False, t0)
+                m.SetProperty(path, "visible", True, times[b])
+        self._record_outline(xy)
+
+    def _record_outline(self, xy: np.ndarray) -> None:
+        """The outline's bars: unit boxes along x, moved onto each edge at every frame
+        and stretched to its length (a `scale` track on the child `bar`)."""
+        from formation_drake.formations import outline_edges
+
+        m, p = self._meshcat, self._prefix
+        m.Delete(f"{p}/outline")
+        edges = outline_edges(self._slots[-1])
+        w = self._line_width
+        for k, (i, j) in enumerate(edges):
+            path = f"{p}/outline/edge_{k}"
+            m.SetObject(f"{path}/bar", Box(1.0, w, 0.005), OUTLINE_COLOR)
+            for f, t in enumerate(self._times):
+                d = xy[f, j] - xy[f, i]
+                mid = (xy[f, i] + xy[f, j]) / 2.0
+                yaw = float(np.arctan2(d[1], d[0]))
+                m.SetTransform(path, RigidTransform(RollPitchYaw(0, 0, yaw), [*mid, Z_OUTLINE]), t)
+                m.SetProperty(
+                    f"{path}/bar", "scale", [max(float(np.hypot(*d)), 1e-6), 1.0, 1.0], t
+                )
+
+
+# The replay's time readout: an overlay in the corner of `replay.html` that shows the
+# animation's time (= the simulation time, transforms are recorded at it) whether or not
+# the controls are open. Plain DOM and requestAnimationFrame, nothing fetched.
+TIME_READOUT = """
+<div id="formation-time" style="position:fixed;left:10px;top:10px;z-index:10;
+ font:600 16px/1.3 system-ui,sans-serif;color:#1d1d1f;background:rgba(255,255,255,0.85);
+ padding:3px 9px;border-radius:4px;pointer-events:none">t = 0.00 s</div>
+<script>
+(function () {
+  var el = document.getElementById("formation-time");
+  function tick() {
+    var a = window.viewer && viewer.animator && viewer.animator.actions;
+    if (a && a.length) {
+      var t = 0;
+      for (var k = 0; k < a.length; k++) { t = Math.max(t, a[k].time); }
+      el.textContent = "t = " + t.toFixed(2) + " s";
+    }
+    requestAnimationFrame(tick);
+  }
+  requestAnimationFrame(tick);
+})();
+</script>
+"""
+
+
+def add_time_readout(static_html: str) -> str:
+    """`Meshcat.StaticHtml()` with TIME_READOUT before its closing body tag."""
+    k = static_html.rfind("</body>")
+    if k < 0:
+        return static_html + TIME_READOUT
+    return static_html[:k] + TIME_READOUT + static_html[k:]
