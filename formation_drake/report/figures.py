@@ -13,6 +13,9 @@ import numpy as np  # noqa: E402
 from formation_drake.atomic_io import atomic_path  # noqa: E402
 from formation_drake.metrics import tracking_errors  # noqa: E402
 
+# Up to this many robots the trajectory legend names each one (f1..fN).
+MAX_LEGEND_ROBOTS = 8
+
 
 def robot_colors(n: int) -> list:
     """One colour per robot, the same as the Meshcat replay's."""
@@ -35,22 +38,36 @@ def plot_trajectory(
     path: str | Path,
     title: str = "",
     snapshots: int = 5,
+    obstacle_margin: float | None = None,
 ) -> Path:
     """Fig. 7: robot paths (f1..fN), the leader's path, the formation at a few instants,
-    the initialization paths and the obstacles' influence circles."""
+    the initialization paths and the obstacles.
+
+    Obstacles are drawn to scale: a filled disc of the influence radius (with a dot at
+    its centre, so a 4-cm obstacle is found) inside a ring at influence radius +
+    `obstacle_margin` (default: the robot's footprint radius, as in the replay), and
+    the legend shows the same two marks. Each snapshot of the formation is labelled
+    with its time above the snapshot, on a white box, off the outline.
+    """
     t, x, leader = logs["t"], logs["state"], logs["leader"]
     n = x.shape[1]
     colors = robot_colors(n)
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
     many = n > 30
+    listed = n <= MAX_LEGEND_ROBOTS
     for i in range(n):
         ax.plot(
             x[:, i, 0],
             x[:, i, 1],
             color=colors[i],
             lw=0.6 if many else 1.4,
-            label=None if many else f"f{i + 1}",
+            label=f"f{i + 1}" if listed else None,
         )
+    if not listed:
+        from matplotlib.lines import Line2D
+
+        proxy = Line2D([], [], color=colors[0], lw=1.4)
+        proxy.set_label(f"robot paths f1..f{n} (hue from red f1 round the colour wheel)")
     ax.plot(leader[:, 0], leader[:, 1], "k--", lw=1.0, label="virtual leader")
     t0 = float(getattr(allocation, "init_time", 0.0))
     if t0 > 0:
@@ -78,36 +95,105 @@ def plot_trajectory(
             s=30,
             label="start",
         )
-    if obstacles:
-        ob_xy = np.asarray(obstacles, dtype=float)[:, :2]
-        ax.scatter(ob_xy[:, 0], ob_xy[:, 1], marker="x", color="tab:red", s=25, zorder=4)
-    for k, ob in enumerate(obstacles):
-        ax.add_patch(
-            plt.Circle(
-                (ob[0], ob[1]),
-                max(ob[2], 0.05),
-                color="tab:red",
-                alpha=0.5,
-                label="obstacle (influence radius)" if k == 0 else None,
-            )
-        )
+    obstacle_handles = _draw_obstacles(ax, obstacles, obstacle_margin)
     track = np.flatnonzero(t >= t0)
-    if track.size and n >= 2 and not many:
-        for k in np.linspace(track[0], track[-1], snapshots).astype(int):
-            pts = x[k, :, :2]
-            ring = np.vstack([pts, pts[:1]])
-            ax.plot(ring[:, 0], ring[:, 1], "-", color="0.5", lw=0.8)
-            ax.scatter(pts[:, 0], pts[:, 1], c=colors, s=18, zorder=3)
-            ax.annotate(
-                f"{t[k]:.0f} s", pts[0], fontsize=7, xytext=(3, 3), textcoords="offset points"
-            )
+    # The outline the replay draws: the convex hull of the slots (the last references).
+    from formation_drake.formations import outline_edges
+
+    edges = outline_edges(logs["reference"][-1, :, :2]) if n >= 2 else []
+    if track.size and edges:
+        if many:  # too dense for snapshots: the formation where the run ended
+            _draw_formation(ax, x[-1, :, :2], edges, colors, f"formation at {t[-1]:.0f} s")
+        else:
+            _draw_snapshots(ax, t, x, track, snapshots, colors, edges)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="box")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    handles, _ = ax.get_legend_handles_labels()
+    if not listed:
+        handles.insert(0, proxy)
+    handles += obstacle_handles
+    if listed:
+        ax.legend(handles=handles, fontsize=8, loc="best")
+    else:  # many robots fill the plot: the legend goes beside it
+        ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Formation trajectories (paper Fig. 7)")
     return _save(fig, path)
+
+
+def _draw_obstacles(ax, obstacles: list[list[float]], margin: float | None) -> list:
+    """Obstacles to scale with a centre dot, and their margin ring; returns the legend
+    handles, drawn like the marks on the plot."""
+    from matplotlib.lines import Line2D
+
+    if not obstacles:
+        return []
+    from formation_drake.systems.formation_visualizer import FOOTPRINT_RADIUS
+
+    margin = FOOTPRINT_RADIUS if margin is None else float(margin)
+    color = "tab:red"
+    ob = np.asarray(obstacles, dtype=float)
+    for x, y, r in ob:
+        ax.add_patch(plt.Circle((x, y), r, color=color, alpha=0.6, lw=0, zorder=4))
+        if margin > 0:
+            ring = plt.Circle((x, y), r + margin, fill=False, ec=color, lw=0.8)
+            ax.add_patch(ring)
+    ax.plot(ob[:, 0], ob[:, 1], "o", color=color, ms=3, zorder=5)
+    radii = ", ".join(f"{r:g}" for r in sorted(set(ob[:, 2].tolist())))
+    handles = [
+        Line2D([], [], ls="", marker="o", ms=4, color=color,
+               label=f"obstacle: disc of influence radius {radii} m, to scale"),
+    ]  # fmt: skip
+    if margin > 0:
+        handles.append(
+            Line2D([], [], ls="", marker="o", ms=9, mfc="none", mec=color,
+                   label=f"obstacle margin ring (+{margin:g} m robot footprint)")
+        )  # fmt: skip
+    return handles
+
+
+def _draw_formation(ax, pts: np.ndarray, edges, colors, label: str | None = None) -> None:
+    """The robots at `pts` joined along the formation's outline `edges`."""
+    for k, (i, j) in enumerate(edges):
+        ax.plot(
+            [pts[i, 0], pts[j, 0]],
+            [pts[i, 1], pts[j, 1]],
+            "-",
+            color="0.5",
+            lw=0.8,
+            label=label if k == 0 else None,
+        )
+    ax.scatter(pts[:, 0], pts[:, 1], c=colors, s=18 if len(pts) <= 30 else 4, zorder=3)
+
+
+def _draw_snapshots(ax, t, x, track, snapshots: int, colors, edges) -> None:
+    """The formation at a few instants of the tracking phase, each labelled with its
+    time on a white box just outside the snapshot: beyond its outermost robot, away
+    from the middle of all snapshots (outside a circular path, ahead on a straight one),
+    so a label sits on neither the outline nor the paths inside it."""
+    ks = np.unique(np.linspace(track[0], track[-1], snapshots).astype(int))
+    middle = np.mean([x[k, :, :2].mean(axis=0) for k in ks], axis=0)
+    for k in ks:
+        pts = x[k, :, :2]
+        _draw_formation(
+            ax, pts, edges, colors, "formation outline (snapshots)" if k == ks[0] else None
+        )
+        u = pts.mean(axis=0) - middle
+        norm = float(np.hypot(*u))
+        u = u / norm if norm > 1e-9 else np.array([0.0, 1.0])
+        tip = pts[int(np.argmax(pts @ u))]
+        ax.annotate(
+            f"{t[k]:.0f} s",
+            tip,
+            fontsize=7,
+            xytext=(9 * u[0], 9 * u[1]),
+            textcoords="offset points",
+            ha="left" if u[0] > 0.3 else "right" if u[0] < -0.3 else "center",
+            va="bottom" if u[1] > 0.3 else "top" if u[1] < -0.3 else "center",
+            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.85},
+            zorder=6,
+        )
 
 
 def mean_velocity_errors(logs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -185,10 +185,14 @@ def plot_rule_base(
     return save_figure_atomic(fig, path)
 
 
-def _history(ax, t: np.ndarray, Y: np.ndarray, labels: list[str], ylabel: str) -> None:
+def _history(
+    ax, t: np.ndarray, Y: np.ndarray, labels: list[str], ylabel: str, colors=None
+) -> None:
     if Y.shape[1] <= _MAX_LINES:
         for k in range(Y.shape[1]):
-            ax.plot(t, Y[:, k], lw=0.9, label=labels[k])
+            ax.plot(
+                t, Y[:, k], lw=0.9, label=labels[k], color=None if colors is None else colors[k]
+            )
     else:
         lo, med, hi = np.percentile(Y, [5, 50, 95], axis=1)
         ax.fill_between(t, lo, hi, color="C0", alpha=0.3, label=f"5-95 % of {Y.shape[1]} robots")
@@ -196,7 +200,27 @@ def _history(ax, t: np.ndarray, Y: np.ndarray, labels: list[str], ylabel: str) -
     ax.set_xlabel("time t [s]")
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right", ncol=2)
+
+
+def _gain_bounds(ax, ch: FuzzyChannel) -> None:
+    """q_min and q_max as dashed lines, labelled at their right end (q_max above its
+    line, q_min below it), with room for the labels: no legend box over the lines."""
+    span = max(ch.q_max - ch.q_min, 1e-9)
+    for value, name, where, dy in ((ch.q_max, "max", "bottom", 2), (ch.q_min, "min", "top", -2)):
+        ax.axhline(value, color="C2", ls="--", lw=1)
+        ax.annotate(
+            f"$q_{{{name}}}$ = {value:g}",
+            xy=(1.0, value),
+            xycoords=("axes fraction", "data"),
+            xytext=(-4, dy),
+            textcoords="offset points",
+            ha="right",
+            va=where,
+            fontsize=7,
+            color="C2",
+        )
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(min(lo, ch.q_min - 0.12 * span), max(hi, ch.q_max + 0.12 * span))
 
 
 def _mean_strengths(
@@ -222,6 +246,7 @@ def plot_gain_history(
     config: FuzzyGainConfig,
     path: str | os.PathLike,
     robot_labels: list[str] | None = None,
+    robot_colors: list | None = None,
 ) -> Path:
     """Scheduled gains q(t) beside the sliding variables, and which rules fired most.
 
@@ -234,6 +259,8 @@ def plot_gain_history(
         path: the image file to write (atomically).
         robot_labels: legend names of the N robots (default f1..fN, the paper's
             detection points).
+        robot_colors: a matplotlib colour per robot (`run` passes the colours of the
+            trajectory figure and the replay, so f1 has one colour everywhere).
 
     Returns:
         The path written.
@@ -247,18 +274,21 @@ def plot_gain_history(
     fig = Figure(figsize=(12, 10), dpi=110, layout="constrained")
     fig.suptitle("Fuzzy switching gains over the run (Eq. (16), Fig. 6)")
     axs = fig.subplots(3, 2)
-    _history(axs[0, 0], t, s_v, labels, "$s_v = v_c - v$ [m/s]")
+    _history(axs[0, 0], t, s_v, labels, "$s_v = v_c - v$ [m/s]", robot_colors)
     axs[0, 0].set_title("linear sliding variable", fontsize=9)
-    _history(axs[0, 1], t, q_v, labels, "$q_v$ [m/s$^2$]")
+    _history(axs[0, 1], t, q_v, labels, "$q_v$ [m/s$^2$]", robot_colors)
     axs[0, 1].set_title("linear switching gain", fontsize=9)
-    _history(axs[1, 0], t, s_w, labels, r"$s_w = \omega_c - \omega$ [rad/s]")
+    _history(axs[1, 0], t, s_w, labels, r"$s_w = \omega_c - \omega$ [rad/s]", robot_colors)
     axs[1, 0].set_title("angular sliding variable", fontsize=9)
-    _history(axs[1, 1], t, q_w, labels, r"$q_w$ [rad/s$^2$]")
+    _history(axs[1, 1], t, q_w, labels, r"$q_w$ [rad/s$^2$]", robot_colors)
     axs[1, 1].set_title("angular switching gain", fontsize=9)
     for ax, ch in ((axs[0, 1], config.linear), (axs[1, 1], config.angular)):
-        ax.axhline(ch.q_min, color="C2", ls="--", lw=1, label="$q_{min}$, $q_{max}$")
-        ax.axhline(ch.q_max, color="C2", ls="--", lw=1)
-        ax.legend(fontsize=7, loc="upper right", ncol=2)
+        _gain_bounds(ax, ch)
+    # One legend of the robots for the four histories, beside them (none over the data).
+    handles, names = axs[0, 0].get_legend_handles_labels()
+    fig.legend(
+        handles, names, loc="outside right upper", fontsize=8, title="robot", title_fontsize=8
+    )
     names = [_rule_label(rb, r) for r in range(len(rb.rules))]
     pos = np.arange(len(names))
     for ax, ch, S, key in (

@@ -25,7 +25,7 @@ from formation_drake.atomic_io import atomic_path, write_json, write_text
 from formation_drake.builder import build_diagram
 from formation_drake.errors import UserError
 from formation_drake.report.diagram_render import write_diagram
-from formation_drake.report.figures import plot_trajectory, plot_velocity_errors
+from formation_drake.report.figures import plot_trajectory, plot_velocity_errors, robot_colors
 from formation_drake.report.page import write_run_page
 from formation_drake.report.tables import metrics_table
 from formation_drake.scenario import Scenario
@@ -298,6 +298,7 @@ def write_gain_figure(
         config,
         path,
         robot_labels=[f"f{i + 1}" for i in idx],
+        robot_colors=[robot_colors(result.num_robots)[i] for i in idx],
     )
     if len(idx) < result.num_robots:
         return (
@@ -322,6 +323,7 @@ def write_outputs(
         s.allocation.obstacles,
         out_dir / "trajectory.png",
         title=f"{s.name}: formation trajectories ({s.controller.name})",
+        obstacle_margin=obstacle_ring_margin(s),
     )
     t = result.logs["t"]
     if t.size and t[-1] >= result.tracking_start:
