@@ -46,8 +46,9 @@ def plot_trajectory(
     Obstacles are drawn to scale: a filled disc of the influence radius (with a dot at
     its centre, so a 4-cm obstacle is found) inside a ring at influence radius +
     `obstacle_margin` (default: the robot's footprint radius, as in the replay), and
-    the legend shows the same two marks. Each snapshot of the formation is labelled
-    with its time above the snapshot, on a white box, off the outline.
+    the legend (beside the plot) shows the same two marks. The snapshots join the robots
+    along the formation's outline (the replay's convex hull), each labelled with its
+    time just outside it on a white box.
     """
     t, x, leader = logs["t"], logs["state"], logs["leader"]
     n = x.shape[1]
@@ -114,10 +115,8 @@ def plot_trajectory(
     if not listed:
         handles.insert(0, proxy)
     handles += obstacle_handles
-    if listed:
-        ax.legend(handles=handles, fontsize=8, loc="best")
-    else:  # many robots fill the plot: the legend goes beside it
-        ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    # Beside the plot, never over it: paths, detours and obstacles fill any corner.
+    ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Formation trajectories (paper Fig. 7)")
     return _save(fig, path)
 
