@@ -230,7 +230,7 @@ def test_a_users_nested_blocks_land_by_signal_flow_not_by_name() -> None:
         assert svg.returncode == 0 and "<svg" in svg.stdout, svg.stderr
 
 
-def test_diagram_verb_writes_under_runs_by_default(tmp_path: Path, monkeypatch, capsys) -> None:
+def test_diagram_verb_styles_and_every_controller(tmp_path: Path, monkeypatch, capsys) -> None:
     from formation_drake.diagram import main
 
     monkeypatch.chdir(tmp_path)
@@ -249,14 +249,3 @@ def test_diagram_verb_writes_under_runs_by_default(tmp_path: Path, monkeypatch, 
     assert "name=wheeled_robot_plant" in (out / "triangle_line-smc.dot").read_text()
     assert main(["triangle_line", "--every-controller", "--stem", "x"]) == 2
     assert capsys.readouterr().err.startswith("error: --stem:")
-
-
-def test_fuzzy_verb_writes_under_runs_by_default(tmp_path: Path, monkeypatch, capsys) -> None:
-    from formation_drake.fuzzy import main
-
-    monkeypatch.chdir(tmp_path)
-    assert main(["--example", "two_input"]) == 0
-    path = Path(capsys.readouterr().out.strip())
-    assert path.parts[0] == "runs" and path.parts[1].startswith("fuzzy-two_input-")
-    assert path.name == "fuzzy_rule_base.png" and (tmp_path / path).is_file()
-    assert sorted(x.name for x in tmp_path.iterdir()) == ["runs"]

@@ -193,10 +193,13 @@ def replay_html(out_dir: str | Path, name: str = "replay.html") -> str:
         )
     return (
         f'<p>The recorded Meshcat animation, seen from above: <a href="{name}">open '
-        f"{name} full window</a>. It plays by itself; the <em>Open Controls</em> panel "
-        "has Animations &rarr; play / pause / time scrubber. Robots are coloured boxes "
-        "(black nose = front) over a pale halo, pale spheres are their slots, the dark "
-        "disc with a bar is the virtual leader, dark dots are obstacles.</p>"
+        f"{name} full window</a>. It plays by itself (the simulation time is in the "
+        "corner); the <em>Open Controls</em> panel has Animations &rarr; play / pause / "
+        "time scrubber. Robots are coloured boxes (black nose = front) over a pale halo, "
+        "each inside the dark ring of its slot; pale trails grow with the time; grey bars "
+        "join the robots along the formation's outline; the dark disc with a bar is the "
+        "virtual leader; obstacles are dark discs of their true radius inside a red ring "
+        "at radius + the robot's footprint.</p>"
         f'<iframe class="replay" src="{name}" title="Meshcat replay" loading="lazy">'
         "</iframe>"
     )
