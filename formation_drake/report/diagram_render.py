@@ -66,6 +66,7 @@ PORT_SYMBOLS = {
     "wheel_torque": "u_R, u_L",
     "disturbance": "d_R, d_L",
     "state": "x, y, θ, v, ω",
+    "robot_state": "x, y, θ, v, ω",
 }
 # Fill and frame colours of the four clusters, and of the feedback edges.
 CLUSTER_COLORS = {
@@ -262,6 +263,7 @@ def _feedback_buses(
     below = {b: k for k, b in enumerate(top_down)}
     out: list[str] = []
     sources: dict[tuple[str, str], list] = {}
+    bus_cols: dict[int, list[tuple[int, str]]] = {}
     for g in flow.signals:
         if g in flow.feedback:
             sources.setdefault((g.src, g.src_port), []).append(g)
@@ -273,6 +275,7 @@ def _feedback_buses(
         for col in sorted(columns):
             j = f"fb{k}_{col}"
             junctions.append(j)
+            bus_cols.setdefault(k, []).append((col, j))
             out.append(f'  {j} [shape=point, width=0.06, color="{FEEDBACK_COLOR}"];')
             members = "; ".join([j, *(ids[g.dst] for g in columns[col])])
             out.append(f"  {{rank=same; {members};}}")
@@ -291,6 +294,14 @@ def _feedback_buses(
                 f'  {a} -> {b} [dir=back, arrowtail=none, color="{FEEDBACK_COLOR}", '
                 f"penwidth=1.4, weight=6{lab}];"
             )
+    # Several buses (the true state to the allocator, the measured state to the loops):
+    # tie each to the previous one so that both run along the bottom, not one on top.
+    for k in range(1, len(bus_cols)):
+        pairs = [(b - a, ja, jb) for a, ja in bus_cols[k - 1] for b, jb in bus_cols[k] if a != b]
+        if pairs:
+            gap, ja, jb = min(pairs, key=lambda p: abs(p[0]))
+            tail, head = (ja, jb) if gap > 0 else (jb, ja)
+            out.append(f"  {tail} -> {head} [style=invis, weight=6];")
     return out
 
 
