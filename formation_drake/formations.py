@@ -91,7 +91,8 @@ def outline_edges(points: np.ndarray) -> list[tuple[int, int]]:
     _, sv, vt = np.linalg.svd(centred, full_matrices=False)
     scale = max(float(sv[0]), 1e-12)
     if len(sv) < 2 or sv[1] <= 1e-9 * scale:
-        order = np.argsort(centred @ vt[0], kind="stable")
+        axis = vt[0] * np.sign(vt[0][np.argmax(np.abs(vt[0]))])  # a fixed sign: +x or +y
+        order = np.argsort(centred @ axis, kind="stable")
         return [(int(a), int(b)) for a, b in zip(order[:-1], order[1:], strict=True)]
     # Andrew's monotone chain (counter-clockwise), collinear hull points dropped.
     idx = sorted(range(n), key=lambda k: (p[k, 0], p[k, 1]))

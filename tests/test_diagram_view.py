@@ -111,6 +111,9 @@ def test_noise_delay_and_torque_limit_land_on_the_plant_side() -> None:
     srcs = {g.dst: g.src for g in flow.feedback}
     assert srcs["position_loop"] == srcs["linear_speed_loop"] == "measured_state"
     assert srcs["target_allocator"] == "wheeled_robot_plant"
+    # Two feedback buses, tied so that both run along the bottom.
+    dot = diagram_dot(build_diagram(s, "fsmc").diagram)
+    assert re.search(r"  fb0_\d+ -> fb1_\d+ \[style=invis, weight=6\];", dot)
 
 
 class _Block(LeafSystem):
