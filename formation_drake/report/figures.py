@@ -93,7 +93,8 @@ def plot_trajectory(
             marker="o",
             facecolors="none",
             edgecolors="0.2",
-            s=30,
+            s=30 if n <= 30 else 4,  # 1000 start circles would hide the paths
+            linewidths=1.0 if n <= 30 else 0.4,
             label="start",
         )
     obstacle_handles = _draw_obstacles(ax, obstacles, obstacle_margin)
