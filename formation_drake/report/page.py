@@ -155,29 +155,32 @@ def figures_html(out_dir: str | Path, names: Sequence[str], captions: dict | Non
 
 
 def diagram_html(out_dir: str | Path, stem: str = "diagram") -> str:
-    """The Drake diagram: the SVG (linked and shown), else the DOT source in a <pre>."""
+    """The closed loop's diagram: the SVG (linked and shown), else a one-line note.
+
+    Without Graphviz there is no SVG; the page then says so in one line and links the
+    DOT file (its source is not pasted into the page).
+    """
     out = Path(out_dir)
     svg, dot = f"{stem}.svg", f"{stem}.dot"
-    links = []
     if (out / svg).is_file():
-        links.append(f'<a href="{svg}">{svg}</a>')
-    if (out / dot).is_file():
-        links.append(f'<a href="{dot}">{dot}</a> (Graphviz source)')
-    head = (
-        f"<p>Drake diagram of the closed loop (Fig. 4/6; the log sinks and the Meshcat "
-        f"visualizer are left out; scroll sideways): {', '.join(links)}.</p>"
-    )
-    if (out / svg).is_file():
-        return head + (
+        dot_link = (
+            f', <a href="{dot}">{dot}</a> (Graphviz source)' if (out / dot).is_file() else ""
+        )
+        return (
+            "<p>The closed loop as built (Fig. 4 three loops, Fig. 6 fuzzy sliding-mode "
+            "structure), read from the Drake Diagram: allocation and virtual leader, outer "
+            "position loop, speed loops with the gain scheduler, torque mix, plant and "
+            "disturbance, left to right; the measured state is fed back along the bottom "
+            "(red); edges carry port names and sizes in multiples of N; log sinks and the "
+            f'visualizer are left out: <a href="{svg}">{svg}</a>{dot_link}.</p>'
             f'<div class="diagram"><a href="{svg}">'
-            f'<img class="diagram" src="{svg}" alt="diagram"></a></div>'
+            f'<img class="diagram" src="{svg}" alt="block diagram of the closed loop"></a></div>'
         )
     if (out / dot).is_file():
-        note = (
-            '<p class="note">Graphviz\'s <code>dot</code> was not found, so there is no '
-            "SVG; the DOT source follows (render it with <code>dot -Tsvg</code>).</p>"
+        return (
+            f'<p class="note">No picture: Graphviz\'s <code>dot</code> was not found; '
+            f'<a href="{dot}">{dot}</a> renders with <code>dot -Tsvg {dot}</code>.</p>'
         )
-        return head + note + f"<pre>{esc((out / dot).read_text())}</pre>"
     return '<p class="note">No diagram was written.</p>'
 
 
@@ -190,10 +193,13 @@ def replay_html(out_dir: str | Path, name: str = "replay.html") -> str:
         )
     return (
         f'<p>The recorded Meshcat animation, seen from above: <a href="{name}">open '
-        f"{name} full window</a>. It plays by itself; the <em>Open Controls</em> panel "
-        "has Animations &rarr; play / pause / time scrubber. Robots are coloured boxes "
-        "(black nose = front) over a pale halo, pale spheres are their slots, the dark "
-        "disc with a bar is the virtual leader, dark dots are obstacles.</p>"
+        f"{name} full window</a>. It plays by itself (the simulation time is in the "
+        "corner); the <em>Open Controls</em> panel has Animations &rarr; play / pause / "
+        "time scrubber. Robots are coloured boxes (black nose = front) over a pale halo, "
+        "each inside the dark ring of its slot; pale trails grow with the time; grey bars "
+        "join the robots along the formation's outline; the dark disc with a bar is the "
+        "virtual leader; obstacles are dark discs of their true radius inside a red ring "
+        "at radius + the robot's footprint.</p>"
         f'<iframe class="replay" src="{name}" title="Meshcat replay" loading="lazy">'
         "</iframe>"
     )

@@ -7,7 +7,7 @@ Files of a run folder, each written atomically, index.html last:
     trajectory.png       paper Fig. 7
     velocity_errors.png  paper Fig. 8/9
     fuzzy_gain.png       q_v(t), q_w(t) and the sliding variables (fsmc only)
-    diagram.dot/.svg     the Drake diagram (SVG when Graphviz is installed)
+    diagram.dot/.svg     the closed loop in the layout of Fig. 4/6 (SVG with Graphviz)
     replay.html          the recorded Meshcat animation (unless meshcat is off)
     index.html           the page that shows all of the above (report/page.py)
 """
@@ -25,7 +25,7 @@ from formation_drake.atomic_io import atomic_path, write_json, write_text
 from formation_drake.builder import build_diagram
 from formation_drake.errors import UserError
 from formation_drake.report.diagram_render import write_diagram
-from formation_drake.report.figures import plot_trajectory, plot_velocity_errors
+from formation_drake.report.figures import plot_trajectory, plot_velocity_errors, robot_colors
 from formation_drake.report.page import write_run_page
 from formation_drake.report.tables import metrics_table
 from formation_drake.scenario import Scenario
@@ -82,6 +82,13 @@ def _planned_extent(s: Scenario, built) -> np.ndarray:
     if s.allocation.obstacles:
         pts.append(np.asarray(s.allocation.obstacles, dtype=float)[:, :2])
     return np.vstack(pts)
+
+
+def obstacle_ring_margin(s: Scenario) -> float | None:
+    """Margin of the ring around each obstacle in the replay [m]: the robot's footprint
+    radius when the scenario has one (None: the visualizer's default footprint)."""
+    r = getattr(s.robot, "footprint_radius", None)
+    return None if r is None else float(r)
 
 
 def _logged_extent(s: Scenario, logs: dict[str, np.ndarray]) -> np.ndarray:
@@ -159,7 +166,7 @@ def execute_run(
     built = build_diagram(s, meshcat=mc)
     viz = built.systems.get("meshcat_visualizer")
     if viz is not None:
-        viz.draw_obstacles(s.allocation.obstacles)
+        viz.draw_obstacles(s.allocation.obstacles, obstacle_ring_margin(s))
         viz.draw_state(built.initial_state)
         viz.frame(_planned_extent(s, built), _min_slot_spacing(built.slots))
     tuner = None
@@ -292,6 +299,7 @@ def write_gain_figure(
         config,
         path,
         robot_labels=[f"f{i + 1}" for i in idx],
+        robot_colors=[robot_colors(result.num_robots)[i] for i in idx],
     )
     if len(idx) < result.num_robots:
         return (
@@ -316,6 +324,7 @@ def write_outputs(
         s.allocation.obstacles,
         out_dir / "trajectory.png",
         title=f"{s.name}: formation trajectories ({result.controller})",
+        obstacle_margin=obstacle_ring_margin(s),
     )
     t = result.logs["t"]
     if t.size and t[-1] >= result.tracking_start:
@@ -346,18 +355,19 @@ def write_outputs(
     note = write_gain_figure(s, result, out_dir / "fuzzy_gain.png", tuned)
     if note:
         notes.append(note)
-    # Drawn without the log sinks and the visualizer, like the `diagram` verb, so that the
-    # picture reads like the paper's Fig. 4 and 6.
-    write_diagram(build_diagram(built.scenario, with_loggers=False).diagram, out_dir)
+    # The live diagram in the paper's layout; its log sinks and visualizer are hidden.
+    write_diagram(built.diagram, out_dir, num_robots=built.num_robots, quiet=quiet)
     if mc is not None:
         viz = built.systems["meshcat_visualizer"]
         viz.frame(_logged_extent(s, result.logs), _min_slot_spacing(built.slots))
-        viz.draw_trails()
+        viz.record_map()
         mc.StopRecording()
         if tuner is not None:
             tuner.close()
         mc.PublishRecording()
-        write_text(out_dir / "replay.html", mc.StaticHtml())
+        from formation_drake.systems.formation_visualizer import add_time_readout
+
+        write_text(out_dir / "replay.html", add_time_readout(mc.StaticHtml()))
     a = result.allocation
     extra = {}
     if tuner is not None:
