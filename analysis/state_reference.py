@@ -132,7 +132,9 @@ def main(argv: list[str] | None = None) -> int:
         out = _run(*runs[name])
         d_state = float(np.max(np.abs(out["final_state"] - ref[f"{name}/final_state"])))
         d_torque = float(np.max(np.abs(out["torque"] - ref[f"{name}/torque"])))
-        same_metric = out["metrics_mean_ave_x"] == ref[f"{name}/metrics_mean_ave_x"]
+        same_metric = np.array_equal(
+            out["metrics_mean_ave_x"], ref[f"{name}/metrics_mean_ave_x"], equal_nan=True
+        )
         worst = max(worst, d_state)
         print(
             f"{name}: state {d_state:.2e}, last torque {d_torque:.2e}, "

@@ -7,7 +7,9 @@ import math
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues
 
+from formation_drake.kernels.speed_loops import FAGNTSMC_GAINS, fagntsmc_speed_loop_step
 from formation_drake.laws.fagntsmc import FagntsmcGains, FagntsmcState, fagntsmc_step
+from formation_drake.systems.drake_views import numpy_view
 from formation_drake.systems.sampled_speed_loop import ANGULAR, LINEAR, SampledSpeedLoop
 
 
@@ -16,7 +18,9 @@ class _FagntsmcSpeedLoop(SampledSpeedLoop):
 
     Same ports as the SMC speed loops except that the switching gain is adapted inside
     (and exposed on `switching_gain` for logging) instead of read from an input. The
-    integral E of the speed error is kept in the block's memory.
+    integral E of the speed error is kept in the block's memory. A sample is one call of
+    the compiled `fagntsmc_speed_loop_step`; `_law` is the same law in numpy
+    (`fagntsmc_step`).
     """
 
     def __init__(
@@ -36,6 +40,10 @@ class _FagntsmcSpeedLoop(SampledSpeedLoop):
         self._u_max = 2.0 * torque_limit if torque_limit > 0 else math.inf
         self._k_index = self.DeclareDiscreteState(np.full(num_robots, float(gains.K0)))
         self.DeclareStateOutputPort("switching_gain", self._k_index)
+        self._timing[:2] = self.a, self.f
+        values = {**vars(gains), "g2": gains.g2}
+        self._gains = np.array([float(values[k]) for k in FAGNTSMC_GAINS])
+        self._u_max_array = np.array([self._u_max])
 
     def _law(
         self,
@@ -54,6 +62,26 @@ class _FagntsmcSpeedLoop(SampledSpeedLoop):
         memory[:] = new_state.E
         discrete_state.get_mutable_vector(self._k_index).SetFromVector(new_state.K_hat)
         return u, s
+
+    def _bind(self, context: Context, discrete_state: DiscreteValues) -> None:
+        super()._bind(context, discrete_state)
+        self._k_out = numpy_view(discrete_state.get_mutable_value(self._k_index))
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        if self._bound[0] is not context or self._bound[1] is not discrete_state:
+            self._bind(context, discrete_state)
+        fagntsmc_speed_loop_step(
+            self._cmd_in.read(context),
+            self._state_in.read(context),
+            self._channel,
+            self._gains,
+            self._timing,
+            self._u_max_array,
+            self._mem_out,
+            self._k_out,
+            self._u_out,
+            self._sv_out,
+        )
 
 
 class FagntsmcLinearSpeedLoop(_FagntsmcSpeedLoop):

@@ -7,7 +7,9 @@ import dataclasses
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
+from formation_drake.kernels.fuzzy import one_input_gains, two_input_gains
 from formation_drake.laws.fuzzy import FuzzyGainConfig, FuzzyGainSchedule, build_gain_table
+from formation_drake.systems.drake_views import InputView, numpy_view
 
 
 class FuzzyGainScheduler(LeafSystem):
@@ -15,7 +17,8 @@ class FuzzyGainScheduler(LeafSystem):
 
     Implements q(t) of Eq. (16) and Fig. 6: Mamdani inference on |s| (and optionally
     s s') of each channel, evaluated through a precomputed lookup table
-    (`formation_drake.laws.fuzzy`), mapped to [q_min, q_max].
+    (`formation_drake.laws.fuzzy`), mapped to [q_min, q_max]. A sample is one call of
+    the compiled `formation_drake.kernels.fuzzy` read of the same table.
 
     Ports:
         linear_sliding_variable (input, 2N): [s_v (N), s_v' (N)] from the LinearSpeedLoop.
@@ -62,6 +65,40 @@ class FuzzyGainScheduler(LeafSystem):
         self.DeclareStateOutputPort("linear_switching_gain", self._qv_index)
         self.DeclareStateOutputPort("angular_switching_gain", self._qw_index)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareInitializationPublishEvent(self._forget_views)
+        self._sv_in = InputView(self._sv_port)
+        self._sw_in = InputView(self._sw_port)
+        self._bound: tuple = (None, None)
+        lin, ang = self.linear_schedule, self.angular_schedule
+        if self._two_inputs:
+
+            def consts(sc: FuzzyGainSchedule) -> np.ndarray:
+                return np.array([sc._k1, sc._o1, sc._k2, sc._o2, *sc._shape], dtype=float)
+
+            self._kernel = two_input_gains
+            self._tables = (
+                np.ascontiguousarray(lin._cells),
+                consts(lin),
+                np.ascontiguousarray(ang._cells),
+                consts(ang),
+            )
+        else:
+            self._kernel = one_input_gains
+            self._tables = tuple(
+                np.ascontiguousarray(a, dtype=float)
+                for a in (lin._s_grid, lin._q, ang._s_grid, ang._q)
+            )
+
+    def _forget_views(self, context: Context) -> None:
+        self._bound = (None, None)
+        self._sv_in.forget()
+        self._sw_in.forget()
+
+    def _bind(self, context: Context, discrete_state: DiscreteValues) -> None:
+        self._bound = (context, discrete_state)
+        self._bounds_view = numpy_view(context.get_numeric_parameter(self._param).get_value())
+        self._qv_out = numpy_view(discrete_state.get_mutable_value(self._qv_index))
+        self._qw_out = numpy_view(discrete_state.get_mutable_value(self._qw_index))
 
     def set_gain_bounds(
         self, context: Context, linear: tuple[float, float], angular: tuple[float, float]
@@ -70,17 +107,13 @@ class FuzzyGainScheduler(LeafSystem):
         context.get_mutable_numeric_parameter(self._param).SetFromVector([*linear, *angular])
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        n = self.num_robots
-        sv = self._sv_port.Eval(context)
-        sw = self._sw_port.Eval(context)
-        lo_v, hi_v, lo_w, hi_w = context.get_numeric_parameter(self._param).get_value()
-        if self._two_inputs:
-            yv = self.linear_schedule(sv[:n], sv[n:])
-            yw = self.angular_schedule(sw[:n], sw[n:])
-        else:
-            yv = self.linear_schedule(sv[:n])
-            yw = self.angular_schedule(sw[:n])
-        qv = lo_v + (hi_v - lo_v) * yv
-        qw = lo_w + (hi_w - lo_w) * yw
-        discrete_state.get_mutable_vector(self._qv_index).SetFromVector(qv)
-        discrete_state.get_mutable_vector(self._qw_index).SetFromVector(qw)
+        if self._bound[0] is not context or self._bound[1] is not discrete_state:
+            self._bind(context, discrete_state)
+        self._kernel(
+            self._sv_in.read(context),
+            self._sw_in.read(context),
+            *self._tables,
+            self._bounds_view,
+            self._qv_out,
+            self._qw_out,
+        )

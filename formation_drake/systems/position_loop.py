@@ -5,16 +5,25 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
+from formation_drake.kernels.position_loop import (
+    LAW_KANAYAMA,
+    LAW_SMC,
+    PARAMS,
+    position_loop_step,
+)
 from formation_drake.laws.formation import follower_errors
 from formation_drake.laws.position_loop import kanayama, kinematic_smc
 from formation_drake.scenario import PositionLoopConfig
+from formation_drake.systems.drake_views import InputView, numpy_view
 
 
 class PositionLoop(LeafSystem):
     """Outer position loop of the three closed loops, sampled every `period` seconds.
 
     Implements Fig. 4 (outer loop) with the follower-frame errors of Eq. (10) and the
-    kinematic sliding-mode law of SPEC section 5 (or the Kanayama law).
+    kinematic sliding-mode law of SPEC section 5 (or the Kanayama law). A sample runs the
+    compiled `formation_drake.kernels.position_loop.position_loop_step` on views of the
+    inputs and the state (`drake_views`); `commands` is the same law in numpy.
 
     Ports:
         reference (input, 5N): robot-major [x_d, y_d, theta_d, v_d, w_d].
@@ -45,11 +54,42 @@ class PositionLoop(LeafSystem):
         self._v_index = self.DeclareDiscreteState(n)
         self._w_index = self.DeclareDiscreteState(n)
         self._e_index = self.DeclareDiscreteState(3 * n)
-        self._e_buf = np.zeros(3 * n)
         self.DeclareStateOutputPort("linear_velocity_command", self._v_index)
         self.DeclareStateOutputPort("angular_velocity_command", self._w_index)
         self.DeclareStateOutputPort("tracking_error", self._e_index)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareInitializationPublishEvent(self._forget_views)
+        c = config
+        values = {
+            "lateral_gain": c.lateral_gain,
+            "eps1": c.eps[0],
+            "eps2": c.eps[1],
+            "phi1": c.phi[0],
+            "phi2": c.phi[1],
+            "max_speed": c.max_speed,
+            "max_yaw_rate": c.max_yaw_rate,
+            "min_denominator": c.min_denominator,
+            "kanayama_kx": c.kanayama_gains[0],
+            "kanayama_ky": c.kanayama_gains[1],
+            "kanayama_kth": c.kanayama_gains[2],
+        }
+        self._params = np.array([float(values[k]) for k in PARAMS])
+        self._law = LAW_KANAYAMA if c.law == "kanayama" else LAW_SMC
+        self._reference_in = InputView(self._ref_port)
+        self._state_in = InputView(self._state_port)
+        self._bound: tuple = (None, None)
+
+    def _forget_views(self, context: Context) -> None:
+        self._bound = (None, None)
+        self._reference_in.forget()
+        self._state_in.forget()
+
+    def _bind(self, context: Context, discrete_state: DiscreteValues) -> None:
+        self._bound = (context, discrete_state)
+        self._gain_view = numpy_view(context.get_numeric_parameter(self._gain_param).get_value())
+        self._v_out = numpy_view(discrete_state.get_mutable_value(self._v_index))
+        self._w_out = numpy_view(discrete_state.get_mutable_value(self._w_index))
+        self._e_out = numpy_view(discrete_state.get_mutable_value(self._e_index))
 
     def set_gain(self, context: Context, gain: float) -> None:
         """Set C1 in this system's `context` (live tuning)."""
@@ -85,14 +125,15 @@ class PositionLoop(LeafSystem):
         return v_c, w_c, e_x, e_y, e_th
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        gain = context.get_numeric_parameter(self._gain_param).GetAtIndex(0)
-        v_c, w_c, e_x, e_y, e_th = self.commands(
-            self._ref_port.Eval(context), self._state_port.Eval(context), gain
+        if self._bound[0] is not context or self._bound[1] is not discrete_state:
+            self._bind(context, discrete_state)
+        position_loop_step(
+            self._reference_in.read(context),
+            self._state_in.read(context),
+            self._gain_view,
+            self._params,
+            self._law,
+            self._v_out,
+            self._w_out,
+            self._e_out,
         )
-        discrete_state.get_mutable_vector(self._v_index).SetFromVector(v_c)
-        discrete_state.get_mutable_vector(self._w_index).SetFromVector(w_c)
-        e = self._e_buf
-        e[: self.num_robots] = e_x
-        e[self.num_robots : 2 * self.num_robots] = e_y
-        e[2 * self.num_robots :] = e_th
-        discrete_state.get_mutable_vector(self._e_index).SetFromVector(e)

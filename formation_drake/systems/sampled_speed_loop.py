@@ -13,6 +13,8 @@ import math
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
+from formation_drake.systems.drake_views import InputView, numpy_view
+
 # Index of the channel in the per-robot state [x, y, theta, v, w].
 LINEAR, ANGULAR = 3, 4
 
@@ -25,7 +27,10 @@ class SampledSpeedLoop(LeafSystem):
 
     Subclasses set `_channel`, `_command_port_name`, `_output_name` and implement
     `_law(context, cmd, rate, x, memory) -> (u, s)`; `memory` holds `extra_memory` N-long
-    blocks of the subclass's own state, which `_law` updates in place.
+    blocks of the subclass's own state, which `_law` updates in place. The built-in loops
+    (SMC, FAGNTSMC) override `_update` with one compiled kernel call
+    (`formation_drake.kernels.speed_loops`) on the views that `_bind` keeps; `_update`
+    here is the numpy reference that any other subclass's `_law` plugs into.
 
     Args:
         num_robots: N.
@@ -63,6 +68,25 @@ class SampledSpeedLoop(LeafSystem):
         self.DeclareStateOutputPort(self._output_name, self._u_index)
         self.DeclareStateOutputPort("sliding_variable", self._s_index)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareInitializationPublishEvent(self._forget_views)
+        self._cmd_in = InputView(self._cmd_port)
+        self._state_in = InputView(self._state_port)
+        self._input_views = [self._cmd_in, self._state_in]  # subclasses add theirs
+        # [a, f, filter alpha, period] of the compiled kernels (a, f set by subclasses).
+        self._timing = np.array([1.0, 0.0, self._alpha, self.period])
+        self._bound: tuple = (None, None)
+
+    def _forget_views(self, context: Context) -> None:
+        self._bound = (None, None)
+        for view in self._input_views:
+            view.forget()
+
+    def _bind(self, context: Context, discrete_state: DiscreteValues) -> None:
+        """Keep views of this sample's update buffer: torque, [s, s'] and memory."""
+        self._bound = (context, discrete_state)
+        self._u_out = numpy_view(discrete_state.get_mutable_value(self._u_index))
+        self._sv_out = numpy_view(discrete_state.get_mutable_value(self._s_index))
+        self._mem_out = numpy_view(discrete_state.get_mutable_value(self._mem_index))
 
     def _law(
         self,

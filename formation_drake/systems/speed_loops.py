@@ -11,12 +11,18 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues
 
+from formation_drake.kernels.speed_loops import smc_speed_loop_step
 from formation_drake.laws.speed_loops import smc_speed_law
+from formation_drake.systems.drake_views import InputView, numpy_view
 from formation_drake.systems.sampled_speed_loop import ANGULAR, LINEAR, SampledSpeedLoop
 
 
 class _SmcSpeedLoop(SampledSpeedLoop):
-    """The SMC law of one channel on the shared sampled speed-loop block."""
+    """The SMC law of one channel on the shared sampled speed-loop block.
+
+    A sample is one call of the compiled `smc_speed_loop_step`; `_law` is the same law in
+    numpy (`smc_speed_law`).
+    """
 
     def __init__(
         self,
@@ -35,6 +41,9 @@ class _SmcSpeedLoop(SampledSpeedLoop):
             BasicVector([float(gain), float(boundary_layer)])
         )
         self._gain_port = self.DeclareVectorInputPort("switching_gain", num_robots)
+        self._gain_in = InputView(self._gain_port)
+        self._input_views.append(self._gain_in)
+        self._timing[:2] = self.a, self.f
 
     def set_gain(self, context: Context, gain: float) -> None:
         """Set the loop gain C (C2 or C3) in this system's `context` (live tuning)."""
@@ -52,6 +61,27 @@ class _SmcSpeedLoop(SampledSpeedLoop):
         gain, phi = context.get_numeric_parameter(self._param).get_value()
         q = self._gain_port.Eval(context)
         return smc_speed_law(cmd, rate, x, q, self.a, self.f, gain, phi)
+
+    def _bind(self, context: Context, discrete_state: DiscreteValues) -> None:
+        super()._bind(context, discrete_state)
+        self._param_view = numpy_view(context.get_numeric_parameter(self._param).get_value())
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        if self._bound[0] is not context or self._bound[1] is not discrete_state:
+            self._bind(context, discrete_state)
+        if self._param_view[1] < 0.0:
+            raise ValueError(f"boundary-layer width phi must be >= 0, got {self._param_view[1]}")
+        smc_speed_loop_step(
+            self._cmd_in.read(context),
+            self._state_in.read(context),
+            self._channel,
+            self._gain_in.read(context),
+            self._param_view,
+            self._timing,
+            self._mem_out,
+            self._u_out,
+            self._sv_out,
+        )
 
 
 class LinearSpeedLoop(_SmcSpeedLoop):

@@ -9,7 +9,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from formation_drake.allocation import Allocation, path_point
+from formation_drake.kernels.allocation import path_arrays, path_point_into
+from formation_drake.kernels.virtual_leader import tracking_reference
 from formation_drake.laws.formation import leader_pose, slot_reference
+from formation_drake.systems.drake_views import numpy_view
 
 REFERENCE_SIZE = 5  # x_d, y_d, theta_d, v_d, w_d
 
@@ -20,7 +23,9 @@ class VirtualLeader(LeafSystem):
     Implements Fig. 3 and Eq. (5)-(6), (10) of the paper (SPEC section 4): while
     t < init_time each robot's reference moves along its allocated initialization path
     (Sec. 3.1); afterwards the leader moves with constant v_L, w_L from `leader_start`
-    and robot i tracks slot ``assignment[i]``.
+    and robot i tracks slot ``assignment[i]``. The output port runs the compiled
+    `formation_drake.kernels` (`path_point_into`, `tracking_reference`) into a view of
+    the port's vector; `reference_at` is the same reference in numpy.
 
     Ports:
         allocation (input, abstract `Allocation`): from the TargetAllocator.
@@ -58,6 +63,30 @@ class VirtualLeader(LeafSystem):
             "reference", REFERENCE_SIZE * num_robots, self._calc_reference, deps
         )
         self.DeclareVectorOutputPort("leader_pose", 3, self._calc_leader, deps)
+        self._kernel_key: int | None = None
+        self._kernel_args: tuple = ()
+        self._out_vector = None
+        self._out_view: np.ndarray | None = None
+        self.DeclareInitializationPublishEvent(self._forget_views)
+
+    def _forget_views(self, context: Context) -> None:
+        self._out_vector = None
+        self._out_view = None
+
+    def _kernel_constants(self, allocation: Allocation) -> tuple:
+        """(path arrays, p, q, heading offsets, [v_d; w_d]) of `allocation`, kept per object."""
+        if self._kernel_key != id(allocation) or self._kernel_args[0] is not allocation:
+            pq, dth, buf = self._tracking_constants(allocation)
+            self._kernel_args = (
+                allocation,
+                path_arrays(allocation),
+                np.ascontiguousarray(pq[:, 0]),
+                np.ascontiguousarray(pq[:, 1]),
+                np.ascontiguousarray(dth, dtype=float),
+                np.concatenate([buf[:, 3], buf[:, 4]]),
+            )
+            self._kernel_key = id(allocation)
+        return self._kernel_args
 
     def leader_pose_at(self, t: float, init_time: float) -> tuple[float, float, float]:
         """The leader pose at time t, standing at its start until init_time."""
@@ -107,8 +136,17 @@ class VirtualLeader(LeafSystem):
         return out
 
     def _calc_reference(self, context: Context, output: BasicVector) -> None:
+        if output is not self._out_vector:
+            self._out_vector = output
+            self._out_view = numpy_view(output.get_mutable_value())
         allocation = self._alloc_port.Eval(context)
-        output.SetFromVector(self._reference(context.get_time(), allocation).reshape(-1))
+        _, paths, p, q, dth, speed = self._kernel_constants(allocation)
+        t = context.get_time()
+        if t < allocation.init_time:
+            path_point_into(paths, t, self._out_view)
+            return
+        x_L, y_L, th_L = self.leader_pose_at(t, allocation.init_time)
+        tracking_reference(p, q, dth, speed, x_L, y_L, th_L, self._out_view)
 
     def _calc_leader(self, context: Context, output: BasicVector) -> None:
         allocation = self._alloc_port.Eval(context)

@@ -5,21 +5,24 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import Context, ContinuousState, LeafSystem
 
+from formation_drake.kernels.plant import plant_derivatives_step
 from formation_drake.laws.plant import (
     STATE_SIZE,
     WHEELS,
     RobotParams,
     plant_coefficients,
-    plant_derivatives,
     validate_robot_params,
 )
+from formation_drake.systems.drake_views import InputView, numpy_view
 
 
 class WheeledRobotPlant(LeafSystem):
     """N wheeled robots with wheel torques and disturbance torques as inputs.
 
     Implements the corrected Eq. (4), (7)-(9) of the paper (SPEC section 3); the numerics
-    live in `formation_drake.laws.plant.plant_derivatives`.
+    live in `formation_drake.laws.plant.plant_derivatives`, compiled as
+    `formation_drake.kernels.plant.plant_derivatives_step` (run on views of the state,
+    the inputs and the derivative buffer, `drake_views`).
 
     Ports:
         wheel_torque (input, 2N): robot-major [u_R0, u_L0, u_R1, u_L1, ...] [N m].
@@ -48,15 +51,36 @@ class WheeledRobotPlant(LeafSystem):
         self._disturbance_port = self.DeclareVectorInputPort("disturbance", WHEELS * n)
         state_index = self.DeclareContinuousState(STATE_SIZE * n)
         self.DeclareStateOutputPort("state", state_index)
-        self._buffer = np.empty(STATE_SIZE * n)
+        c = self._coeffs
+        self._kernel_coeffs = np.array(
+            [c.a_v, c.f_v, c.g_v, c.a_w, c.f_w, c.g_w, self._com_offset], dtype=float
+        )
+        self._torque_in = InputView(self._torque_port)
+        self._disturbance_in = InputView(self._disturbance_port)
+        self._bound: tuple = (None, None)
+        self.DeclareInitializationPublishEvent(self._forget_views)
+
+    def _forget_views(self, context: Context) -> None:
+        self._bound = (None, None)
+        self._torque_in.forget()
+        self._disturbance_in.forget()
+
+    def _bind(self, context: Context, derivatives: ContinuousState) -> None:
+        self._bound = (context, derivatives)
+        self._x = numpy_view(context.get_continuous_state_vector().get_value())
+        self._xdot = numpy_view(derivatives.get_mutable_vector().get_mutable_value())
 
     def set_initial_state(self, context: Context, state: np.ndarray) -> None:
         """Write the stacked (5N,) initial state into `context`."""
         context.SetContinuousState(np.asarray(state, dtype=float).reshape(-1))
 
     def DoCalcTimeDerivatives(self, context: Context, derivatives: ContinuousState) -> None:
-        x = context.get_continuous_state_vector().CopyToVector()
-        u = self._torque_port.Eval(context)
-        d = self._disturbance_port.Eval(context)
-        plant_derivatives(x, u, d, self._coeffs, self._com_offset, out=self._buffer)
-        derivatives.get_mutable_vector().SetFromVector(self._buffer)
+        if self._bound[0] is not context or self._bound[1] is not derivatives:
+            self._bind(context, derivatives)
+        plant_derivatives_step(
+            self._x,
+            self._torque_in.read(context),
+            self._disturbance_in.read(context),
+            self._kernel_coeffs,
+            self._xdot,
+        )
