@@ -28,7 +28,7 @@ from formation_drake.laws.fagntsmc import (
     fagntsmc_step,
     linear_default_gains,
 )
-from formation_drake.laws.formation import follower_errors, slot_reference
+from formation_drake.laws.formation import follower_errors, leader_pose, slot_reference
 from formation_drake.laws.fuzzy import (
     FuzzyGainConfig,
     FuzzyGainSchedule,
@@ -254,14 +254,19 @@ def test_fuzzy_kernels_equal_schedules(rng, two_inputs) -> None:
     close(qw_k, 6.0 + (20.0 - 6.0) * yw)
 
 
-def test_leader_kernel_equals_slot_reference(rng) -> None:
+@pytest.mark.parametrize("w_L", [0.6, 0.0])
+@pytest.mark.parametrize("t", [1.0, 12.5, 40.0])
+def test_leader_kernel_equals_slot_reference(rng, w_L, t) -> None:
     p, q = rng.normal(0, 5, N), rng.normal(0, 5, N)
-    v_L, w_L = 1.0, 0.6
-    x_L, y_L, th_L = 3.0, -2.0, 7.5
+    v_L, init_time = 1.0, 5.3
+    start = (3.0, -2.0, 7.5)
+    x_L, y_L, th_L = leader_pose(max(t - init_time, 0.0), *start, v_L, w_L)
     x_d, y_d, th_d, v_d, w_d = slot_reference(x_L, y_L, th_L, v_L, w_L, p, q)
     _, _, dth, _, _ = slot_reference(0.0, 0.0, 0.0, v_L, w_L, p, q)
     out = np.empty(5 * N)
-    k_leader.tracking_reference(p, q, dth, np.concatenate([v_d, w_d]), x_L, y_L, th_L, out)
+    leader = np.array([*start, v_L, w_L, init_time])
+    assert len(leader) == len(k_leader.LEADER)
+    k_leader.tracking_reference(t, leader, p, q, dth, np.concatenate([v_d, w_d]), out)
     close(out.reshape(-1, 5), np.stack([x_d, y_d, th_d, v_d, w_d], axis=1))
 
 

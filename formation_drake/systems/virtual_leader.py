@@ -64,6 +64,8 @@ class VirtualLeader(LeafSystem):
         )
         self.DeclareVectorOutputPort("leader_pose", 3, self._calc_leader, deps)
         self._kernel_key: int | None = None
+        # [x0, y0, th0, v_L, w_L, init_time] of the compiled tracking_reference.
+        self._leader = np.array([*self._start, self._v_L, self._w_L, 0.0])
         self._kernel_args: tuple = ()
         self._out_vector = None
         self._out_view: np.ndarray | None = None
@@ -145,8 +147,8 @@ class VirtualLeader(LeafSystem):
         if t < allocation.init_time:
             path_point_into(paths, t, self._out_view)
             return
-        x_L, y_L, th_L = self.leader_pose_at(t, allocation.init_time)
-        tracking_reference(p, q, dth, speed, x_L, y_L, th_L, self._out_view)
+        self._leader[5] = allocation.init_time
+        tracking_reference(t, self._leader, p, q, dth, speed, self._out_view)
 
     def _calc_leader(self, context: Context, output: BasicVector) -> None:
         allocation = self._alloc_port.Eval(context)

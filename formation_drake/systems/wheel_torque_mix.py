@@ -7,6 +7,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem
 from pydrake.systems.primitives import MatrixGain
 
 from formation_drake.laws.speed_loops import mix_wheel_torques
+from formation_drake.systems.drake_views import InputView, numpy_view
 
 # Up to this many robots Drake's C++ MatrixGain (dense 2N x 2N) is cheaper than a Python
 # block; beyond it the dense product costs more than one vectorized Python call.
@@ -26,7 +27,10 @@ class WheelTorqueMix(LeafSystem):
         n = num_robots
         self._sum_port = self.DeclareVectorInputPort("torque_sum", n)
         self._diff_port = self.DeclareVectorInputPort("torque_difference", n)
-        self._out = np.empty(2 * n)
+        self._sum_in = InputView(self._sum_port)
+        self._diff_in = InputView(self._diff_port)
+        self._out_vector = None
+        self._out_view: np.ndarray | None = None
         # Depends on the two inputs only (not on time or the plant state), so Drake keeps
         # the result for both RK2 stages of a step instead of recomputing it.
         self.DeclareVectorOutputPort(
@@ -35,10 +39,19 @@ class WheelTorqueMix(LeafSystem):
             self._calc,
             {self._sum_port.ticket(), self._diff_port.ticket()},
         )
+        self.DeclareInitializationPublishEvent(self._forget_views)
+
+    def _forget_views(self, context: Context) -> None:
+        self._sum_in.forget()
+        self._diff_in.forget()
+        self._out_vector = None
 
     def _calc(self, context: Context, output: BasicVector) -> None:
-        mix_wheel_torques(self._sum_port.Eval(context), self._diff_port.Eval(context), self._out)
-        output.SetFromVector(self._out)
+        # Straight into a view of the output vector: no copy, no temporary.
+        if output is not self._out_vector:
+            self._out_vector = output
+            self._out_view = numpy_view(output.get_mutable_value())
+        mix_wheel_torques(self._sum_in.read(context), self._diff_in.read(context), self._out_view)
 
 
 def mix_matrix(num_robots: int) -> np.ndarray:

@@ -1,0 +1,62 @@
+"""The lean wrappers keep views of Drake's vectors: they must never read stale memory.
+
+A view is bound per context and update buffer and forgotten at initialization, so the
+same diagram simulated twice (a second Simulator, whose buffers may reuse the freed
+memory of the first) gives the same numbers, and a block in a small diagram of its own
+gives what its numpy law gives (`commands`), with live-tuned gain.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from formation_drake.builder import build_diagram
+from formation_drake.scenario import PositionLoopConfig, load_scenario
+from formation_drake.simulate import simulate
+from formation_drake.systems.drake_views import numpy_view
+from formation_drake.systems.position_loop import PositionLoop
+
+
+def test_numpy_view_refuses_a_copy() -> None:
+    a = np.arange(4.0)
+    assert numpy_view(a[1:]) is not None
+    with pytest.raises(AssertionError, match="not a view"):
+        numpy_view(a.copy())
+
+
+@pytest.mark.parametrize("controller", ["fsmc", "fagntsmc"])
+def test_same_diagram_simulated_twice_gives_the_same_numbers(controller) -> None:
+    s = load_scenario("triangle_curve")
+    built = build_diagram(s, controller)
+    a = simulate(built, duration=0.3)
+    b = simulate(built, duration=0.3)
+    fresh = simulate(build_diagram(s, controller), duration=0.3)
+    for key in ("state", "torque", "v_c", "s_v"):
+        np.testing.assert_array_equal(a.logs[key], b.logs[key])
+        np.testing.assert_array_equal(a.logs[key], fresh.logs[key])
+
+
+@pytest.mark.parametrize("law", ["smc", "kanayama"])
+def test_position_loop_in_fresh_simulators_equals_its_numpy_law(law) -> None:
+    rng = np.random.default_rng(3)
+    n = 4
+    ref, state = rng.normal(0, 1, 5 * n), rng.normal(0, 1, 5 * n)
+    b = DiagramBuilder()
+    loop = b.AddSystem(PositionLoop(n, 1e-3, 10.0, PositionLoopConfig(law=law)))
+    b.Connect(b.AddSystem(ConstantVectorSource(ref)).get_output_port(), loop.get_input_port(0))
+    b.Connect(b.AddSystem(ConstantVectorSource(state)).get_output_port(), loop.get_input_port(1))
+    diagram = b.Build()
+    v_c, w_c, e_x, e_y, e_th = loop.commands(ref, state, 7.0)
+    for _ in range(2):  # two Simulators and contexts, one after the other
+        root = diagram.CreateDefaultContext()
+        loop.set_gain(loop.GetMyMutableContextFromRoot(root), 7.0)
+        sim = Simulator(diagram, root)
+        sim.AdvanceTo(1e-4)  # the sample at t = 0 only
+        x = loop.GetMyContextFromRoot(root).get_discrete_state()
+        e = np.concatenate([e_x, e_y, e_th])
+        for i, expected in enumerate([v_c, w_c, e]):
+            np.testing.assert_allclose(x.get_vector(i).value(), expected, rtol=0, atol=1e-12)
