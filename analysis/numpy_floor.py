@@ -49,6 +49,8 @@ from formation_drake.simulate import logged_metrics
 
 SCENARIOS = {3: "triangle_curve", 30: "wedge_30", 300: "grid_300", 1000: "wedge_1000"}
 RESULTS = Path(__file__).parent / "results"
+# Targets of issue #12 for Drake / numpy (wall time of 30 s simulated).
+RATIO_TARGETS = {3: 0.5, 300: 1.0}
 DEFAULT_OUT = RESULTS / "simulation_benchmark.json"
 
 
@@ -324,6 +326,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for n in args.sizes:
         r = compare(n, args.duration)
+        target = RATIO_TARGETS.get(n)
+        r["ratio_target"] = target
+        r["meets_ratio_target"] = None if target is None else r["ratio_drake_over_numpy"] <= target
         rows.append(r)
         print(
             f"N = {n:4d} ({r['scenario']}): Drake {r['drake_wall_s']:.2f} s, numpy "
@@ -333,7 +338,8 @@ def main(argv: list[str] | None = None) -> int:
             f"max |state difference| over the run: "
             + ", ".join(f"{k} {v:.2e}" for k, v in r["max_state_difference"].items())
             + f"; torques {r['max_torque_difference_Nm']:.2e} N m "
-            f"(of {r['max_abs_torque_Nm']:.3g})",
+            f"(of {r['max_abs_torque_Nm']:.3g})"
+            + ("" if target is None else f"; target <= {target:g}"),
             flush=True,
         )
     # One results file for the simulation benchmarks: this is its "numpy_floor" section.

@@ -1,0 +1,181 @@
+"""What a user waits for: the whole `run --no-meshcat` process, and the kernels' start-up.
+
+    python -m analysis.bench_run [--scenario triangle_curve] [--repeat 2] [--cold]
+                                 [--out FILE]
+
+1. The whole process `python -m formation_drake.run SCENARIO --no-meshcat` (fresh
+   interpreter, warm kernel cache): wall and CPU time of the process, the simulation's
+   own wall time (`wall_time` in its metrics.json), and the difference, the time the
+   process spends on everything else.
+2. Where that time goes: the same run in a child process with timers around the imports
+   and each step (build, simulate, logs, metrics, log.npz, each figure, diagram, page).
+3. With `--cold`: importing the kernels with an empty numba cache (what the first run
+   after an install pays) and again with the filled cache.
+
+Writes JSON atomically to analysis/results/run_benchmark.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from analysis.bench_simulation import add_machine_options, machine_info, wait_for_quiet
+
+DEFAULT_OUT = Path(__file__).parent / "results" / "run_benchmark.json"
+ROOT = Path(__file__).resolve().parents[1]
+
+# The steps of a run timed in the child: (module, function).
+STEPS = (
+    ("formation_drake.report.run_outputs", "build_diagram"),
+    ("formation_drake.report.run_outputs", "simulate"),
+    ("formation_drake.simulate", "collect_logs"),
+    ("formation_drake.simulate", "compute_run_metrics"),
+    ("formation_drake.run", "save_logs"),
+    ("formation_drake.report.run_outputs", "plot_trajectory"),
+    ("formation_drake.report.run_outputs", "plot_velocity_errors"),
+    ("formation_drake.report.run_outputs", "write_gain_figure"),
+    ("formation_drake.report.run_outputs", "write_diagram"),
+    ("formation_drake.report.run_outputs", "write_run_page"),
+)
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _timed_child(args: list[str], env: dict | None = None) -> tuple[float, float, str]:
+    """(wall, CPU of the child, stdout) of one child process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    w0 = time.perf_counter()
+    out = subprocess.run(
+        args, env=env or _env(), capture_output=True, text=True, check=True, cwd=ROOT
+    )
+    wall = time.perf_counter() - w0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, out.stdout
+
+
+def whole_process(scenario: str) -> dict:
+    """Wall and CPU time of one `run --no-meshcat` process and of its simulation."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "formation_drake.run", scenario, "--no-meshcat"]
+        wall, cpu, _ = _timed_child([*cmd, "--out", tmp])
+        sim = json.loads((Path(tmp) / "metrics.json").read_text())["wall_time"]
+    return {
+        "process_wall_s": wall,
+        "process_cpu_s": cpu,
+        "simulation_wall_s": sim,
+        "process_minus_simulation_wall_s": wall - sim,
+    }
+
+
+def _child_breakdown(scenario: str, out_dir: str) -> dict:
+    """In a fresh process: time the imports and every step of STEPS (wall, CPU)."""
+    import importlib
+
+    times: dict[str, list[float]] = {}
+    c0, w0 = time.process_time(), time.perf_counter()
+    import formation_drake.run as run
+
+    times["import formation_drake.run"] = [time.perf_counter() - w0, time.process_time() - c0]
+    c1, w1 = time.process_time(), time.perf_counter()
+    importlib.import_module("formation_drake.report.run_outputs")
+    times["import run_outputs (drake, kernels, matplotlib)"] = [
+        time.perf_counter() - w1,
+        time.process_time() - c1,
+    ]
+    for module_name, name in STEPS:
+        module = importlib.import_module(module_name)
+        f = getattr(module, name)
+
+        def timed(*a, _f=f, _name=name, **k):
+            w, c = time.perf_counter(), time.process_time()
+            try:
+                return _f(*a, **k)
+            finally:
+                t = times.setdefault(_name, [0.0, 0.0])
+                t[0] += time.perf_counter() - w
+                t[1] += time.process_time() - c
+
+        setattr(module, name, timed)
+    run.main([scenario, "--no-meshcat", "--out", out_dir])
+    times["whole (after interpreter start)"] = [
+        time.perf_counter() - w0,
+        time.process_time() - c0,
+    ]
+    return {k: {"wall_s": v[0], "cpu_s": v[1]} for k, v in times.items()}
+
+
+def breakdown(scenario: str) -> dict:
+    """The step timings of `_child_breakdown`, measured in a fresh child process."""
+    with tempfile.TemporaryDirectory() as tmp:
+        code = (
+            "import json, sys; from analysis.bench_run import _child_breakdown; "
+            f"r = _child_breakdown({scenario!r}, {tmp!r}); print('JSON' + json.dumps(r))"
+        )
+        _, _, out = _timed_child([sys.executable, "-c", code])
+    line = next(ln for ln in out.splitlines() if ln.startswith("JSON"))
+    return json.loads(line[4:])
+
+
+def kernel_start() -> dict:
+    """Importing the kernels with an empty cache (compiling) and then with the cache."""
+    code = [sys.executable, "-c", "import formation_drake.kernels"]
+    numba_only = _timed_child([sys.executable, "-c", "import numba"])
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**_env(), "NUMBA_CACHE_DIR": tmp}
+        cold = _timed_child(code, env)
+        warm = _timed_child(code, env)
+    return {
+        "import_numba": {"wall_s": numba_only[0], "cpu_s": numba_only[1]},
+        "cold_compile": {"wall_s": cold[0], "cpu_s": cold[1]},
+        "warm_cache": {"wall_s": warm[0], "cpu_s": warm[1]},
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `python -m analysis.bench_run`."""
+    from formation_drake.atomic_io import write_json
+
+    ap = argparse.ArgumentParser(prog="python -m analysis.bench_run", description=__doc__)
+    ap.add_argument("--scenario", default="triangle_curve")
+    ap.add_argument("--repeat", type=int, default=2, help="whole-process runs")
+    ap.add_argument("--cold", action="store_true", help="also time a cold kernel compile")
+    add_machine_options(ap, DEFAULT_OUT)
+    args = ap.parse_args(argv)
+    wait_for_quiet(args.max_wait)
+    out: dict = {"machine": machine_info(), "scenario": args.scenario}
+    if args.cold:
+        out["kernel_start"] = ks = kernel_start()
+        for key, v in ks.items():
+            print(f"{key:>14}: {v['wall_s']:6.2f} s wall, {v['cpu_s']:6.2f} s CPU")
+    runs = [whole_process(args.scenario) for _ in range(args.repeat)]
+    out["whole_process"] = runs
+    for r in runs:
+        print(
+            f"run --no-meshcat: process {r['process_wall_s']:.2f} s wall "
+            f"({r['process_cpu_s']:.2f} s CPU), simulation {r['simulation_wall_s']:.2f} s, "
+            f"everything else {r['process_minus_simulation_wall_s']:.2f} s"
+        )
+    out["breakdown"] = bd = breakdown(args.scenario)
+    for key, v in bd.items():
+        print(f"  {key:<48} {v['wall_s']:6.2f} s wall {v['cpu_s']:6.2f} s CPU")
+    out["load_average_after"] = [round(v, 2) for v in os.getloadavg()]
+    write_json(args.out, out)
+    print(f"written {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
