@@ -284,3 +284,12 @@ def test_path_point_kernel_equals_numpy() -> None:
         got = k_alloc.path_point(alloc, t)
         for a, b in zip(got, ref, strict=True):
             close(a, b)
+
+
+@pytest.mark.parametrize("grid", ["uniform", "uneven"])
+def test_interp_equals_numpy_interp(rng, grid) -> None:
+    xp = np.linspace(0.0, 2.0, 51) if grid == "uniform" else np.cumsum(rng.uniform(0.01, 1, 51))
+    fp = rng.normal(0.0, 1.0, 51)
+    x = np.concatenate([rng.uniform(xp[0] - 1, xp[-1] + 1, 2000), xp, [xp[0], xp[-1]]])
+    got = np.array([k_fuzzy._interp(v, xp, fp) for v in x])
+    np.testing.assert_array_equal(got, np.interp(x, xp, fp))

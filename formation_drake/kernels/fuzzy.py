@@ -14,23 +14,27 @@ from formation_drake.kernels._types import RO, RO2, RW, VOID
 
 @njit(cache=True, inline="always")
 def _interp(x: float, xp, fp) -> float:
-    """np.interp(x, xp, fp) for increasing xp, numpy's algorithm (edge values outside)."""
+    """np.interp(x, xp, fp) for increasing xp, numpy's algorithm (edge values outside).
+
+    The cell j with xp[j] <= x < xp[j + 1] is guessed from the (nearly uniform) grid
+    spacing and then corrected, so it is the cell numpy's binary search finds.
+    """
     m = xp.shape[0]
     if x < xp[0]:
         return fp[0]
     if x >= xp[m - 1]:
         return fp[m - 1]
-    lo, hi = 0, m - 1  # xp[lo] <= x < xp[hi]
-    while hi - lo > 1:
-        mid = (lo + hi) >> 1
-        if xp[mid] <= x:
-            lo = mid
-        else:
-            hi = mid
-    if xp[lo] == x:
-        return fp[lo]
-    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo])
-    return slope * (x - xp[lo]) + fp[lo]
+    j = int((x - xp[0]) * ((m - 1) / (xp[m - 1] - xp[0])))
+    if j > m - 2:
+        j = m - 2
+    while j > 0 and xp[j] > x:
+        j -= 1
+    while j < m - 2 and xp[j + 1] <= x:
+        j += 1
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return slope * (x - xp[j]) + fp[j]
 
 
 @njit(VOID(RO, RO, RO, RO, RO, RO, RO, RW, RW), cache=True, nogil=True)
