@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -68,6 +69,31 @@ def test_cache_folder_is_writable_and_exported() -> None:
 
     assert os.environ["NUMBA_CACHE_DIR"] == str(kernels.CACHE_DIR)
     assert kernels.CACHE_DIR.is_dir()
+
+
+def test_cache_folder_choice(tmp_path, monkeypatch) -> None:
+    import tempfile
+
+    import numba.core.config
+
+    # restored after the test (configure_cache tells an imported numba the folder)
+    monkeypatch.setattr(numba.core.config, "CACHE_DIR", numba.core.config.CACHE_DIR)
+    # $NUMBA_CACHE_DIR wins; else the user cache folder; else (not writable, e.g. a
+    # read-only home) a folder in the temporary directory.
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "mine"))
+    assert kernels.configure_cache() == tmp_path / "mine"
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert kernels.configure_cache() == tmp_path / "xdg" / "formation_drake" / "numba"
+    assert (tmp_path / "xdg" / "formation_drake" / "numba").is_dir()
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker / "below_a_file"))
+    path = kernels.configure_cache()
+    assert path.parent == Path(tempfile.gettempdir())
+    assert path.name.startswith("formation_drake-numba-")
+    assert numba.core.config.CACHE_DIR == str(path)  # numba already imported: told too
 
 
 @pytest.mark.parametrize("law", ["smc", "kanayama"])
