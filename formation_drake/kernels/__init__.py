@@ -85,7 +85,7 @@ _MARKER = _marker()
 _FIRST = not _MARKER.exists()
 if _FIRST:
     print(
-        f"formation_drake: compiling the numba kernels once (about 10-30 s); "
+        f"formation_drake: compiling the numba kernels once (a few seconds to a minute); "
         f"later runs load them from {CACHE_DIR}",
         file=sys.stderr,
         flush=True,
