@@ -136,8 +136,9 @@ def test_position_loop_kernel_equals_laws(rng, law) -> None:
     v_k, w_k, e_k = np.empty(N), np.empty(N), np.empty(3 * N)
     code = k_pos.LAW_KANAYAMA if law == "kanayama" else k_pos.LAW_SMC
     k_pos.position_loop_step(
-        ref.reshape(-1), state.reshape(-1), np.array([gain]), params, code, v_k, w_k, e_k
-    )
+        ref.reshape(-1), state.reshape(-1), np.array([gain]), params, code, v_k, w_k, e_k,
+        np.empty(N), np.empty(N),
+    )  # fmt: skip
     close(e_k, np.concatenate([e_x, e_y, e_th]))
     close(v_k, v)
     close(w_k, w)
@@ -231,9 +232,9 @@ def test_fagntsmc_speed_loop_kernel_equals_law(rng, channel, u_max) -> None:
     )  # fmt: skip
     mem_k, k_k = memory.copy(), K.copy()
     u_k, sv_k = np.empty(N), np.empty(2 * N)
-    k_speed.fagntsmc_speed_loop_step(
+    k_speed.fagntsmc_sample(
         cmd, state.reshape(-1), channel, g, np.array([a, f, alpha, period]),
-        np.array([u_max]), mem_k, k_k, u_k, sv_k,
+        np.array([u_max]), mem_k, k_k, u_k, sv_k, np.empty(3 * N), np.empty(4 * N),
     )  # fmt: skip
     close(u_k, u)
     close(sv_k, sv)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from formation_drake.kernels._types import I8, RO, RW, VOID
@@ -80,13 +81,26 @@ def smc_speed_loop_step(cmd, state, channel, q, law_params, timing, memory, u, s
     memory[3 * n] = 1.0
 
 
-@njit(cache=True, inline="always")
-def _signed_power(z: float, exponent: float) -> float:
-    return abs(z) ** exponent * _sign(z)
+@njit(VOID(RO, RO, I8, RO, RW, RW, RW), cache=True, nogil=True)
+def fagntsmc_errors_step(cmd, state, channel, memory, e, abs_E, abs_e):
+    """e = cmd - x, |E| and |e| (N,) of the FAGNTSMC loop (its first half).
+
+    The caller raises |E| and |e| to the surface's powers with numpy (the same np.power
+    as `formation_drake.laws.fagntsmc`: numpy's vectorized pow and the C library's differ
+    in the last bit for some arguments) and calls `fagntsmc_speed_loop_step`.
+    """
+    n = cmd.shape[0]
+    for i in range(n):
+        d = cmd[i] - state[5 * i + channel]
+        e[i] = d
+        abs_e[i] = abs(d)
+        abs_E[i] = abs(memory[3 * n + i])
 
 
-@njit(VOID(RO, RO, I8, RO, RO, RO, RW, RW, RW, RW), cache=True, nogil=True)
-def fagntsmc_speed_loop_step(cmd, state, channel, gains, timing, u_max, memory, k_hat, u, sliding):
+@njit(VOID(RO, RO, I8, RO, RO, RO, RO, RW, RW, RW, RW), cache=True, nogil=True)
+def fagntsmc_speed_loop_step(
+    cmd, state, channel, gains, timing, u_max, powers, memory, k_hat, u, sliding
+):
     """One sample of the FAGNTSMC speed loop of one channel (SPEC section 7).
 
     s = E + k1 |E|^g1 sgn E + k2 |e|^g2 sgn e,
@@ -97,6 +111,7 @@ def fagntsmc_speed_loop_step(cmd, state, channel, gains, timing, u_max, memory, 
     Args:
         cmd: (N,); state: (5N,); channel: 3 (v) or 4 (w); gains: (10,) `FAGNTSMC_GAINS`;
         timing: (4,) `TIMING`; u_max: (1,) channel torque limit (inf = none).
+        powers: (4N,) [|E|^g1, |e|^g2, |E|^(g1-1), |e|^(2-g2)] from numpy.
         memory: (4N + 1,) [cmd, rate, s, E, started], in place; k_hat: (N,) in place.
         u: (N,) torque output; sliding: (2N,) [s, s'] output.
     """
@@ -110,8 +125,6 @@ def fagntsmc_speed_loop_step(cmd, state, channel, gains, timing, u_max, memory, 
     limited = limit < math.inf
     k1g1 = k1 * g1
     inv_k2g2 = 1.0 / (k2 * g2)
-    g1m1 = g1 - 1.0
-    two_m_g2 = 2.0 - g2
     started = memory[4 * n] > 0.5
     for i in range(n):
         x = state[5 * i + channel]
@@ -120,9 +133,10 @@ def fagntsmc_speed_loop_step(cmd, state, channel, gains, timing, u_max, memory, 
         e = c - x
         E = memory[3 * n + i]
         K = k_hat[i]
-        absE = abs(E)
-        s = _signed_power(E, g1) * k1 + E + _signed_power(e, g2) * k2
-        v = ((absE**g1m1 * k1g1 + 1.0) * _signed_power(e, two_m_g2)) * inv_k2g2
+        sg_E = _sign(E)
+        sg_e = _sign(e)
+        s = powers[i] * sg_E * k1 + E + powers[n + i] * sg_e * k2
+        v = ((powers[2 * n + i] * k1g1 + 1.0) * (powers[3 * n + i] * sg_e)) * inv_k2g2
         v = (v + K * _sign(s) + lam * s + rate + f * x) / a
         u[i] = v
         step = e * h
@@ -142,3 +156,23 @@ def fagntsmc_speed_loop_step(cmd, state, channel, gains, timing, u_max, memory, 
         memory[n + i] = rate
         memory[2 * n + i] = s
     memory[4 * n] = 1.0
+
+
+def fagntsmc_sample(
+    cmd, state, channel, gains, timing, u_max, memory, k_hat, u, sliding, scratch, powers
+):
+    """One FAGNTSMC sample: the two kernels with numpy's powers between them.
+
+    scratch: (3N,) [e, |E|, |e|]; powers: (4N,); both preallocated by the caller.
+    """
+    n = cmd.shape[0]
+    e, abs_E, abs_e = scratch[:n], scratch[n : 2 * n], scratch[2 * n :]
+    fagntsmc_errors_step(cmd, state, channel, memory, e, abs_E, abs_e)
+    g1, g2 = gains[1], gains[3]
+    np.power(abs_E, g1, out=powers[:n])
+    np.power(abs_e, g2, out=powers[n : 2 * n])
+    np.power(abs_E, g1 - 1.0, out=powers[2 * n : 3 * n])
+    np.power(abs_e, 2.0 - g2, out=powers[3 * n :])
+    fagntsmc_speed_loop_step(
+        cmd, state, channel, gains, timing, u_max, powers, memory, k_hat, u, sliding
+    )

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues
 
-from formation_drake.kernels.speed_loops import FAGNTSMC_GAINS, fagntsmc_speed_loop_step
+from formation_drake.kernels.speed_loops import FAGNTSMC_GAINS, fagntsmc_sample
 from formation_drake.laws.fagntsmc import FagntsmcGains, FagntsmcState, fagntsmc_step
 from formation_drake.systems.drake_views import numpy_view
 from formation_drake.systems.sampled_speed_loop import ANGULAR, LINEAR, SampledSpeedLoop
@@ -44,6 +44,8 @@ class _FagntsmcSpeedLoop(SampledSpeedLoop):
         values = {**vars(gains), "g2": gains.g2}
         self._gains = np.array([float(values[k]) for k in FAGNTSMC_GAINS])
         self._u_max_array = np.array([self._u_max])
+        self._scratch = np.zeros(3 * num_robots)  # e, |E|, |e| of the kernels
+        self._powers = np.zeros(4 * num_robots)  # their powers (numpy's pow)
 
     def _law(
         self,
@@ -70,7 +72,7 @@ class _FagntsmcSpeedLoop(SampledSpeedLoop):
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         if self._bound[0] is not context or self._bound[1] is not discrete_state:
             self._bind(context, discrete_state)
-        fagntsmc_speed_loop_step(
+        fagntsmc_sample(
             self._cmd_in.read(context),
             self._state_in.read(context),
             self._channel,
@@ -81,6 +83,8 @@ class _FagntsmcSpeedLoop(SampledSpeedLoop):
             self._k_out,
             self._u_out,
             self._sv_out,
+            self._scratch,
+            self._powers,
         )
 
 

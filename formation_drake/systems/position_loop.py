@@ -75,6 +75,8 @@ class PositionLoop(LeafSystem):
         }
         self._params = np.array([float(values[k]) for k in PARAMS])
         self._law = LAW_KANAYAMA if c.law == "kanayama" else LAW_SMC
+        self._kve = np.zeros(n)  # scratch of the kernels: k_y v_d e_y, its arctan
+        self._atan_kve = np.zeros(n)
         self._reference_in = InputView(self._ref_port)
         self._state_in = InputView(self._state_port)
         self._bound: tuple = (None, None)
@@ -136,4 +138,6 @@ class PositionLoop(LeafSystem):
             self._v_out,
             self._w_out,
             self._e_out,
+            self._kve,
+            self._atan_kve,
         )
