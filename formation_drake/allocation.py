@@ -32,6 +32,9 @@ from formation_drake.errors import UserError
 
 METHODS = ("ranked", "enumerate")
 TIMINGS = ("constant_speed", "synchronized")
+COLLISION_MODELS = ("straight", "paths")
+# Largest change of a pair's distance between two samples of `detour_collision` [m].
+DETOUR_CHECK_RESOLUTION = 0.005
 # The paper's enumeration lists every injective assignment; beyond these it is refused.
 ENUMERATE_MAX_ROBOTS = 9
 ENUMERATE_MAX_ASSIGNMENTS = math.factorial(10)
@@ -249,6 +252,38 @@ def path_length_matrix(
     out = lengths + extra.reshape(N, M)
     out[chords.reshape(N, M) > lengths] = np.inf
     return out
+
+
+def detour_circles(
+    obstacles: Sequence[Sequence[float]], padding: float, points: np.ndarray
+) -> np.ndarray:
+    """The circles the Eq. (2) detours go around: each influence radius plus `padding`.
+
+    A deviation from the paper (docs/allocation.md, "Padded detours"): Eq. (2) detours
+    around the influence radius r, so the robot's centre grazes the obstacle's edge and
+    its body and any tracking error enter it. Here the detour radius is r + padding
+    (padding = footprint radius + margin), shrunk where needed so that no start or
+    target lies inside it (the detour geometry needs both ends outside the circle),
+    but never below r. padding = 0 gives the paper's circles unchanged.
+
+    Args:
+        obstacles: (K, 3) rows x, y, influence radius [m].
+        padding: added to every radius [m], >= 0.
+        points: (P, 2) starts and targets that must stay outside the circles [m].
+
+    Returns:
+        (K, 3) rows x, y, detour radius [m].
+    """
+    obs = np.array(obstacles, dtype=float).reshape(-1, 3)
+    if padding <= 0.0 or obs.shape[0] == 0:
+        return obs
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    radius = obs[:, 2] + padding
+    if p.shape[0]:
+        nearest = np.hypot(p[None, :, 0] - obs[:, 0:1], p[None, :, 1] - obs[:, 1:2]).min(axis=1)
+        radius = np.maximum(obs[:, 2], np.minimum(radius, nearest))
+    obs[:, 2] = radius
+    return obs
 
 
 # Above this many (start, target, obstacle) triples the crossings are pruned by angle.
@@ -831,6 +866,55 @@ def first_collision(
     return Collision(int(i[k]), int(j[k]), float(enter[k]), float(dmin[k]), float(tmin[k]))
 
 
+def detour_collision(
+    allocation: Allocation, safety_distance: float, resolution: float = DETOUR_CHECK_RESOLUTION
+) -> Collision | None:
+    """The first pair closer than `safety_distance` along the allocated paths, or None.
+
+    Eq. (3) checks straight segments; a robot on an Eq. (2) detour leaves its segment by
+    up to the detour radius, so two robots whose segments are safely apart can meet on
+    a detour. Every pair with at least one detouring robot is sampled along
+    `path_point` every `resolution` / (2 max speed) seconds (so a pair's distance
+    changes by at most `resolution` between samples) until every robot has arrived.
+    Used by `allocate(collision_model="paths")`, the padded detours of docs/allocation.md.
+
+    Returns:
+        The pair that first comes too close (time = its first sample below the safety
+        distance; min_distance, min_time = its closest sampled approach), else None.
+    """
+    movers = np.flatnonzero([len(d) > 0 for d in allocation.detours])
+    n = allocation.path_lengths.shape[0]
+    vmax = float(np.max(allocation.speeds, initial=0.0))
+    if movers.size == 0 or n < 2 or vmax <= 0.0:
+        return None
+    end = float(np.max(allocation.arrival_times))
+    dt = resolution / (2.0 * vmax)
+    times = np.append(np.arange(0.0, end, dt), end)
+    first: dict[tuple[int, int], float] = {}
+    closest: dict[tuple[int, int], tuple[float, float]] = {}
+    step = max(1, 2_000_000 // (movers.size * n))
+    for a in range(0, times.size, step):
+        tc = times[a : a + step]
+        xy = np.stack([path_point(allocation, float(tt))[0] for tt in tc])
+        rel = xy[:, movers][:, :, None, :] - xy[:, None, :, :]
+        d = np.hypot(rel[..., 0], rel[..., 1])
+        d[:, np.arange(movers.size), movers] = np.inf
+        for k, m, j in zip(*np.nonzero(d < safety_distance), strict=True):
+            pair = (min(int(movers[m]), int(j)), max(int(movers[m]), int(j)))
+            first.setdefault(pair, float(tc[k]))
+        low = d.min(axis=0)
+        when = tc[d.argmin(axis=0)]
+        for m, j in zip(*np.nonzero(low < safety_distance), strict=True):
+            pair = (min(int(movers[m]), int(j)), max(int(movers[m]), int(j)))
+            if pair not in closest or low[m, j] < closest[pair][0]:
+                closest[pair] = (float(low[m, j]), float(when[m, j]))
+    if not first:
+        return None
+    i, j = min(first, key=lambda p: (first[p], p))
+    dmin, tmin = closest[(i, j)]
+    return Collision(i, j, first[(i, j)], dmin, tmin)
+
+
 # ----------------------------------------------------------------------- path geometry
 
 
@@ -1067,6 +1151,7 @@ def allocate(
     method: str = "ranked",
     timing: str = "constant_speed",
     max_candidates: int = 100_000,
+    collision_model: str = "straight",
 ) -> Allocation:
     """Assign targets to robots and plan the initialization paths. Implements Sec. 3.1.
 
@@ -1086,6 +1171,9 @@ def allocate(
         timing: "constant_speed" (the paper: every robot at `speed`) or "synchronized"
             (robot i at path_length_i / init_time, so all arrive at init_time; CAPT).
         max_candidates: give up after this many colliding assignments.
+        collision_model: "straight" (the paper's Eq. (3): straight start -> target
+            segments) or "paths": in addition, pairs with a robot on an Eq. (2) detour
+            are checked along the allocated paths (`detour_collision`).
 
     Raises:
         UserError: on bad input (the message names the field) or when no collision-free
@@ -1098,6 +1186,10 @@ def allocate(
     obs = _validate_obstacles(obstacles)
     if method not in METHODS:
         raise UserError(f"method: unknown method {method!r}; choose 'ranked' or 'enumerate'")
+    if collision_model not in COLLISION_MODELS:
+        raise UserError(
+            f"collision_model: unknown {collision_model!r}; choose 'straight' or 'paths'"
+        )
     if timing not in TIMINGS:
         raise UserError(
             f"timing: unknown timing {timing!r}; choose 'constant_speed' or 'synchronized'"
@@ -1166,7 +1258,7 @@ def allocate(
         speeds, init_time = _speeds_for(l_sel, v, timing)
         dmin, _ = closest_approach(S, ends, speeds, pairs)
         if not (dmin < D).any():
-            return _make_allocation(
+            candidate = _make_allocation(
                 S,
                 ends,
                 a,
@@ -1182,7 +1274,14 @@ def allocate(
                 speed=v,
                 safety_distance=D,
             )
-        if best_collision is None:
+            if collision_model == "straight" or not any(candidate.detours):
+                return candidate
+            along = detour_collision(candidate, D)
+            if along is None:
+                return candidate
+            if best_collision is None:
+                best_collision = along
+        elif best_collision is None:
             best_collision = first_collision(S, ends, speeds, D)
         if checked >= max_candidates:
             exhausted = False

@@ -313,7 +313,7 @@ def build_diagram(
     state = robots.outputs["state"]
 
     allocator = builder.AddNamedSystem(
-        "target_allocator", TargetAllocator(n, targets, s.allocation)
+        "target_allocator", TargetAllocator(n, targets, s.allocation, s.robot.footprint_radius)
     )
     builder.Connect(state, allocator.GetInputPort("initial_robot_state"))
     leader = builder.AddNamedSystem(

@@ -23,6 +23,7 @@ from formation_drake.laws.plant import RobotParams
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 POSITION_LAWS = ("smc", "kanayama")
+DETOURS = ("padded", "paper")
 
 
 @dataclass
@@ -81,6 +82,13 @@ class AllocationConfig:
     safety_distance: float = 0.3
     # Obstacles [x, y, influence_radius] [m] (paper: influence radius 0.04 m).
     obstacles: list[list[float]] = field(default_factory=list)
+    # Eq. (2) detours: padded (around influence radius + robot.footprint_radius +
+    # obstacle_margin; a deviation, docs/allocation.md) | paper (Eq. (2) literally: around
+    # the influence radius, so the robot's centre grazes the obstacle's edge).
+    detour: str = "padded"
+    # Clearance a padded detour keeps beyond the footprint, for the tracking error where
+    # the path turns onto and off the semicircle [m].
+    obstacle_margin: float = 0.3
     # Target points beyond the formation's slots [x, y] [m] (M >= N targets in all).
     extra_targets: list[list[float]] = field(default_factory=list)
 
@@ -365,8 +373,19 @@ def validate_scenario(s: Scenario) -> None:
     _require(a.speed > 0, f"allocation.speed: must be positive, got {a.speed}")
     _require(a.safety_distance >= 0, "allocation.safety_distance: must be >= 0")
     for i, ob in enumerate(a.obstacles):
-        _require_len(ob, 3, f"allocation.obstacles[{i}]")
-        _require(ob[2] > 0, f"allocation.obstacles[{i}]: influence radius must be positive")
+        _require(
+            len(ob) == 3,
+            f"allocation.obstacles[{i}]: expected [x, y, influence_radius], got {len(ob)} values",
+        )
+        _require(
+            ob[2] > 0,
+            f"allocation.obstacles[{i}]: influence radius must be positive, got {ob[2]:g}",
+        )
+    _require(
+        a.detour in DETOURS,
+        f"allocation.detour: unknown {a.detour!r} (known: {', '.join(DETOURS)})",
+    )
+    _require(a.obstacle_margin >= 0, "allocation.obstacle_margin: must be >= 0")
     for i, tg in enumerate(a.extra_targets):
         _require_len(tg, 2, f"allocation.extra_targets[{i}]")
     c = s.controller

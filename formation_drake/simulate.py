@@ -15,7 +15,8 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from formation_drake.builder import BuiltDiagram, set_initial_state
 from formation_drake.errors import DivergenceError, UserError
 from formation_drake.metrics import compute_metrics
-from formation_drake.scenario import MetricsConfig
+from formation_drake.safety import safety_summary
+from formation_drake.scenario import MetricsConfig, Scenario
 
 INTEGRATORS = ("runge_kutta2", "runge_kutta3", "explicit_euler", "runge_kutta5")
 
@@ -154,7 +155,24 @@ def simulate(
         gain_scheduler=built.gain_scheduler,
     )
     result.metrics = compute_run_metrics(built, result)
+    result.metrics["safety"] = safety_metrics(s, logs, result.tracking_start)
     return result
+
+
+def safety_metrics(s: Scenario, logs: dict[str, np.ndarray], tracking_start: float) -> dict:
+    """The "safety" group of a run's metrics: clearance and separation over the whole run.
+
+    Obstacles count in both phases, whether or not the allocation plans around them
+    (`formation_drake.safety.safety_summary`).
+    """
+    return safety_summary(
+        logs["t"],
+        logs["state"][..., :2],
+        np.asarray(s.allocation.obstacles, dtype=float).reshape(-1, 3),
+        s.robot.footprint_radius,
+        s.allocation.safety_distance,
+        tracking_start,
+    )
 
 
 @contextlib.contextmanager

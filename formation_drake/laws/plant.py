@@ -35,6 +35,10 @@ class RobotParams:
     # d: distance between the centre of mass and the axle centre C, Eq. (4); with the paper's
     # signs (d sin, -d cos) the tracked point sits d BEHIND C. 0 gives Eq. (9) [m].
     com_offset: float = 0.0
+    # rho: radius of the circle around the robot's body, for the obstacle clearance and the
+    # padded Eq. (2) detours (formation_drake/safety.py). Default: half the diagonal of the
+    # 0.36 m x 0.27 m chassis the replay draws (length x wheelbase 2b) [m].
+    footprint_radius: float = 0.225
 
 
 def effective_mass(p: RobotParams) -> float:
@@ -124,7 +128,7 @@ def validate_robot_params(p: RobotParams, prefix: str = "robot") -> None:
     from formation_drake.errors import UserError
 
     positive = ("mass", "inertia", "wheel_radius", "half_wheelbase", "motor_gain")
-    non_negative = ("wheel_inertia", "damping")
+    non_negative = ("wheel_inertia", "damping", "footprint_radius")
     for name in (*positive, *non_negative, "com_offset"):
         value = getattr(p, name)
         if not isinstance(value, int | float) or not math.isfinite(value):

@@ -6,7 +6,12 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
-from formation_drake.allocation import Allocation, allocate, identity_allocation
+from formation_drake.allocation import (
+    Allocation,
+    allocate,
+    detour_circles,
+    identity_allocation,
+)
 from formation_drake.scenario import AllocationConfig
 
 
@@ -15,7 +20,9 @@ class TargetAllocator(LeafSystem):
 
     Implements Sec. 3.1 of the paper (Eq. (1)-(3), Fig. 1) through
     `formation_drake.allocation.allocate`. With `config.enabled` false robot i takes target
-    i and the initialization phase has zero length.
+    i and the initialization phase has zero length. With `config.detour` "padded" the
+    Eq. (2) detours go around the influence radius plus `footprint_radius` plus
+    `config.obstacle_margin` (`allocation.detour_circles`); "paper" keeps Eq. (2) literal.
 
     Ports:
         initial_robot_state (input, 5N): the robots' state; read at initialization only.
@@ -24,14 +31,22 @@ class TargetAllocator(LeafSystem):
     Args:
         num_robots: N.
         targets: (M, 2) target points (formation slots at the leader's start, then extras).
-        config: method, timing, speed, safety distance, obstacles.
+        config: method, timing, speed, safety distance, obstacles, detour, margin.
+        footprint_radius: the robots' footprint radius (`RobotParams.footprint_radius`) [m].
     """
 
-    def __init__(self, num_robots: int, targets: np.ndarray, config: AllocationConfig) -> None:
+    def __init__(
+        self,
+        num_robots: int,
+        targets: np.ndarray,
+        config: AllocationConfig,
+        footprint_radius: float,
+    ) -> None:
         super().__init__()
         self.num_robots = num_robots
         self.targets = np.asarray(targets, dtype=float)
         self.config = config
+        self.footprint_radius = float(footprint_radius)
         self._state_port = self.DeclareVectorInputPort("initial_robot_state", 5 * num_robots)
         starts = np.zeros((num_robots, 2))
         placeholder = identity_allocation(starts, self.targets[:num_robots], config.speed)
@@ -45,14 +60,17 @@ class TargetAllocator(LeafSystem):
         c = self.config
         if not c.enabled:
             return identity_allocation(starts, self.targets[: self.num_robots], c.speed)
+        padding = self.footprint_radius + c.obstacle_margin if c.detour == "padded" else 0.0
+        circles = detour_circles(c.obstacles, padding, np.vstack([starts, self.targets]))
         return allocate(
             starts,
             self.targets,
             speed=c.speed,
             safety_distance=c.safety_distance,
-            obstacles=[tuple(o) for o in c.obstacles],
+            obstacles=[tuple(o) for o in circles],
             method=c.method,
             timing=c.timing,
+            collision_model="paths" if c.detour == "padded" else "straight",
         )
 
     def get_allocation(self, context: Context) -> Allocation:

@@ -1,0 +1,319 @@
+"""Safety over the whole run: obstacle clearance and robot separation. Pure numpy/scipy.
+
+The paper checks collisions only in its allocation model (Eq. (3), straight lines at
+constant speed) and ignores the obstacles once tracking starts. This module measures
+what the robots actually did, from the logged positions of the whole run
+(initialization and tracking):
+
+* **Obstacle clearance** of robot i to obstacle k at time t:
+  ``|p_i(t) - c_k| - r_k - rho``, with c_k, r_k the obstacle's centre and influence
+  radius and rho the robot's footprint radius (`RobotParams.footprint_radius`, the
+  circle around its body). Negative means that the body overlaps the obstacle's
+  influence disc: a violation of depth ``-clearance``.
+* **Robot separation** of robots i, j: ``|p_i(t) - p_j(t)|`` between centres, against
+  ``allocation.safety_distance`` (the same measure as Eq. (3)'s collision check). Closer
+  is a violation of depth ``safety_distance - distance``.
+
+Both are evaluated at the logged samples (``simulation.log_period``), so an approach
+between two samples is not seen; at 2 m/s and the default 0.01 s that is 2 cm of path.
+The time in violation is the number of logged samples in which at least one robot (or
+pair) violates, times the log period. The numbers go into ``metrics.json`` under
+``"safety"`` (`SAFETY_KEYS`); docs/safety.md has the definitions and the decisions.
+
+Cost: obstacle clearance is O(T N K) in chunks of samples; the nearest neighbour of every
+robot at every sample is O(T N^2 / 2) for N <= DENSE_MAX_ROBOTS and a k-d tree query per
+sample (O(T N log N)) beyond, as in `metrics.min_pairwise_distance`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# Above this many robots the nearest neighbours come from a k-d tree per sample.
+DENSE_MAX_ROBOTS = 64
+# Samples x robots x (robots or obstacles) evaluated at once.
+_CHUNK_ELEMENTS = 2_000_000
+
+# The scalar entries of the "safety" group of metrics.json, in the order they are shown.
+SAFETY_KEYS = (
+    "violation",  # 1 if any kind was violated at any logged sample, else 0
+    "footprint_radius",  # rho [m]
+    "safety_distance",  # [m]
+    "num_obstacles",
+    "min_obstacle_clearance",  # over robots, obstacles and the whole run [m]; nan: none
+    "min_obstacle_clearance_initialization",  # the same over t < tracking start [m]
+    "min_obstacle_clearance_tracking",  # the same over t >= tracking start [m]
+    "obstacle_worst_robot",  # index of the robot at the minimum (f = index + 1)
+    "obstacle_worst_obstacle",  # index into allocation.obstacles
+    "obstacle_worst_time",  # [s]
+    "obstacle_worst_x",  # robot position at the minimum [m]
+    "obstacle_worst_y",
+    "obstacle_violation_depth",  # max(0, -min_obstacle_clearance) [m]
+    "obstacle_violation_time",  # time with at least one robot inside an obstacle [s]
+    "obstacle_violating_robots",  # robots that were inside an obstacle at some sample
+    "min_robot_distance",  # between two robot centres over the whole run [m]
+    "min_robot_distance_initialization",
+    "min_robot_distance_tracking",
+    "robot_worst_i",  # the pair at the minimum, i < j
+    "robot_worst_j",
+    "robot_worst_time",  # [s]
+    "robot_worst_x",  # midpoint of the pair at the minimum [m]
+    "robot_worst_y",
+    "robot_violation_depth",  # max(0, safety_distance - min_robot_distance) [m]
+    "robot_violation_time",  # time with at least one pair closer than safety_distance [s]
+    "robot_violating_robots",  # robots that were too close to another at some sample
+)
+# Per-robot lists of the "safety" group.
+SAFETY_LISTS = (
+    "robot_min_obstacle_clearance",  # (N,) min over obstacles and time [m]
+    "robot_min_distance",  # (N,) distance to the nearest other robot, min over time [m]
+)
+
+
+def _chunk(n_per_sample: int) -> int:
+    return max(1, _CHUNK_ELEMENTS // max(n_per_sample, 1))
+
+
+def obstacle_clearance(
+    xy: np.ndarray, obstacles: np.ndarray, footprint_radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Clearance of every robot to its nearest obstacle at every sample.
+
+    clearance = |p_i - c_k| - r_k - rho, minimised over the obstacles k.
+
+    Args:
+        xy: (T, N, 2) robot centres [m].
+        obstacles: (K, 3) rows x, y, influence radius [m]; K = 0 gives +inf.
+        footprint_radius: rho [m].
+
+    Returns:
+        (clearance (T, N) [m], index of the obstacle at that clearance (T, N), -1 if none).
+    """
+    xy = np.asarray(xy, dtype=float)
+    obs = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+    T, N = xy.shape[:2]
+    best = np.full((T, N), np.inf)
+    which = np.full((T, N), -1, dtype=np.int64)
+    step = _chunk(N)
+    for k, (ox, oy, r) in enumerate(obs):
+        for a in range(0, T, step):
+            p = xy[a : a + step]
+            c = np.hypot(p[..., 0] - ox, p[..., 1] - oy) - r - footprint_radius
+            closer = c < best[a : a + step]
+            best[a : a + step][closer] = c[closer]
+            which[a : a + step][closer] = k
+    return best, which
+
+
+def nearest_neighbours(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance from every robot to its nearest other robot at every sample.
+
+    Args:
+        xy: (T, N, 2) robot centres [m].
+
+    Returns:
+        (distance (T, N) [m], index of that neighbour (T, N)); +inf and -1 for N < 2.
+    """
+    xy = np.asarray(xy, dtype=float)
+    T, N = xy.shape[:2]
+    dist = np.full((T, N), np.inf)
+    other = np.full((T, N), -1, dtype=np.int64)
+    if N < 2:
+        return dist, other
+    if N > DENSE_MAX_ROBOTS:
+        from scipy.spatial import cKDTree
+
+        for k in range(T):
+            d, j = cKDTree(xy[k]).query(xy[k], k=2)
+            # Coincident robots: the query may return the robot itself second.
+            self_first = j[:, 0] == np.arange(N)
+            dist[k] = np.where(self_first, d[:, 1], d[:, 0])
+            other[k] = np.where(self_first, j[:, 1], j[:, 0])
+        return dist, other
+    step = _chunk(N * N)
+    eye = np.eye(N, dtype=bool)
+    for a in range(0, T, step):
+        p = xy[a : a + step]
+        d = np.hypot(p[:, :, None, 0] - p[:, None, :, 0], p[:, :, None, 1] - p[:, None, :, 1])
+        d[:, eye] = np.inf
+        j = d.argmin(axis=2)
+        dist[a : a + step] = np.take_along_axis(d, j[..., None], axis=2)[..., 0]
+        other[a : a + step] = j
+    return dist, other
+
+
+def _phase_min(values: np.ndarray, mask: np.ndarray) -> float:
+    return float(values[mask].min()) if mask.any() and values.size else math.nan
+
+
+def _nan_if_inf(x: float) -> float:
+    return x if math.isfinite(x) else math.nan
+
+
+def safety_summary(
+    t: np.ndarray,
+    xy: np.ndarray,
+    obstacles: np.ndarray,
+    footprint_radius: float,
+    safety_distance: float,
+    tracking_start: float,
+) -> dict:
+    """The "safety" group of metrics.json for one run (module docstring: definitions).
+
+    Args:
+        t: (T,) uniformly spaced log times [s].
+        xy: (T, N, 2) robot centres [m].
+        obstacles: (K, 3) rows x, y, influence radius [m].
+        footprint_radius: rho [m].
+        safety_distance: the allocation's safety distance [m].
+        tracking_start: end of the initialization [s].
+
+    Returns:
+        {key: number} for every key of `SAFETY_KEYS` and {name: [N numbers]} for
+        `SAFETY_LISTS`; nan where a quantity does not exist (no obstacles, one robot, no
+        sample in a phase).
+    """
+    t = np.asarray(t, dtype=float)
+    xy = np.asarray(xy, dtype=float)
+    obs = np.asarray(obstacles, dtype=float).reshape(-1, 3)
+    T, N = xy.shape[:2]
+    dt = float(t[1] - t[0]) if T > 1 else 0.0
+    init = t < tracking_start - 1e-12
+    track = ~init
+    nan = math.nan
+    out: dict = {
+        "footprint_radius": float(footprint_radius),
+        "safety_distance": float(safety_distance),
+        "num_obstacles": int(obs.shape[0]),
+    }
+
+    clear, which = obstacle_clearance(xy, obs, footprint_radius)
+    if obs.shape[0] and T:
+        k, i = np.unravel_index(int(np.argmin(clear)), clear.shape)
+        worst = float(clear[k, i])
+        inside = clear < 0.0
+        out.update(
+            min_obstacle_clearance=worst,
+            min_obstacle_clearance_initialization=_phase_min(clear, init),
+            min_obstacle_clearance_tracking=_phase_min(clear, track),
+            obstacle_worst_robot=int(i),
+            obstacle_worst_obstacle=int(which[k, i]),
+            obstacle_worst_time=float(t[k]),
+            obstacle_worst_x=float(xy[k, i, 0]),
+            obstacle_worst_y=float(xy[k, i, 1]),
+            obstacle_violation_depth=max(0.0, -worst),
+            obstacle_violation_time=float(inside.any(axis=1).sum()) * dt,
+            obstacle_violating_robots=int(inside.any(axis=0).sum()),
+        )
+        robot_clear = clear.min(axis=0)
+    else:
+        for key in SAFETY_KEYS:
+            if key.startswith(("min_obstacle", "obstacle_worst")):
+                out[key] = nan
+        out.update(obstacle_violation_depth=0.0, obstacle_violation_time=0.0)
+        out["obstacle_violating_robots"] = 0
+        robot_clear = np.full(N, nan)
+
+    near, partner = nearest_neighbours(xy)
+    if N >= 2 and T:
+        k, i = np.unravel_index(int(np.argmin(near)), near.shape)
+        j = int(partner[k, i])
+        dmin = float(near[k, i])
+        close = near < safety_distance
+        out.update(
+            min_robot_distance=dmin,
+            min_robot_distance_initialization=_phase_min(near, init),
+            min_robot_distance_tracking=_phase_min(near, track),
+            robot_worst_i=min(int(i), j),
+            robot_worst_j=max(int(i), j),
+            robot_worst_time=float(t[k]),
+            robot_worst_x=float((xy[k, i, 0] + xy[k, j, 0]) / 2.0),
+            robot_worst_y=float((xy[k, i, 1] + xy[k, j, 1]) / 2.0),
+            robot_violation_depth=max(0.0, safety_distance - dmin),
+            robot_violation_time=float(close.any(axis=1).sum()) * dt,
+            robot_violating_robots=int(close.any(axis=0).sum()),
+        )
+        robot_near = near.min(axis=0)
+    else:
+        for key in SAFETY_KEYS:
+            if key.startswith(("min_robot", "robot_worst")):
+                out[key] = nan
+        out.update(robot_violation_depth=0.0, robot_violation_time=0.0)
+        out["robot_violating_robots"] = 0
+        robot_near = np.full(N, nan)
+    out["violation"] = int(
+        out["obstacle_violating_robots"] > 0 or out["robot_violating_robots"] > 0
+    )
+    ordered = {key: out[key] for key in SAFETY_KEYS}
+    ordered["robot_min_obstacle_clearance"] = [_nan_if_inf(float(v)) for v in robot_clear]
+    ordered["robot_min_distance"] = [_nan_if_inf(float(v)) for v in robot_near]
+    return ordered
+
+
+def _phase(time: float, tracking_start: float) -> str:
+    return "initialization" if time < tracking_start - 1e-12 else "tracking"
+
+
+def _num(x: float) -> str:
+    return f"{x:.3f}"
+
+
+def violation_lines(safety: dict, tracking_start: float) -> list[str]:
+    """One line per kind of violation in a "safety" group, naming who, where and when.
+
+    Robots are named f1..fN as in the metrics tables (f = index + 1), obstacles by their
+    scenario field ``allocation.obstacles[k]``. Empty when the run was safe.
+    """
+    out = []
+    if safety.get("obstacle_violating_robots", 0):
+        i = int(safety["obstacle_worst_robot"])
+        k = int(safety["obstacle_worst_obstacle"])
+        t = float(safety["obstacle_worst_time"])
+        out.append(
+            f"obstacle clearance violated: robot f{i + 1} overlapped allocation.obstacles[{k}] "
+            f"by {_num(safety['obstacle_violation_depth'])} m at t = {t:.2f} s "
+            f"({_phase(t, tracking_start)}; influence radius + footprint "
+            f"{safety['footprint_radius']:g} m); {safety['obstacle_violating_robots']} "
+            f"robot(s), {safety['obstacle_violation_time']:.2f} s in violation"
+        )
+    if safety.get("robot_violating_robots", 0):
+        i, j = int(safety["robot_worst_i"]), int(safety["robot_worst_j"])
+        t = float(safety["robot_worst_time"])
+        out.append(
+            f"safety distance violated: robots f{i + 1} and f{j + 1} came within "
+            f"{_num(safety['min_robot_distance'])} m, "
+            f"{_num(safety['robot_violation_depth'])} m inside allocation.safety_distance "
+            f"{safety['safety_distance']:g} m, at t = {t:.2f} s ({_phase(t, tracking_start)}); "
+            f"{safety['robot_violating_robots']} robot(s), "
+            f"{safety['robot_violation_time']:.2f} s in violation"
+        )
+    return out
+
+
+def safety_text(safety: dict) -> str:
+    """The two summary lines `run` prints below the metrics table."""
+    if not safety:
+        return ""
+    parts = []
+    c = safety.get("min_obstacle_clearance")
+    if safety.get("num_obstacles", 0) and c is not None and math.isfinite(c):
+        robot = int(safety["obstacle_worst_robot"]) + 1
+        parts.append(
+            f"min obstacle clearance: {_num(c)} m (robot f{robot}"
+            f", allocation.obstacles[{int(safety['obstacle_worst_obstacle'])}], t = "
+            f"{safety['obstacle_worst_time']:.2f} s; footprint radius "
+            f"{safety['footprint_radius']:g} m)"
+        )
+    else:
+        parts.append("min obstacle clearance: no obstacles")
+    d = safety.get("min_robot_distance")
+    if d is not None and math.isfinite(d):
+        parts.append(
+            f"min robot distance over the whole run: {_num(d)} m (f"
+            f"{int(safety['robot_worst_i']) + 1}, f{int(safety['robot_worst_j']) + 1}, t = "
+            f"{safety['robot_worst_time']:.2f} s; safety distance "
+            f"{safety['safety_distance']:g} m)"
+        )
+    return "\n".join(parts)
