@@ -33,6 +33,7 @@ from formation_drake.batch import (
     scenario_field_paths,
 )
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
+from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.registry import block_name, file_texts, resolve_option, shippable
 from formation_drake.scenario import load_scenario, resolve_scenario_path
 
@@ -444,11 +445,15 @@ def main(argv: list[str] | None = None) -> int:
     for c in blocks:  # every bad value or block fails before any run starts
         spec = RunSpec(args.scenario, overrides, seeds[0], c, args.duration)
         check_blocks(prepare_scenario(spec))
+    base = load_scenario(args.scenario)
+    for seed in seeds:  # unsafe start poses of any seed, before a cluster starts
+        spec = RunSpec(args.scenario, overrides, seed, blocks[0], args.duration)
+        check_scenario(prepare_scenario(spec, base))
     files = file_texts("controller", args.controllers)
     if args.plant:
         files += file_texts("plant", [args.plant])
     specs = comparison_specs(args.scenario, blocks, seeds, args.duration, overrides, files)
-    out = args.out or default_out_dir(args.scenario)
+    out = check_out_dir(args.out) if args.out else default_out_dir(args.scenario)
     table_path, log_dir = out / "runs.csv", out / "runs"
     done = ResultTable(table_path).completed_run_ids()
     todo = len({s.run_id for s in specs} - done)

@@ -82,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def prepare_scenario(args: argparse.Namespace) -> Scenario:
     """Load the scenario and apply --controller/--duration/--seed/--set overrides."""
+    from formation_drake.preflight import check_scenario
     from formation_drake.scenario import validate_scenario
 
     s = load_scenario(args.scenario)
@@ -109,6 +110,7 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
             raise UserError(f"--seed: must be >= 0, got {args.seed}")
         s.simulation.seed = args.seed
     validate_scenario(s)
+    check_scenario(s)
     return s
 
 
@@ -149,11 +151,12 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.run`."""
     args = build_parser().parse_args(argv)
     s = prepare_scenario(args)
+    from formation_drake.preflight import check_out_dir
     from formation_drake.report.run_outputs import execute_run
 
     execute_run(
         s,
-        out_dir=args.out or default_out_dir(s),
+        out_dir=check_out_dir(args.out) if args.out else default_out_dir(s),
         meshcat=not args.no_meshcat,
         realtime=args.realtime or args.interactive,
         interactive=args.interactive,

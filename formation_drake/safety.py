@@ -272,11 +272,11 @@ def violation_lines(safety: dict, tracking_start: float) -> list[str]:
         k = int(safety["obstacle_worst_obstacle"])
         t = float(safety["obstacle_worst_time"])
         out.append(
-            f"obstacle clearance violated: robot f{i + 1} overlapped allocation.obstacles[{k}] "
-            f"by {_num(safety['obstacle_violation_depth'])} m at t = {t:.2f} s "
-            f"({_phase(t, tracking_start)}; influence radius + footprint "
-            f"{safety['footprint_radius']:g} m); {safety['obstacle_violating_robots']} "
-            f"robot(s), {safety['obstacle_violation_time']:.2f} s in violation"
+            f"obstacle clearance violated: robot f{i + 1} (footprint radius "
+            f"{safety['footprint_radius']:g} m) overlapped allocation.obstacles[{k}] by "
+            f"{_num(safety['obstacle_violation_depth'])} m at t = {t:.2f} s, during "
+            f"{_phase(t, tracking_start)}; {safety['obstacle_violating_robots']} robot(s) "
+            f"inside an obstacle for {safety['obstacle_violation_time']:.2f} s in all"
         )
     if safety.get("robot_violating_robots", 0):
         i, j = int(safety["robot_worst_i"]), int(safety["robot_worst_j"])
@@ -285,9 +285,9 @@ def violation_lines(safety: dict, tracking_start: float) -> list[str]:
             f"safety distance violated: robots f{i + 1} and f{j + 1} came within "
             f"{_num(safety['min_robot_distance'])} m, "
             f"{_num(safety['robot_violation_depth'])} m inside allocation.safety_distance "
-            f"{safety['safety_distance']:g} m, at t = {t:.2f} s ({_phase(t, tracking_start)}); "
-            f"{safety['robot_violating_robots']} robot(s), "
-            f"{safety['robot_violation_time']:.2f} s in violation"
+            f"{safety['safety_distance']:g} m, at t = {t:.2f} s, during "
+            f"{_phase(t, tracking_start)}; {safety['robot_violating_robots']} robot(s) too "
+            f"close for {safety['robot_violation_time']:.2f} s in all"
         )
     return out
 
@@ -317,3 +317,34 @@ def safety_text(safety: dict) -> str:
             f"{safety['safety_distance']:g} m)"
         )
     return "\n".join(parts)
+
+
+def worst_cases(safety: dict) -> list[tuple[float, float, str]]:
+    """(x, y, label) of the worst violation of each kind, for the figure and the replay.
+
+    The obstacle case is the robot's centre at its deepest overlap; the pair case the
+    midpoint of the two robots at their closest approach. Empty when the run was safe.
+    """
+    out = []
+    if safety.get("obstacle_violating_robots", 0):
+        out.append(
+            (
+                float(safety["obstacle_worst_x"]),
+                float(safety["obstacle_worst_y"]),
+                f"f{int(safety['obstacle_worst_robot']) + 1} in obstacle "
+                f"{int(safety['obstacle_worst_obstacle'])} by "
+                f"{safety['obstacle_violation_depth']:.2f} m, t = "
+                f"{safety['obstacle_worst_time']:.2f} s",
+            )
+        )
+    if safety.get("robot_violating_robots", 0):
+        out.append(
+            (
+                float(safety["robot_worst_x"]),
+                float(safety["robot_worst_y"]),
+                f"f{int(safety['robot_worst_i']) + 1}-f{int(safety['robot_worst_j']) + 1} "
+                f"{safety['min_robot_distance']:.2f} m apart, t = "
+                f"{safety['robot_worst_time']:.2f} s",
+            )
+        )
+    return out

@@ -28,6 +28,7 @@ from formation_drake.batch import (
     scenario_field_paths,
 )
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
+from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.registry import file_texts, resolve_option
 from formation_drake.scenario import load_scenario
 
@@ -221,6 +222,11 @@ def make_specs(args: argparse.Namespace) -> tuple[list[tuple[tuple[str, str], ..
         for point in points
         for seed in range(args.seeds)
     ]
+    for spec in specs:  # unsafe start poses of any run, before a cluster starts
+        try:
+            check_scenario(prepare_scenario(spec, base))
+        except UserError as e:
+            raise UserError(f"--grid {_label(spec.overrides)}: {e}") from None
     return points, specs
 
 
@@ -290,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.sweep`."""
     args = build_parser().parse_args(argv)
     points, specs = make_specs(args)
-    out = args.out or default_out_dir(args.scenario)
+    out = check_out_dir(args.out) if args.out else default_out_dir(args.scenario)
     table_path = out / "results.csv"
     done = ResultTable(table_path).completed_run_ids()
     todo = len({s.run_id for s in specs} - done)

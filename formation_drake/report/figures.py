@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -39,6 +40,7 @@ def plot_trajectory(
     title: str = "",
     snapshots: int = 5,
     obstacle_margin: float | None = None,
+    violations: Sequence[tuple[float, float, str]] = (),
 ) -> Path:
     """Fig. 7: robot paths (f1..fN), the leader's path, the formation at a few instants,
     the initialization paths and the obstacles.
@@ -48,7 +50,9 @@ def plot_trajectory(
     `obstacle_margin` (default: the robot's footprint radius, as in the replay), and
     the legend (beside the plot) shows the same two marks. The snapshots join the robots
     along the formation's outline (the replay's convex hull), each labelled with its
-    time just outside it on a white box.
+    time just outside it on a white box. `violations` are (x, y, label) of the worst
+    safety violations (`formation_drake.safety.worst_cases`), marked with a red ring and
+    their label.
     """
     t, x, leader = logs["t"], logs["state"], logs["leader"]
     n = x.shape[1]
@@ -108,6 +112,26 @@ def plot_trajectory(
             _draw_formation(ax, x[-1, :, :2], edges, colors, f"formation at {t[-1]:.0f} s")
         else:
             _draw_snapshots(ax, t, x, track, snapshots, colors, edges)
+    for k, (vx, vy, label) in enumerate(violations):
+        ax.scatter(
+            [vx],
+            [vy],
+            s=160,
+            facecolors="none",
+            edgecolors="red",
+            linewidths=2.0,
+            zorder=6,
+            label="worst safety violation" if k == 0 else None,
+        )
+        ax.annotate(
+            label,
+            (vx, vy),
+            fontsize=7,
+            color="red",
+            xytext=(8, -10),
+            textcoords="offset points",
+            bbox={"fc": "white", "alpha": 0.8, "ec": "none"},
+        )
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="box")

@@ -298,6 +298,62 @@ def metrics_table_html(metrics: dict) -> str:
     return "\n".join(out)
 
 
+def safety_html(safety: dict, tracking_start: float) -> str:
+    """Clearance and separation over the whole run (`formation_drake.safety`).
+
+    The warning lines of a violation first, then the minimum obstacle clearance and
+    robot distance, overall and per phase, and the time spent in violation.
+    """
+    from formation_drake.safety import violation_lines
+
+    if not safety:
+        return '<p class="note">No safety numbers for this run.</p>'
+    warnings = violation_lines(safety, tracking_start)
+    head = (
+        "".join(f'<p class="note"><strong>Warning:</strong> {esc(w)}</p>' for w in warnings)
+        if warnings
+        else "<p>No violation: every robot kept its footprint out of every obstacle and "
+        "every pair stayed at least the safety distance apart, at every logged sample.</p>"
+    )
+
+    def robot(key: str) -> str:
+        v = safety.get(key)
+        return "n/a" if v is None or not math.isfinite(float(v)) else f"f{int(v) + 1}"
+
+    rows = [
+        ("Footprint radius (robot.footprint_radius)", f"{_fmt(safety.get('footprint_radius'))} m"),
+        (
+            "Minimum obstacle clearance (distance - influence radius - footprint)",
+            f"{_fmt(safety.get('min_obstacle_clearance'))} m (robot "
+            f"{robot('obstacle_worst_robot')}, obstacle "
+            f"{_fmt(safety.get('obstacle_worst_obstacle'))}, t = "
+            f"{_fmt(safety.get('obstacle_worst_time'))} s)",
+        ),
+        (
+            "... during initialization / tracking",
+            f"{_fmt(safety.get('min_obstacle_clearance_initialization'))} m / "
+            f"{_fmt(safety.get('min_obstacle_clearance_tracking'))} m",
+        ),
+        ("Time inside an obstacle", f"{_fmt(safety.get('obstacle_violation_time'))} s"),
+        (
+            "Minimum distance between robots (whole run)",
+            f"{_fmt(safety.get('min_robot_distance'))} m (robots {robot('robot_worst_i')}, "
+            f"{robot('robot_worst_j')}, t = {_fmt(safety.get('robot_worst_time'))} s; "
+            f"safety distance {_fmt(safety.get('safety_distance'))} m)",
+        ),
+        (
+            "... during initialization / tracking",
+            f"{_fmt(safety.get('min_robot_distance_initialization'))} m / "
+            f"{_fmt(safety.get('min_robot_distance_tracking'))} m",
+        ),
+        (
+            "Time closer than the safety distance",
+            f"{_fmt(safety.get('robot_violation_time'))} s",
+        ),
+    ]
+    return head + facts_html(rows)
+
+
 _MD_INLINE = (
     (re.compile(r"`([^`]+)`"), r"<code>\1</code>"),
     (re.compile(r"\*\*([^*]+)\*\*"), r"<strong>\1</strong>"),
@@ -470,6 +526,7 @@ def write_run_page(
         Section("Run", overview, "run"),
         Section("Allocation (Sec. 3.1)", f"<pre>{esc(allocation_text)}</pre>", "allocation"),
         Section("Metrics (Table 2 layout)", metrics_table_html(r.metrics), "metrics"),
+        Section("Safety", safety_html(r.metrics.get("safety", {}), r.tracking_start), "safety"),
         Section("Figures", figures_html(out_dir, figures), "figures"),
         Section("Meshcat replay", replay_html(out_dir), "replay"),
         Section("Diagram", diagram_html(out_dir), "diagram"),

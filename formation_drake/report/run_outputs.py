@@ -28,6 +28,7 @@ from formation_drake.report.diagram_render import write_diagram
 from formation_drake.report.figures import plot_trajectory, plot_velocity_errors, robot_colors
 from formation_drake.report.page import write_run_page
 from formation_drake.report.tables import metrics_table
+from formation_drake.safety import safety_text, violation_lines, worst_cases
 from formation_drake.scenario import Scenario
 from formation_drake.simulate import RunResult, simulate
 
@@ -219,6 +220,10 @@ def execute_run(
                 title=f"Metrics ({result.controller}, paper units; f = mean over robots)",
             )
         )
+        print(safety_text(result.metrics.get("safety", {})))
+    # Printed even when quiet: a run that hit something must say so (docs/safety.md).
+    for line in violation_lines(result.metrics.get("safety", {}), result.tracking_start):
+        print(f"warning: {line}", file=sys.stderr)
     write_outputs(s, built, result, out_dir, mc, tuner=tuner, quiet=quiet)
     if not quiet:
         print(f"results written to {out_dir}/ (open {out_dir / 'index.html'})")
@@ -325,6 +330,7 @@ def write_outputs(
         out_dir / "trajectory.png",
         title=f"{s.name}: formation trajectories ({result.controller})",
         obstacle_margin=obstacle_ring_margin(s),
+        violations=worst_cases(result.metrics.get("safety", {})),
     )
     t = result.logs["t"]
     if t.size and t[-1] >= result.tracking_start:
@@ -361,6 +367,8 @@ def write_outputs(
         viz = built.systems["meshcat_visualizer"]
         viz.frame(_logged_extent(s, result.logs), _min_slot_spacing(built.slots))
         viz.record_map()
+        for k, (x, y, _) in enumerate(worst_cases(result.metrics.get("safety", {}))):
+            viz.mark_violation(k, x, y)
         mc.StopRecording()
         if tuner is not None:
             tuner.close()
