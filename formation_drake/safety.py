@@ -348,3 +348,56 @@ def worst_cases(safety: dict) -> list[tuple[float, float, str]]:
             )
         )
     return out
+
+
+def _worst(values: list) -> float:
+    finite = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    return min(finite) if finite else math.nan
+
+
+def _cell(x: float) -> str:
+    return "n/a" if not math.isfinite(x) else f"{x:.3f}"
+
+
+def safety_counts(runs: list[dict]) -> dict:
+    """Over the runs' metric dicts: how many ran, how many had a violation of each kind,
+    and the worst obstacle clearance and robot distance (nan where none exists)."""
+    groups = [r.get("safety") or {} for r in runs]
+    return {
+        "runs": len(groups),
+        "violation": sum(bool(g.get("violation")) for g in groups),
+        "obstacle": sum(bool(g.get("obstacle_violating_robots")) for g in groups),
+        "robots": sum(bool(g.get("robot_violating_robots")) for g in groups),
+        "min_obstacle_clearance": _worst([g.get("min_obstacle_clearance") for g in groups]),
+        "min_robot_distance": _worst([g.get("min_robot_distance") for g in groups]),
+    }
+
+
+def safety_markdown(results: dict[str, list[dict]], controllers: list[str]) -> str:
+    """The safety table of a comparison: per controller, the runs with a violation.
+
+    Args:
+        results: controller -> metric dicts of its ok runs (each with a "safety" group).
+        controllers: row order.
+    """
+    lines = [
+        "## Safety over the whole run",
+        "",
+        "| Controller | runs | with a violation | inside an obstacle | closer than the safety "
+        "distance | min obstacle clearance [m] | min robot distance [m] |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for c in controllers:
+        k = safety_counts(list(results.get(c, [])))
+        lines.append(
+            f"| {c} | {k['runs']} | {k['violation']} | {k['obstacle']} | {k['robots']} | "
+            f"{_cell(k['min_obstacle_clearance'])} | {_cell(k['min_robot_distance'])} |"
+        )
+    lines += [
+        "",
+        "Clearance = distance to the obstacle's centre - influence radius - robot footprint "
+        "radius; robot distance between centres, against allocation.safety_distance; both "
+        "the worst over the runs, at the logged samples of initialization and tracking "
+        "(docs/safety.md).",
+    ]
+    return "\n".join(lines) + "\n"

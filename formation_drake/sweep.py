@@ -24,12 +24,14 @@ from formation_drake.batch import (
     ResultTable,
     RunSpec,
     prepare_scenario,
+    row_to_metrics,
     run_many,
     scenario_field_paths,
 )
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.registry import file_texts, resolve_option
+from formation_drake.safety import safety_counts
 from formation_drake.scenario import load_scenario
 
 EPILOG = """\
@@ -253,15 +255,35 @@ def _mean_std(values: list[float]) -> str:
     return f"{m:.4g} +- {sd:.2g}"
 
 
+# Safety columns per grid point (formation_drake.safety): runs with a violation, and the
+# worst obstacle clearance and robot distance over the point's ok runs.
+SAFETY_COLUMNS = (
+    ("violation", "violations"),
+    ("min_obstacle_clearance", "min clearance [m]"),
+    ("min_robot_distance", "min robot dist [m]"),
+)
+
+
+def _min_cell(x: float) -> str:
+    return "n/a" if not math.isfinite(x) else f"{x:.3f}"
+
+
 def summary_table(points: list, specs: list[RunSpec], rows: list[dict]) -> str:
-    """Per grid point: ok / failed counts, mean +- std over the seeds of key metrics."""
+    """Per grid point: ok / failed counts, mean +- std over the seeds of key metrics, and
+    the runs with a safety violation with the worst clearance and robot distance."""
     by_point: dict = {p: [] for p in points}
     for spec, row in zip(specs, rows, strict=True):
         by_point[spec.overrides].append(row)
     # Keys with one value are the same for every point: print them once, above.
     keys = [k for k, _ in points[0]] if points else []
     fixed = [k for k in keys if len({dict(p)[k] for p in points}) == 1]
-    header = ["grid point", "ok", "failed", *[label for _, label, _ in SUMMARY_METRICS]]
+    header = [
+        "grid point",
+        "ok",
+        "failed",
+        *[label for _, label, _ in SUMMARY_METRICS],
+        *[label for _, label in SAFETY_COLUMNS],
+    ]
     table = [header]
     for point, prows in by_point.items():
         ok = [r for r in prows if r["status"] == STATUS_OK]
@@ -270,6 +292,12 @@ def summary_table(points: list, specs: list[RunSpec], rows: list[dict]) -> str:
         for column, _, scale in SUMMARY_METRICS:
             vals = [r.get(column) for r in ok]
             cells.append(_mean_std([v * scale for v in vals if isinstance(v, int | float)]))
+        counts = safety_counts([row_to_metrics(dict(r)) for r in ok])
+        cells += [
+            str(counts["violation"]),
+            _min_cell(counts["min_obstacle_clearance"]),
+            _min_cell(counts["min_robot_distance"]),
+        ]
         table.append(cells)
     widths = [max(len(r[i]) for r in table) for i in range(len(header))]
     lines = [" | ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in table]

@@ -37,7 +37,7 @@ CHROMIUM_ARGS = [
 ]
 VIEWPORT = {"width": 1000, "height": 750}
 SCREENSHOT = Path(__file__).resolve().parents[1] / "docs" / "img" / "replay_screenshot.png"
-DURATION = 7.0  # initialization ends at 5.03 s, then 2 s of formation tracking
+DURATION = 7.0  # initialization ends at 5.35 s, then 1.65 s of formation tracking
 TIMES = (1.0, 6.5)  # animation times of the two screenshots [s]
 
 

@@ -85,7 +85,8 @@ def check_page(out: Path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def plain_run(tmp_path_factory):
-    """The literal command: 2 s is still inside the 5.03 s initialization phase."""
+    """The literal command: 2 s is still inside the 5.35 s initialization phase (padded
+    Eq. (2) detours, docs/allocation.md; 5.03 s with allocation.detour=paper)."""
     out = tmp_path_factory.mktemp("cli") / "run"
     proc = run_cli("triangle_line", "--duration", "2", "--no-meshcat", "--out", str(out))
     return proc, out
@@ -114,7 +115,7 @@ def test_run_writes_every_file(plain_run) -> None:
     assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
     assert "allocation: robot" in proc.stdout
     assert "no tracking phase in the simulated time" in proc.stdout
-    assert "tracking starts at t = 5.032 s" in proc.stdout
+    assert "tracking starts at t = 5.355 s" in proc.stdout
 
 
 def test_metrics_json_and_log_npz(plain_run) -> None:

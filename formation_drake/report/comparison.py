@@ -36,6 +36,7 @@ from formation_drake.report.figures import (  # noqa: E402
     mean_velocity_errors,
     plot_velocity_errors,
 )
+from formation_drake.safety import safety_markdown  # noqa: E402
 from formation_drake.stats import (  # noqa: E402
     SIGNIFICANCE,
     MetricSpec,
@@ -331,6 +332,7 @@ def write_comparison(
     out = Path(out_dir)
     rows = comparison_rows(results, reference=controllers[0])
     md = comparison_markdown(rows, controllers, title, settings, failed)
+    md += "\n" + safety_markdown(results, list(controllers))
     paths = {
         "md": out / f"{prefix}comparison.md",
         "csv": out / f"{prefix}comparison.csv",
