@@ -290,3 +290,28 @@ def test_paper_mode_allocates_exactly_as_eq_2() -> None:
     )
     assert np.array_equal(a.path_lengths, b.path_lengths)
     assert np.array_equal(a.assignment, b.assignment) and a.init_time == b.init_time
+
+
+def test_sweep_summary_counts_violations_per_grid_point() -> None:
+    from formation_drake.batch import RunSpec
+    from formation_drake.sweep import summary_table
+
+    points = [(("disturbance.scale", "0"),), (("disturbance.scale", "1"),)]
+    specs = [RunSpec("triangle_line", p, seed) for p in points for seed in (0, 1)]
+    values = [(0, 0.5, 0.9), (0, 0.4, 0.8), (1, -0.2, 0.7), (0, 0.1, 0.25)]
+    rows = [
+        {
+            "status": "ok",
+            "error": "",
+            "safety.violation": v,
+            "safety.min_obstacle_clearance": c,
+            "safety.min_robot_distance": d,
+        }
+        for v, c, d in values
+    ]
+    lines = summary_table(points, specs, rows).splitlines()
+    assert lines[0].split(" | ")[-3:] == ["violations", "min clearance [m]", "min robot dist [m]"]
+    cells = [[c.strip() for c in line.split(" | ")] for line in lines[2:]]
+    assert cells[0][0] == "disturbance.scale=0" and cells[0][-3:] == ["0", "0.400", "0.800"]
+    # The violation flag counts, and the worst values over the point's seeds are shown.
+    assert cells[1][-3:] == ["1", "-0.200", "0.250"]
