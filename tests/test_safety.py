@@ -315,3 +315,15 @@ def test_sweep_summary_counts_violations_per_grid_point() -> None:
     assert cells[0][0] == "disturbance.scale=0" and cells[0][-3:] == ["0", "0.400", "0.800"]
     # The violation flag counts, and the worst values over the point's seeds are shown.
     assert cells[1][-3:] == ["1", "-0.200", "0.250"]
+
+
+def test_replay_marks_the_violation_point() -> None:
+    from formation_drake.systems.formation_visualizer import FormationVisualizer, start_meshcat
+
+    mc = start_meshcat()
+    viz = FormationVisualizer(mc, 2, 0.04)
+    for k, (x, y, _) in enumerate(worst_cases(summary())):
+        viz.mark_violation(k, x, y)
+    assert mc.HasPath("formation/safety/violation_0")  # the obstacle case
+    assert mc.HasPath("formation/safety/violation_1")  # the pair case
+    assert not mc.HasPath("formation/safety/violation_2")
