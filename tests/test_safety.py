@@ -327,3 +327,19 @@ def test_replay_marks_the_violation_point() -> None:
     assert mc.HasPath("formation/safety/violation_0")  # the obstacle case
     assert mc.HasPath("formation/safety/violation_1")  # the pair case
     assert not mc.HasPath("formation/safety/violation_2")
+
+
+def test_a_padded_detour_that_does_not_fit_names_the_padding() -> None:
+    from formation_drake.errors import UserError
+    from formation_drake.scenario import AllocationConfig
+    from formation_drake.systems.target_allocator import TargetAllocator
+
+    # Start (0, 0), target (1, 0), obstacle r = 0.1 at (0.5, 0.3): Eq. (2) passes it by,
+    # but the padded circle (0.1 + 0.225 + 0.3, shrunk to the start's 0.583 m) needs a
+    # chord of 1.17 m on a 1 m segment.
+    config = AllocationConfig(enabled=True, obstacles=[[0.5, 0.3, 0.1]], safety_distance=0.0)
+    state = np.zeros(5)
+    paper = AllocationConfig(**{**vars(config), "detour": "paper"})
+    assert TargetAllocator(1, [[1.0, 0.0]], paper, 0.225).compute(state).detours == ((),)
+    with pytest.raises(UserError, match=r"do not fit on it \(with padded detours: .*0\.3 m"):
+        TargetAllocator(1, [[1.0, 0.0]], config, 0.225).compute(state)

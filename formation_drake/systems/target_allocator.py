@@ -12,6 +12,7 @@ from formation_drake.allocation import (
     detour_circles,
     identity_allocation,
 )
+from formation_drake.errors import UserError
 from formation_drake.scenario import AllocationConfig
 
 
@@ -62,16 +63,26 @@ class TargetAllocator(LeafSystem):
             return identity_allocation(starts, self.targets[: self.num_robots], c.speed)
         padding = self.footprint_radius + c.obstacle_margin if c.detour == "padded" else 0.0
         circles = detour_circles(c.obstacles, padding, np.vstack([starts, self.targets]))
-        return allocate(
-            starts,
-            self.targets,
-            speed=c.speed,
-            safety_distance=c.safety_distance,
-            obstacles=[tuple(o) for o in circles],
-            method=c.method,
-            timing=c.timing,
-            collision_model="paths" if c.detour == "padded" else "straight",
-        )
+        try:
+            return allocate(
+                starts,
+                self.targets,
+                speed=c.speed,
+                safety_distance=c.safety_distance,
+                obstacles=[tuple(o) for o in circles],
+                method=c.method,
+                timing=c.timing,
+                collision_model="paths" if c.detour == "padded" else "straight",
+            )
+        except UserError as e:
+            if padding == 0.0 or not c.obstacles:
+                raise
+            raise UserError(
+                f"{e} (with padded detours: obstacle radii + robot.footprint_radius "
+                f"{self.footprint_radius:g} m + allocation.obstacle_margin "
+                f"{c.obstacle_margin:g} m; allocation.detour: paper plans around the "
+                "influence radii only)"
+            ) from None
 
     def get_allocation(self, context: Context) -> Allocation:
         """The allocation stored in this system's `context` (after Initialize())."""
