@@ -24,7 +24,6 @@ from formation_drake.batch import (
     ResultTable,
     RunSpec,
     prepare_scenario,
-    row_to_metrics,
     run_many,
     scenario_field_paths,
 )
@@ -269,6 +268,11 @@ def _min_cell(x: float) -> str:
     return "n/a" if not math.isfinite(x) else f"{x:.3f}"
 
 
+def _safety_group(row: dict) -> dict:
+    """The scalar ``safety.<name>`` columns of a results row as {name: value}."""
+    return {k[7:]: v for k, v in row.items() if k.startswith("safety.") and k.count(".") == 1}
+
+
 def summary_table(points: list, specs: list[RunSpec], rows: list[dict]) -> str:
     """Per grid point: ok / failed counts, mean +- std over the seeds of key metrics, and
     the runs with a safety violation with the worst clearance and robot distance."""
@@ -293,12 +297,9 @@ def summary_table(points: list, specs: list[RunSpec], rows: list[dict]) -> str:
         for column, _, scale in SUMMARY_METRICS:
             vals = [r.get(column) for r in ok]
             cells.append(_mean_std([v * scale for v in vals if isinstance(v, int | float)]))
-        counts = safety_counts([row_to_metrics(dict(r)) for r in ok])
-        cells += [
-            str(counts["violation"]),
-            _min_cell(counts["min_obstacle_clearance"]),
-            _min_cell(counts["min_robot_distance"]),
-        ]
+        counts = safety_counts([{"safety": _safety_group(r)} for r in ok])
+        for key, _ in SAFETY_COLUMNS:
+            cells.append(str(counts[key]) if key == "violation" else _min_cell(counts[key]))
         table.append(cells)
     widths = [max(len(r[i]) for r in table) for i in range(len(header))]
     lines = [" | ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in table]
