@@ -65,10 +65,16 @@ SAFETY_KEYS = (
     "robot_violation_time",  # time with at least one pair closer than safety_distance [s]
     "robot_violating_robots",  # robots that were too close to another at some sample
 )
-# Per-robot lists of the "safety" group.
+# Per-robot lists of the "safety" group (N values each; nan where none exists).
 SAFETY_LISTS = (
-    "robot_min_obstacle_clearance",  # (N,) min over obstacles and time [m]
-    "robot_min_distance",  # (N,) distance to the nearest other robot, min over time [m]
+    "robot_min_obstacle_clearance",  # min over obstacles and time [m]
+    "robot_obstacle",  # the obstacle at that minimum
+    "robot_obstacle_time",  # when [s]
+    "robot_obstacle_violation_time",  # time with this robot inside an obstacle [s]
+    "robot_min_distance",  # distance to the nearest other robot, min over time [m]
+    "robot_nearest",  # that robot
+    "robot_nearest_time",  # when [s]
+    "robot_distance_violation_time",  # time closer than the safety distance to another [s]
 )
 
 
@@ -78,7 +84,7 @@ def _chunk(n_per_sample: int) -> int:
 
 def obstacle_clearance(
     xy: np.ndarray, obstacles: np.ndarray, footprint_radius: float
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Clearance of every robot to its nearest obstacle at every sample.
 
     clearance = |p_i - c_k| - r_k - rho, minimised over the obstacles k.
@@ -89,13 +95,16 @@ def obstacle_clearance(
         footprint_radius: rho [m].
 
     Returns:
-        (clearance (T, N) [m], index of the obstacle at that clearance (T, N), -1 if none).
+        (clearance (T, N) [m], index of the obstacle at that clearance (T, N), -1 if
+        none, and the minimum over time of each robot's clearance to each obstacle
+        (N, K) [m]).
     """
     xy = np.asarray(xy, dtype=float)
     obs = np.asarray(obstacles, dtype=float).reshape(-1, 3)
     T, N = xy.shape[:2]
     best = np.full((T, N), np.inf)
     which = np.full((T, N), -1, dtype=np.int64)
+    per_obstacle = np.full((N, obs.shape[0]), np.inf)
     step = _chunk(N)
     for k, (ox, oy, r) in enumerate(obs):
         for a in range(0, T, step):
@@ -104,7 +113,9 @@ def obstacle_clearance(
             closer = c < best[a : a + step]
             best[a : a + step][closer] = c[closer]
             which[a : a + step][closer] = k
-    return best, which
+            if c.size:
+                per_obstacle[:, k] = np.minimum(per_obstacle[:, k], c.min(axis=0))
+    return best, which, per_obstacle
 
 
 def nearest_neighbours(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -189,7 +200,9 @@ def safety_summary(
         "num_obstacles": int(obs.shape[0]),
     }
 
-    clear, which = obstacle_clearance(xy, obs, footprint_radius)
+    clear, which, _ = obstacle_clearance(xy, obs, footprint_radius)
+    rows = np.arange(N)
+    lists: dict[str, np.ndarray] = {}
     if obs.shape[0] and T:
         k, i = np.unravel_index(int(np.argmin(clear)), clear.shape)
         worst = float(clear[k, i])
@@ -207,14 +220,19 @@ def safety_summary(
             obstacle_violation_time=float(inside.any(axis=1).sum()) * dt,
             obstacle_violating_robots=int(inside.any(axis=0).sum()),
         )
-        robot_clear = clear.min(axis=0)
+        kt = clear.argmin(axis=0)
+        lists.update(
+            robot_min_obstacle_clearance=clear[kt, rows],
+            robot_obstacle=which[kt, rows].astype(float),
+            robot_obstacle_time=t[kt],
+            robot_obstacle_violation_time=inside.sum(axis=0) * dt,
+        )
     else:
         for key in SAFETY_KEYS:
             if key.startswith(("min_obstacle", "obstacle_worst")):
                 out[key] = nan
         out.update(obstacle_violation_depth=0.0, obstacle_violation_time=0.0)
         out["obstacle_violating_robots"] = 0
-        robot_clear = np.full(N, nan)
 
     near, partner = nearest_neighbours(xy)
     if N >= 2 and T:
@@ -235,21 +253,38 @@ def safety_summary(
             robot_violation_time=float(close.any(axis=1).sum()) * dt,
             robot_violating_robots=int(close.any(axis=0).sum()),
         )
-        robot_near = near.min(axis=0)
+        kt = near.argmin(axis=0)
+        lists.update(
+            robot_min_distance=near[kt, rows],
+            robot_nearest=partner[kt, rows].astype(float),
+            robot_nearest_time=t[kt],
+            robot_distance_violation_time=close.sum(axis=0) * dt,
+        )
     else:
         for key in SAFETY_KEYS:
             if key.startswith(("min_robot", "robot_worst")):
                 out[key] = nan
         out.update(robot_violation_depth=0.0, robot_violation_time=0.0)
         out["robot_violating_robots"] = 0
-        robot_near = np.full(N, nan)
     out["violation"] = int(
         out["obstacle_violating_robots"] > 0 or out["robot_violating_robots"] > 0
     )
     ordered = {key: out[key] for key in SAFETY_KEYS}
-    ordered["robot_min_obstacle_clearance"] = [_nan_if_inf(float(v)) for v in robot_clear]
-    ordered["robot_min_distance"] = [_nan_if_inf(float(v)) for v in robot_near]
+    for name in SAFETY_LISTS:
+        values = lists.get(name, np.full(N, nan))
+        ordered[name] = [_nan_if_inf(float(v)) for v in values]
     return ordered
+
+
+def clearance_by_obstacle(
+    xy: np.ndarray, obstacles: np.ndarray, footprint_radius: float
+) -> list[list[float]]:
+    """(N, K) minimum over time of each robot's clearance to each obstacle [m].
+
+    Written to metrics.json as "safety_by_obstacle" beside the "safety" group (a matrix
+    does not fit the flat columns of a batch table, which leave it out).
+    """
+    return obstacle_clearance(xy, obstacles, footprint_radius)[2].tolist()
 
 
 def _phase(time: float, tracking_start: float) -> str:

@@ -15,7 +15,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from formation_drake.builder import BuiltDiagram, set_initial_state
 from formation_drake.errors import DivergenceError, UserError
 from formation_drake.metrics import compute_metrics
-from formation_drake.safety import safety_summary
+from formation_drake.safety import clearance_by_obstacle, safety_summary
 from formation_drake.scenario import MetricsConfig, Scenario
 
 INTEGRATORS = ("runge_kutta2", "runge_kutta3", "explicit_euler", "runge_kutta5")
@@ -156,6 +156,10 @@ def simulate(
     )
     result.metrics = compute_run_metrics(built, result)
     result.metrics["safety"] = safety_metrics(s, logs, result.tracking_start)
+    if s.allocation.obstacles:
+        result.metrics["safety_by_obstacle"] = clearance_by_obstacle(
+            logs["state"][..., :2], np.asarray(s.allocation.obstacles), s.robot.footprint_radius
+        )
     return result
 
 

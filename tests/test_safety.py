@@ -78,6 +78,8 @@ def test_summary_against_hand_derived_values() -> None:
     assert s["obstacle_violation_time"] == pytest.approx(0.1)  # one sample
     assert s["obstacle_violating_robots"] == 1
     assert s["robot_min_obstacle_clearance"] == pytest.approx([-0.1, 0.7])
+    assert s["robot_obstacle"] == [0, 1] and s["robot_obstacle_time"] == [0.1, 0.1]
+    assert s["robot_obstacle_violation_time"] == pytest.approx([0.1, 0.0])
     # Distances between the robots: 0.2, 9.5, 12.
     assert s["min_robot_distance"] == pytest.approx(0.2)
     assert (s["robot_worst_i"], s["robot_worst_j"]) == (0, 1)
@@ -89,6 +91,11 @@ def test_summary_against_hand_derived_values() -> None:
     assert s["min_robot_distance_initialization"] == pytest.approx(0.2)
     assert s["min_robot_distance_tracking"] == pytest.approx(12.0)
     assert s["robot_min_distance"] == pytest.approx([0.2, 0.2])
+    assert s["robot_nearest"] == [1, 0] and s["robot_nearest_time"] == [0.0, 0.0]
+    assert s["robot_distance_violation_time"] == pytest.approx([0.1, 0.1])
+    # Robot 0 to obstacles 0, 1: -0.1 and |(-2, 0) - (10, 1)| - 0.3; robot 1: 1.6, 0.7.
+    by_obstacle = safety.clearance_by_obstacle(XY, OBSTACLES, 0.1)
+    np.testing.assert_allclose(by_obstacle, [[-0.1, math.hypot(8, 1) - 0.3], [1.6, 0.7]])
     assert s["violation"] == 1
     json.dumps(s, allow_nan=True)  # plain numbers and lists only
 
@@ -137,9 +144,10 @@ def test_obstacle_clearance_is_the_same_in_small_chunks(monkeypatch) -> None:
     monkeypatch.setattr(safety, "_CHUNK_ELEMENTS", 10)
     chunked = obstacle_clearance(xy, obs, 0.2)
     brute = np.hypot(xy[..., None, 0] - obs[:, 0], xy[..., None, 1] - obs[:, 1]) - obs[:, 2] - 0.2
-    assert np.array_equal(whole[0], chunked[0]) and np.array_equal(whole[1], chunked[1])
+    assert all(np.array_equal(a, b) for a, b in zip(whole, chunked, strict=True))
     assert whole[0] == pytest.approx(brute.min(axis=2))
     assert np.array_equal(whole[1], brute.argmin(axis=2))
+    assert whole[2] == pytest.approx(brute.min(axis=0))  # (N, K): per robot and obstacle
 
 
 def test_safety_markdown_counts_runs_with_a_violation_per_controller() -> None:
