@@ -199,7 +199,8 @@ def replay_html(out_dir: str | Path, name: str = "replay.html") -> str:
         "each inside the dark ring of its slot; pale trails grow with the time; grey bars "
         "join the robots along the formation's outline; the dark disc with a bar is the "
         "virtual leader; obstacles are dark discs of their true radius inside a red ring "
-        "at radius + the robot's footprint.</p>"
+        "at radius + the robot's footprint; a magenta disc marks the worst safety "
+        "violation (if any; see Safety).</p>"
         f'<iframe class="replay" src="{name}" title="Meshcat replay" loading="lazy">'
         "</iframe>"
     )
