@@ -22,12 +22,16 @@ from formation_drake.builder import build_diagram
 from formation_drake.simulate import simulate
 
 DATA = json.loads((Path(__file__).parent / "data" / "builtin_metrics.json").read_text())
+# Issue 11 pads the Eq. (2) detours by default, which changes the triangles' paths on
+# purpose; the values were recorded with the paper-literal allocation, pinned here.
+PAPER_DETOUR = (("allocation.detour", "paper"),)
 CASES = {
-    "triangle_line": ("triangle_line", ()),
-    "triangle_curve": ("triangle_curve", ()),
+    "triangle_line": ("triangle_line", PAPER_DETOUR),
+    "triangle_curve": ("triangle_curve", PAPER_DETOUR),
     "triangle_curve_env": (
         "triangle_curve",
         (
+            *PAPER_DETOUR,
             ("environment.sensor_noise", "[0.002, 0.002, 0.002, 0.01, 0.01]"),
             ("environment.actuation_delay", "true"),
             ("environment.torque_limit", "20"),
@@ -47,7 +51,8 @@ def test_builtin_metrics_unchanged(case: str, controller: str) -> None:
     scenario, overrides = CASES[case]
     spec = RunSpec(scenario, overrides, DATA["seed"], controller, DATA["duration"])
     result = simulate(build_diagram(prepare_scenario(spec)))
-    got = flatten_metrics(result.metrics)
+    # The groups recorded; issue 11's "safety" group came later and is not compared here.
+    got = {k: v for k, v in flatten_metrics(result.metrics).items() if not k.startswith("safety.")}
     want = DATA["metrics"][case][controller]
     assert sorted(got) == sorted(want)
     keys = sorted(want)

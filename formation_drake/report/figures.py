@@ -51,7 +51,7 @@ def plot_trajectory(
     the legend (beside the plot) shows the same two marks. The snapshots join the robots
     along the formation's outline (the replay's convex hull), each labelled with its
     time just outside it on a white box. `violations` are (x, y, label) of the worst
-    safety violations (`formation_drake.safety.worst_cases`), marked with a red ring and
+    safety violations (`formation_drake.safety.worst_cases`), marked with a magenta ring and
     their label.
     """
     t, x, leader = logs["t"], logs["state"], logs["leader"]
@@ -118,7 +118,7 @@ def plot_trajectory(
             [vy],
             s=160,
             facecolors="none",
-            edgecolors="red",
+            edgecolors="magenta",
             linewidths=2.0,
             zorder=6,
             label="worst safety violation" if k == 0 else None,
@@ -127,7 +127,7 @@ def plot_trajectory(
             label,
             (vx, vy),
             fontsize=7,
-            color="red",
+            color="darkmagenta",
             xytext=(8, -10),
             textcoords="offset points",
             bbox={"fc": "white", "alpha": 0.8, "ec": "none"},

@@ -284,12 +284,12 @@ class FormationVisualizer(LeafSystem):
             m.SetTransform(path, RigidTransform([float(x), float(y), 0.0]))
 
     def mark_violation(self, index: int, x: float, y: float) -> None:
-        """A red ring where a safety violation happened (`formation_drake.safety`).
+        """A magenta disc where a safety violation happened (`formation_drake.safety`).
 
         Static for the whole replay, drawn at ``<prefix>/safety/violation_<index>``.
         """
         path = f"{self._prefix}/safety/violation_{index}"
-        self._meshcat.SetObject(path, Cylinder(0.25, 0.03), Rgba(0.9, 0.0, 0.0, 0.6))
+        self._meshcat.SetObject(path, Cylinder(0.25, 0.03), Rgba(0.9, 0.0, 0.9, 0.6))
         self._meshcat.SetTransform(path, RigidTransform([float(x), float(y), 0.2]))
 
     def draw_state(self, state: np.ndarray) -> None:
