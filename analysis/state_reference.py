@@ -88,6 +88,9 @@ def _run(scenario: str, duration: float, modify) -> dict[str, np.ndarray]:
     from formation_drake.simulate import simulate
 
     s = load_scenario(scenario)
+    # The references were saved before issue 11 padded the Eq. (2) detours by default;
+    # pin the allocation they were saved with.
+    s.allocation.detour = "paper"
     if modify is not None:
         modify(s)
         validate_scenario(s)
