@@ -17,6 +17,7 @@ from formation_drake.errors import DivergenceError, UserError
 from formation_drake.metrics import compute_metrics
 from formation_drake.safety import clearance_by_obstacle, safety_summary
 from formation_drake.scenario import MetricsConfig, Scenario
+from formation_drake.systems.drake_views import trusted_views
 
 INTEGRATORS = ("runge_kutta2", "runge_kutta3", "explicit_euler", "runge_kutta5")
 
@@ -115,30 +116,32 @@ def simulate(
     )
     ApplySimulatorConfig(config, simulator)
     wall0 = time.perf_counter()
-    with _user_block_errors(built, context):
-        simulator.Initialize()
-    allocation = built.allocator.get_allocation(built.allocator.GetMyContextFromRoot(context))
-    state_log = built.loggers["state"]
-    n = built.num_robots
-    t = 0.0
-    checked = 0  # samples of the state log already checked
-    while t < duration - 1e-12:
-        t = min(t + chunk, duration)
-        # A diverging run overflows inside the controllers before the check below sees it;
-        # the check reports it with time and robot, so numpy's warnings are not needed.
-        with np.errstate(over="ignore", invalid="ignore"), _user_block_errors(built, context):
-            simulator.AdvanceTo(t)
-        log = state_log.FindLog(context)
-        fresh = log.data()[:, checked:].T.reshape(-1, n, 5)
-        _check_divergence(log.sample_times()[checked:], fresh, sim.divergence_speed)
-        checked += len(fresh)
-        if progress is not None:
-            progress(t, duration)
-        if on_chunk is not None:
-            on_chunk(context)
-        if stop_requested is not None and stop_requested():
-            duration = t
-            break
+    # Kept views are valid while this Simulator owns the contexts (drake_views.py).
+    with trusted_views(diagram):
+        with _user_block_errors(built, context):
+            simulator.Initialize()
+        allocation = built.allocator.get_allocation(built.allocator.GetMyContextFromRoot(context))
+        state_log = built.loggers["state"]
+        n = built.num_robots
+        t = 0.0
+        checked = 0  # samples of the state log already checked
+        while t < duration - 1e-12:
+            t = min(t + chunk, duration)
+            # A diverging run overflows inside the controllers before the check below sees it;
+            # the check reports it with time and robot, so numpy's warnings are not needed.
+            with np.errstate(over="ignore", invalid="ignore"), _user_block_errors(built, context):
+                simulator.AdvanceTo(t)
+            log = state_log.FindLog(context)
+            fresh = log.data()[:, checked:].T.reshape(-1, n, 5)
+            _check_divergence(log.sample_times()[checked:], fresh, sim.divergence_speed)
+            checked += len(fresh)
+            if progress is not None:
+                progress(t, duration)
+            if on_chunk is not None:
+                on_chunk(context)
+            if stop_requested is not None and stop_requested():
+                duration = t
+                break
     wall = time.perf_counter() - wall0
     logs = collect_logs(built, context)
     result = RunResult(

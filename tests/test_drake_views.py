@@ -60,3 +60,33 @@ def test_position_loop_in_fresh_simulators_equals_its_numpy_law(law) -> None:
         e = np.concatenate([e_x, e_y, e_th])
         for i, expected in enumerate([v_c, w_c, e]):
             np.testing.assert_allclose(x.get_vector(i).value(), expected, rtol=0, atol=1e-12)
+
+
+def test_views_are_kept_only_inside_simulate() -> None:
+    """Outside `simulate` every callback fetches fresh views: a context that a caller
+    makes and drops must never leave a view behind that a later context's call reuses."""
+    from formation_drake.laws.plant import plant_coefficients, plant_derivatives
+
+    s = load_scenario("triangle_line")
+    s.allocation.enabled = False
+    built = build_diagram(s, with_loggers=True)
+    seen = []
+    simulate(built, duration=0.2, chunk=0.1, on_chunk=lambda c: seen.append(_trusted(built)))
+    assert seen == [True, True]  # kept while simulate's Simulator owns the contexts
+    assert not _trusted(built)  # and let go once it returns
+    plant, rng = built.plant, np.random.default_rng(5)
+    derivatives = built.diagram.AllocateTimeDerivatives()  # one buffer, many contexts
+    for _ in range(20):
+        root = built.diagram.CreateDefaultContext()
+        context = plant.GetMyMutableContextFromRoot(root)
+        x = rng.normal(0.0, 1.0, 15)
+        context.SetContinuousState(x)
+        built.diagram.CalcTimeDerivatives(root, derivatives)
+        u = plant.GetInputPort("wheel_torque").Eval(context)
+        d = plant.GetInputPort("disturbance").Eval(context)
+        expected = plant_derivatives(x, u, d, plant_coefficients(s.robot))
+        np.testing.assert_allclose(derivatives.CopyToVector(), expected, rtol=1e-12)
+
+
+def _trusted(built) -> bool:
+    return bool(built.plant._views_trusted and built.systems["position_loop"]._views_trusted)

@@ -9,7 +9,7 @@ from pydrake.systems.framework import Context, DiscreteValues
 
 from formation_drake.kernels.speed_loops import FAGNTSMC_GAINS, fagntsmc_sample
 from formation_drake.laws.fagntsmc import FagntsmcGains, FagntsmcState, fagntsmc_step
-from formation_drake.systems.drake_views import numpy_view
+from formation_drake.systems.drake_views import numpy_view, releases_views
 from formation_drake.systems.sampled_speed_loop import ANGULAR, LINEAR, SampledSpeedLoop
 
 
@@ -69,8 +69,9 @@ class _FagntsmcSpeedLoop(SampledSpeedLoop):
         super()._bind(context, discrete_state)
         self._k_out = numpy_view(discrete_state.get_mutable_value(self._k_index))
 
+    @releases_views
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        if self._bound[0] is not context or self._bound[1] is not discrete_state:
+        if self._stale(context, discrete_state):
             self._bind(context, discrete_state)
         fagntsmc_sample(
             self._cmd_in.read(context),

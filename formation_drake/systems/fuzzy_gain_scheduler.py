@@ -9,10 +9,10 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 
 from formation_drake.kernels.fuzzy import one_input_gains, two_input_gains
 from formation_drake.laws.fuzzy import FuzzyGainConfig, FuzzyGainSchedule, build_gain_table
-from formation_drake.systems.drake_views import InputView, numpy_view
+from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view, releases_views
 
 
-class FuzzyGainScheduler(LeafSystem):
+class FuzzyGainScheduler(LeafSystem, KeptViews):
     """The fuzzy switching gain of both speed loops, sampled every `period` seconds.
 
     Implements q(t) of Eq. (16) and Fig. 6: Mamdani inference on |s| (and optionally
@@ -106,8 +106,9 @@ class FuzzyGainScheduler(LeafSystem):
         """Set [q_min, q_max] of both channels in this system's `context` (live tuning)."""
         context.get_mutable_numeric_parameter(self._param).SetFromVector([*linear, *angular])
 
+    @releases_views
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        if self._bound[0] is not context or self._bound[1] is not discrete_state:
+        if self._stale(context, discrete_state):
             self._bind(context, discrete_state)
         self._kernel(
             self._sv_in.read(context),

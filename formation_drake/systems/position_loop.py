@@ -14,10 +14,10 @@ from formation_drake.kernels.position_loop import (
 from formation_drake.laws.formation import follower_errors
 from formation_drake.laws.position_loop import kanayama, kinematic_smc
 from formation_drake.scenario import PositionLoopConfig
-from formation_drake.systems.drake_views import InputView, numpy_view
+from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view, releases_views
 
 
-class PositionLoop(LeafSystem):
+class PositionLoop(LeafSystem, KeptViews):
     """Outer position loop of the three closed loops, sampled every `period` seconds.
 
     Implements Fig. 4 (outer loop) with the follower-frame errors of Eq. (10) and the
@@ -126,8 +126,9 @@ class PositionLoop(LeafSystem):
             )
         return v_c, w_c, e_x, e_y, e_th
 
+    @releases_views
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        if self._bound[0] is not context or self._bound[1] is not discrete_state:
+        if self._stale(context, discrete_state):
             self._bind(context, discrete_state)
         position_loop_step(
             self._reference_in.read(context),

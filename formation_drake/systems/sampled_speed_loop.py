@@ -13,13 +13,13 @@ import math
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from formation_drake.systems.drake_views import InputView, numpy_view
+from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view, releases_views
 
 # Index of the channel in the per-robot state [x, y, theta, v, w].
 LINEAR, ANGULAR = 3, 4
 
 
-class SampledSpeedLoop(LeafSystem):
+class SampledSpeedLoop(LeafSystem, KeptViews):
     """Base of LinearSpeedLoop/AngularSpeedLoop and of the FAGNTSMC speed loops.
 
     Ports declared here: <command> (input, N), robot_state (input, 5N),
@@ -99,6 +99,7 @@ class SampledSpeedLoop(LeafSystem):
     ) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError
 
+    @releases_views
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         # Hot path (every robot, every control tick): few Drake calls and no temporaries
         # beyond the law's own; the scratch buffers are copied into the context.

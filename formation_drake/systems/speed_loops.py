@@ -13,7 +13,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues
 
 from formation_drake.kernels.speed_loops import smc_speed_loop_step
 from formation_drake.laws.speed_loops import smc_speed_law
-from formation_drake.systems.drake_views import InputView, numpy_view
+from formation_drake.systems.drake_views import InputView, numpy_view, releases_views
 from formation_drake.systems.sampled_speed_loop import ANGULAR, LINEAR, SampledSpeedLoop
 
 
@@ -66,8 +66,9 @@ class _SmcSpeedLoop(SampledSpeedLoop):
         super()._bind(context, discrete_state)
         self._param_view = numpy_view(context.get_numeric_parameter(self._param).get_value())
 
+    @releases_views
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        if self._bound[0] is not context or self._bound[1] is not discrete_state:
+        if self._stale(context, discrete_state):
             self._bind(context, discrete_state)
         if self._param_view[1] < 0.0:
             raise ValueError(f"boundary-layer width phi must be >= 0, got {self._param_view[1]}")

@@ -12,12 +12,12 @@ from formation_drake.allocation import Allocation, path_point
 from formation_drake.kernels.allocation import path_arrays, path_point_into
 from formation_drake.kernels.virtual_leader import tracking_reference
 from formation_drake.laws.formation import leader_pose, slot_reference
-from formation_drake.systems.drake_views import numpy_view
+from formation_drake.systems.drake_views import KeptViews, numpy_view, releases_views
 
 REFERENCE_SIZE = 5  # x_d, y_d, theta_d, v_d, w_d
 
 
-class VirtualLeader(LeafSystem):
+class VirtualLeader(LeafSystem, KeptViews):
     """Reference (x_d, y_d, theta_d, v_d, w_d) of every robot at the current time.
 
     Implements Fig. 3 and Eq. (5)-(6), (10) of the paper (SPEC section 4): while
@@ -137,8 +137,9 @@ class VirtualLeader(LeafSystem):
         np.add(dth, th_L, out=out[:, 2])
         return out
 
+    @releases_views
     def _calc_reference(self, context: Context, output: BasicVector) -> None:
-        if output is not self._out_vector:
+        if not self._views_trusted or output is not self._out_vector:
             self._out_vector = output
             self._out_view = numpy_view(output.get_mutable_value())
         allocation = self._alloc_port.Eval(context)
@@ -150,6 +151,7 @@ class VirtualLeader(LeafSystem):
         self._leader[5] = allocation.init_time
         tracking_reference(t, self._leader, p, q, dth, speed, self._out_view)
 
+    @releases_views
     def _calc_leader(self, context: Context, output: BasicVector) -> None:
         allocation = self._alloc_port.Eval(context)
         output.SetFromVector(self.leader_pose_at(context.get_time(), allocation.init_time))

@@ -7,14 +7,14 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem
 from pydrake.systems.primitives import MatrixGain
 
 from formation_drake.laws.speed_loops import mix_wheel_torques
-from formation_drake.systems.drake_views import InputView, numpy_view
+from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view, releases_views
 
 # Up to this many robots Drake's C++ MatrixGain (dense 2N x 2N) is cheaper than a Python
 # block; beyond it the dense product costs more than one vectorized Python call.
 DENSE_MIX_MAX_ROBOTS = 32
 
 
-class WheelTorqueMix(LeafSystem):
+class WheelTorqueMix(LeafSystem, KeptViews):
     """u_R = (u_S + u_D)/2, u_L = (u_S - u_D)/2, interleaved robot-major (SPEC section 5).
 
     Ports:
@@ -46,9 +46,10 @@ class WheelTorqueMix(LeafSystem):
         self._diff_in.forget()
         self._out_vector = None
 
+    @releases_views
     def _calc(self, context: Context, output: BasicVector) -> None:
         # Straight into a view of the output vector: no copy, no temporary.
-        if output is not self._out_vector:
+        if not self._views_trusted or output is not self._out_vector:
             self._out_vector = output
             self._out_view = numpy_view(output.get_mutable_value())
         mix_wheel_torques(self._sum_in.read(context), self._diff_in.read(context), self._out_view)

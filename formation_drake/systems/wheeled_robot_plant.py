@@ -13,10 +13,10 @@ from formation_drake.laws.plant import (
     plant_coefficients,
     validate_robot_params,
 )
-from formation_drake.systems.drake_views import InputView, numpy_view
+from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view, releases_views
 
 
-class WheeledRobotPlant(LeafSystem):
+class WheeledRobotPlant(LeafSystem, KeptViews):
     """N wheeled robots with wheel torques and disturbance torques as inputs.
 
     Implements the corrected Eq. (4), (7)-(9) of the paper (SPEC section 3); the numerics
@@ -74,8 +74,9 @@ class WheeledRobotPlant(LeafSystem):
         """Write the stacked (5N,) initial state into `context`."""
         context.SetContinuousState(np.asarray(state, dtype=float).reshape(-1))
 
+    @releases_views
     def DoCalcTimeDerivatives(self, context: Context, derivatives: ContinuousState) -> None:
-        if self._bound[0] is not context or self._bound[1] is not derivatives:
+        if self._stale(context, derivatives):
             self._bind(context, derivatives)
         plant_derivatives_step(
             self._x,
