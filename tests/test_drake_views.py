@@ -17,7 +17,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 from formation_drake.builder import build_diagram
 from formation_drake.scenario import PositionLoopConfig, load_scenario
 from formation_drake.simulate import simulate
-from formation_drake.systems.drake_views import numpy_view
+from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view
 from formation_drake.systems.position_loop import PositionLoop
 
 
@@ -90,3 +90,28 @@ def test_views_are_kept_only_inside_simulate() -> None:
 
 def _trusted(built) -> bool:
     return bool(built.plant._views_trusted and built.systems["position_loop"]._views_trusted)
+
+
+@pytest.mark.parametrize("controller", ["fsmc", "fagntsmc"])
+def test_no_view_outlives_simulate(controller) -> None:
+    """After `simulate`, and after a direct call outside it, no system keeps a view of
+    Drake's memory: a kept view keeps the wrapper of a context that its Simulator freed,
+    and pybind11 would hand that wrapper back for a new context at the same address (the
+    segfault this guards against came from exactly that)."""
+    s = load_scenario("triangle_line")
+    s.allocation.enabled = False
+    built = build_diagram(s, controller)
+    simulate(built, duration=0.05)
+    root = built.diagram.CreateDefaultContext()
+    built.plant.GetMyMutableContextFromRoot(root).SetContinuousState(built.initial_state)
+    built.diagram.CalcTimeDerivatives(root, built.diagram.AllocateTimeDerivatives())
+    kept = [sys for sys in built.diagram.GetSystems() if isinstance(sys, KeptViews)]
+    assert len(kept) >= 5
+    for system in kept:
+        assert system._bound == (None, None), system.get_name()
+        for name, value in vars(system).items():
+            if isinstance(value, InputView):
+                assert value._value is None, (system.get_name(), name)
+            if isinstance(value, np.ndarray):
+                drake_view = not value.flags.owndata and not isinstance(value.base, np.ndarray)
+                assert not drake_view, (system.get_name(), name)
