@@ -38,7 +38,8 @@ DEFAULT_OUT = RESULTS / "sweep_benchmark.json"
 BASE = (
     ("allocation.enabled", "false"),
     ("initial.poses", "[]"),
-    ("initial.jitter", "[0.05, 0.05, 0.02]"),
+    ("randomization.start_jitter", "[0.05, 0.05, 0.02]"),
+    ("randomization.disturbance_phase", "false"),
 )
 
 

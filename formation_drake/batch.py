@@ -79,7 +79,9 @@ class RunSpec:
         scenario: shipped scenario name or YAML path, as given to `load_scenario`.
         overrides: (dotted field, YAML value text) pairs applied in order
             (``("controller.rate_hz", "500")``).
-        seed: sets ``simulation.seed`` (jitter, phases, sensor noise).
+        seed: sets ``simulation.seed`` and applies the scenario's ``randomization``
+            section: realisation `seed` of its start jitter, phases and sensor noise
+            (`formation_drake.randomization.seeded`; ``run --seed`` gives the same run).
         controller: sets ``controller.name``; None keeps the scenario's (after overrides).
         duration: sets ``simulation.duration`` [s]; None keeps the scenario's.
         block_files: (absolute path, text) of the block files the run names
@@ -153,6 +155,9 @@ def scenario_field_paths() -> list[str]:
 def prepare_scenario(spec: RunSpec, base=None):
     """The validated `Scenario` of `spec`: load, overrides, controller, duration, seed.
 
+    The seed is applied as `randomization.seeded` does (``randomization.enabled`` on), so
+    seed k of a batch is ``run --seed k`` of the same scenario and overrides.
+
     Args:
         spec: the run.
         base: an already loaded scenario of `spec.scenario` to start from (copied), so
@@ -171,6 +176,7 @@ def prepare_scenario(spec: RunSpec, base=None):
     if spec.duration is not None:
         s.simulation.duration = spec.duration
     s.simulation.seed = spec.seed
+    s.randomization.enabled = True
     validate_scenario(s)
     return s
 
@@ -199,7 +205,10 @@ def row_to_metrics(row: dict) -> dict:
     Override columns (dotted scenario fields such as ``formation.spacing``) and empty
     cells are not metrics and are left out.
     """
-    fields = set(scenario_field_paths())
+    from formation_drake.scenario import MOVED_FIELDS
+
+    # Override columns of older tables (fields that moved) are not metrics either.
+    fields = set(scenario_field_paths()) | set(MOVED_FIELDS)
     out: dict = {group: {} for group in METRIC_GROUPS}
     lists: dict = {}
     for key, value in row.items():

@@ -39,6 +39,7 @@ from pydrake.systems.primitives import (
     VectorLogSink,
 )
 
+from formation_drake import randomization
 from formation_drake.blocks import LOG_KEYS, Block, check_ports
 from formation_drake.errors import UserError
 from formation_drake.formations import formation_slots
@@ -119,8 +120,8 @@ def initial_state(
     """(5N,) start state: the scenario's poses, or slot i shifted by `initial.offset`.
 
     Robots start at rest. Without allocation robot i takes slot i (the assignment is the
-    identity); the seeded jitter is drawn first from `rng`, so every controller of a
-    paired study gets the same start.
+    identity); the seeded jitter (`randomization.start_jitter`, zero in a nominal run) is
+    drawn first from `rng`, so every controller of a paired study gets the same start.
     """
     n = num_robots
     poses = np.zeros((n, 3))
@@ -133,8 +134,7 @@ def initial_state(
     else:
         poses[:, :2] = targets[:n] + np.asarray(s.initial.offset[:2])
         poses[:, 2] = s.leader.start[2] + s.initial.offset[2]
-    jitter = np.asarray(s.initial.jitter, dtype=float)
-    noise = rng.standard_normal((n, 3)) * jitter
+    noise = rng.standard_normal((n, 3)) * randomization.start_jitter(s)
     poses += noise
     state = np.zeros((n, 5))
     state[:, :3] = poses
@@ -304,7 +304,7 @@ def build_diagram(
     builder = DiagramBuilder()
     plant_block, kind = make_block(plant_entry, s, n, period, s.plant.params, "plant.params")
     robots = place_block(builder, plant_entry, plant_block, kind, n)
-    phases = disturbance_phases(s.disturbance, n, rng)
+    phases = disturbance_phases(s.disturbance, n, rng, randomization.random_phase(s))
     if "disturbance" in robots.inputs:
         disturbance = builder.AddNamedSystem(
             "disturbance_source", make_disturbance_source(s.disturbance, phases)

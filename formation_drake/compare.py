@@ -1,8 +1,9 @@
 """`python -m formation_drake.compare SCENARIO --controllers A B ...`: paired A/B runs.
 
-Seed k gives every controller the same scenario randomness (start-pose jitter,
-disturbance phases, sensor-noise sequence: all drawn from ``simulation.seed``), so the
-controllers are compared on identical conditions. The runs go through
+Seed k gives every controller the same realisation of the scenario's ``randomization``
+section (start-pose jitter, disturbance phases, sensor-noise sequence: all drawn from
+seed k; `formation_drake.randomization`), so the controllers are compared on identical
+conditions and ``run --seed k`` repeats one of the runs. The runs go through
 `formation_drake.batch.run_many` (a Dask LocalCluster by default, ``--workers 0`` in
 this process) into ``<out>/runs.csv``; then the Table-2-style table and the figures of
 `formation_drake.report.comparison` are written into ``<out>/``. Argument parsing and
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from formation_drake import atomic_io
+from formation_drake import atomic_io, randomization
 from formation_drake.atomic_io import write_json
 from formation_drake.batch import (
     STATUS_OK,
@@ -35,14 +36,9 @@ from formation_drake.batch import (
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.registry import block_name, file_texts, resolve_option, shippable
-from formation_drake.scenario import load_scenario, resolve_scenario_path
+from formation_drake.scenario import load_scenario, moved_field_message, resolve_scenario_path
+from formation_drake.stats import TESTS
 
-# Turned on unless the scenario file or --set sets the key: without them every seed would
-# be the same run (the shipped scenarios have fixed start poses and phases).
-PAIRING_DEFAULTS: tuple[tuple[str, str], ...] = (
-    ("initial.jitter", "[0.2, 0.2, 0.1]"),
-    ("disturbance.random_phase", "true"),
-)
 # --actual-environment (the paper's Table 3), each unless the scenario file or --set sets
 # it; the reasons and the torque measurements behind the values are in docs/comparison.md.
 ACTUAL_ENVIRONMENT: tuple[tuple[str, str], ...] = (
@@ -59,10 +55,18 @@ ACTUAL_ENVIRONMENT: tuple[tuple[str, str], ...] = (
 EPILOG = """\
 pairing:
   seed k gives every controller the same start poses, disturbance phases and sensor
-  noise. So that different seeds differ, compare sets
-      initial.jitter=[0.2, 0.2, 0.1]        (std of the start poses [m, m, rad])
-      disturbance.random_phase=true         (one random phase per robot)
-  unless the scenario file or --set gives these keys.
+  noise: realisation k of the scenario's randomization section, whose defaults are
+      randomization.start_jitter=[0.2, 0.2, 0.1]   (std of the start poses [m, m, rad])
+      randomization.disturbance_phase=true         (one random phase per robot)
+      randomization.sensor_noise=true              (the noise sequence follows the seed)
+  (run --seed k repeats seed k's run). Seeds that would all be the same run are refused
+  unless --allow-identical-seeds.
+
+statistics (--test paired, the default): per index and controller against the first,
+  the mean paired difference with its 95 % t interval, the ratio of the means, the
+  paired t-test and Wilcoxon signed-rank p-values and Holm's correction over the table;
+  a power note gives the seeds needed for a 10 % difference. --test welch: Welch's
+  unpaired t-test instead (docs/comparison.md says when each applies).
 
 --actual-environment (the paper's Table 3) sets, unless the scenario file or --set does:
       environment.sensor_noise=[0.0005, 0.0005, 0.001, 0.005, 0.005]  (std of x, y, theta, v, w)
@@ -91,9 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m formation_drake.compare",
         description="Paired comparison of controllers: every controller runs on the same "
         "seeds (identical start poses, disturbances and noise); prints and writes a "
-        "Table-2-style table (per robot and mean, paper units, mean ± std over seeds, "
-        "Welch t-test p-values against the first controller) and the figures of the "
-        "paper's Fig. 8-11 plus chattering.",
+        "Table-2-style table (per robot and mean, paper units, mean ± std over seeds), "
+        "the paired statistics of every controller against the first (difference with "
+        "95 % CI, ratio, paired t and Wilcoxon p, Holm-corrected) and the figures of "
+        "the paper's Fig. 8-11 plus chattering.",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -105,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="BLOCK",
         help="two or more controller blocks: fsmc, smc, smc_sat, fagntsmc, an entry point "
         "name, package.module:factory or path/to/file.py[:factory]; the first is the "
-        "reference of the t-tests",
+        "reference of the tests",
     )
     p.add_argument(
         "--plant",
@@ -151,6 +156,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="sensor noise, one-sample actuation delay and a torque limit "
         "(the paper's Table 3; values below)",
     )
+    p.add_argument(
+        "--test",
+        choices=TESTS,
+        default="paired",
+        help="paired: paired t-test and Wilcoxon on the per-seed differences (default); "
+        "welch: Welch's unpaired t-test",
+    )
+    p.add_argument(
+        "--allow-identical-seeds",
+        action="store_true",
+        help="run even if the randomization section leaves every seed the same run",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -184,6 +201,8 @@ def parse_sets(items: Sequence[str]) -> list[tuple[str, str]]:
         if not eq or not key or not value:
             raise UserError(f"--set: expected KEY=VALUE, got {item!r}")
         block_param = key.startswith(("controller.params.", "plant.params."))
+        if moved_field_message(key):
+            raise UserError(f"--set: {moved_field_message(key)}")
         if key not in fields and not (block_param and key.count(".") == 2):
             close = difflib.get_close_matches(key, fields, n=1)
             hint = f" (did you mean '{close[0]}'?)" if close else ""
@@ -192,6 +211,11 @@ def parse_sets(items: Sequence[str]) -> list[tuple[str, str]]:
             raise UserError("--set: simulation.seed: the seeds are set by --seeds/--first-seed")
         if key == "controller.name":
             raise UserError("--set: controller.name: the controllers are set by --controllers")
+        if key == "randomization.enabled":
+            raise UserError(
+                "--set: randomization.enabled: every seed of a study applies the "
+                "randomization; set its factors (randomization.start_jitter, ...) instead"
+            )
         out.append((key, value))
     return out
 
@@ -199,14 +223,13 @@ def parse_sets(items: Sequence[str]) -> list[tuple[str, str]]:
 def comparison_overrides(
     scenario: str, sets: Sequence[tuple[str, str]] = (), actual_environment: bool = False
 ) -> tuple[tuple[str, str], ...]:
-    """The overrides of every run: pairing defaults, the actual environment, then --set.
+    """The overrides of every run: the actual environment (if asked), then --set.
 
-    A default is left out where the scenario file or --set gives the key itself.
+    An actual-environment value is left out where the scenario file or --set gives the
+    key itself. What the seeds randomize is the scenario's `randomization` section.
     """
     given = scenario_file_keys(scenario) | {k for k, _ in sets}
-    defaults = list(PAIRING_DEFAULTS)
-    if actual_environment:
-        defaults += ACTUAL_ENVIRONMENT
+    defaults = list(ACTUAL_ENVIRONMENT) if actual_environment else []
     return tuple([(k, v) for k, v in defaults if k not in given] + list(sets))
 
 
@@ -289,9 +312,10 @@ def settings_lines(
     seeds_text = f"{seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
     lines = [
         f"scenario: {scenario} ({s.description})" if s.description else f"scenario: {scenario}",
-        f"controllers: {', '.join(controllers)} (reference of the t-tests: {controllers[0]})",
+        f"controllers: {', '.join(controllers)} (reference of the tests: {controllers[0]})",
         f"seeds: {seeds_text} ({len(seeds)} per controller, paired: seed k is the same "
-        "start, disturbance and noise for every controller)",
+        "start, disturbance and noise for every controller; `run --seed k` repeats it)",
+        f"seed changes: {randomization.describe(s)}",
         f"simulated time: {s.simulation.duration:g} s per run",
         "environment: "
         + ("actual (Table 3)" if actual_environment else "as in the scenario")
@@ -319,6 +343,7 @@ class Comparison:
     markdown: str = ""
     logs: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     tracking_start: float = 0.0
+    test: str = "paired"
 
 
 def load_logs(log_dir: Path, run_id: str) -> dict[str, np.ndarray] | None:
@@ -364,6 +389,7 @@ def write_outputs(
         failures(comp.rows),
         prefix=prefix,
         seed=min(s.seed for s in comp.specs),
+        test=comp.test,
     )
     comp.table_rows, comp.markdown = files.rows, files.markdown
     if not prefix:
@@ -379,7 +405,6 @@ def write_outputs(
                 "velocity_indices.png",
                 "chattering.png",
             ],
-            intro="\n".join(f"- {line}" for line in settings),
             links=["comparison.md", "comparison.csv", "comparison.json", "runs.csv"],
         )
     return comp
@@ -444,7 +469,11 @@ def main(argv: list[str] | None = None) -> int:
 
     for c in blocks:  # every bad value or block fails before any run starts
         spec = RunSpec(args.scenario, overrides, seeds[0], c, args.duration)
-        check_blocks(prepare_scenario(spec))
+        s = prepare_scenario(spec)
+        check_blocks(s)
+    warning = randomization.check_seeds_differ(s, len(seeds), args.allow_identical_seeds)
+    if warning:
+        print(warning, file=sys.stderr)
     base = load_scenario(args.scenario)
     for seed in seeds:  # unsafe start poses of any seed, before a cluster starts
         spec = RunSpec(args.scenario, overrides, seed, blocks[0], args.duration)
@@ -481,6 +510,7 @@ def main(argv: list[str] | None = None) -> int:
             "seeds": seeds,
             "duration": args.duration,
             "actual_environment": args.actual_environment,
+            "test": args.test,
             "overrides": [list(o) for o in overrides],
             "runs": [
                 {"run_id": s.run_id, "controller": s.controller, "seed": s.seed} for s in specs
@@ -496,6 +526,7 @@ def main(argv: list[str] | None = None) -> int:
         log_dir=str(log_dir),
     )
     comp = collect(out, controllers, specs, rows, log_dir)
+    comp.test = args.test
     check_tracking(comp, args.duration)
     title = f"{Path(args.scenario).stem}: {' vs '.join(controllers)}"
     if args.actual_environment:

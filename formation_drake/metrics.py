@@ -59,21 +59,37 @@ class MetricDisplay:
     paper_unit: str
 
 
+# Metrics whose formation value f is that of the robot-averaged error (the paper's Fig. 8
+# curve), not the mean of f1..fN; tables label it "f (of the mean error)".
+OF_MEAN_ERROR = frozenset({"settle_v", "settle_w"})
+# How tables name the formation value f of a metric.
+F_ROBOT_MEAN = "f (robot mean)"
+F_OF_MEAN_ERROR = "f (of the mean error)"
+
+
+def f_label(metric: str) -> str:
+    """ "f (robot mean)", or "f (of the mean error)" for the settling times."""
+    return F_OF_MEAN_ERROR if metric in OF_MEAN_ERROR else F_ROBOT_MEAN
+
+
+# SI units: radians count as 1, so the position combination is in metres and the
+# velocity combination in m/s; Ave_c adds metres to metres per second as the paper
+# does, so its unit is written "m + m/s" (docs/equations.md); fractions have unit 1.
 DISPLAY = (
     MetricDisplay("ave_x", "Ave_x", "m", 1e3, "10^-3 m"),
     MetricDisplay("ave_y", "Ave_y", "m", 1e4, "10^-4 m"),
     MetricDisplay("ave_theta", "Ave_theta", "rad", 1e4, "10^-4 rad"),
-    MetricDisplay("ave_c_pos", "Ave_c (position)", "m/rad", 1e4, "10^-4 m/rad"),
+    MetricDisplay("ave_c_pos", "Ave_c (position)", "m", 1e4, "10^-4 m"),
     MetricDisplay("ave_v", "Ave_v", "m/s", 1e3, "10^-3 m/s"),
     MetricDisplay("ave_w", "Ave_w", "rad/s", 1e3, "10^-3 rad/s"),
-    MetricDisplay("ave_c_vel", "Ave_c (velocity)", "m/s|rad/s", 1e3, "10^-3"),
-    MetricDisplay("ave_c", "Ave_c (position+velocity)", "SI", 1e3, "10^-3"),
+    MetricDisplay("ave_c_vel", "Ave_c (velocity)", "m/s", 1e3, "10^-3 m/s"),
+    MetricDisplay("ave_c", "Ave_c (position+velocity)", "m + m/s", 1e3, "10^-3 (m + m/s)"),
     MetricDisplay("ave_sv", "Ave |v_c - v|", "m/s", 1e3, "10^-3 m/s"),
     MetricDisplay("ave_sw", "Ave |w_c - w|", "rad/s", 1e3, "10^-3 rad/s"),
     MetricDisplay("settle_v", "Settling time v", "s", 1.0, "s"),
     MetricDisplay("settle_w", "Settling time w", "s", 1.0, "s"),
     MetricDisplay("tv_torque", "Torque total variation", "N m/s", 1.0, "N m/s"),
-    MetricDisplay("hf_share", "Torque energy > 5 Hz", "-", 100.0, "%"),
+    MetricDisplay("hf_share", "Torque energy > 5 Hz", "1", 100.0, "%"),
 )
 
 

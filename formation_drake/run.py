@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_drake import atomic_io
+from formation_drake import atomic_io, randomization
 from formation_drake.atomic_io import atomic_path
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
 from formation_drake.scenario import Scenario, apply_override, load_scenario
@@ -23,6 +23,7 @@ from formation_drake.scenario import Scenario, apply_override, load_scenario
 EPILOG = """\
 examples:
   python -m formation_drake.run triangle_curve
+  python -m formation_drake.run triangle_curve --seed 3   # compare's seed-3 run
   python -m formation_drake.run triangle_line --controller smc --duration 10 --no-meshcat
   python -m formation_drake.run my_scenario.yaml --set controller.rate_hz=500 --out runs/a
   python -m formation_drake.run triangle_curve --controller ./my_ctrl.py \\
@@ -53,7 +54,13 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: scenario's)",
     )
     p.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
-    p.add_argument("--seed", type=int, help="random seed (default: scenario's)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        help="realisation K of the scenario's randomization section (start jitter, "
+        "disturbance phases, sensor noise): the run compare and sweep make at seed K "
+        "(default: the nominal scenario)",
+    )
     p.add_argument(
         "--out", type=Path, help="output folder (default runs/<scenario>-<controller>-<UTC>)"
     )
@@ -90,6 +97,8 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
         if "=" not in item:
             raise UserError(f"--set: expected KEY=VALUE, got {item!r}")
         key, value = item.split("=", 1)
+        if key.strip() == "simulation.seed":
+            raise UserError("--set: simulation.seed: give the seed with --seed K")
         apply_override(s, key.strip(), value.strip())
     from formation_drake.registry import resolve_option
 
@@ -108,7 +117,7 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
     if args.seed is not None:
         if args.seed < 0:
             raise UserError(f"--seed: must be >= 0, got {args.seed}")
-        s.simulation.seed = args.seed
+        s = randomization.seeded(s, args.seed)
     validate_scenario(s)
     check_scenario(s)
     return s

@@ -61,9 +61,7 @@ class InitialConfig:
     poses: list[list[float]] = field(default_factory=list)
     # Shift [dx, dy, dtheta] applied to every slot when `poses` is empty [m, m, rad].
     offset: list[float] = field(default_factory=lambda: [-0.3, 0.2, 0.0])
-    # Standard deviation [m, m, rad] of a seeded random perturbation of the start poses,
-    # so that seed k of an A/B study gives every controller the same perturbed start.
-    jitter: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # (The seeded start jitter is randomization.start_jitter.)
 
 
 @dataclass
@@ -164,8 +162,7 @@ class DisturbanceConfig:
     scale: float = 1.0
     # Angular frequency of the sinusoids [rad/s] (paper: 1).
     frequency: float = 1.0
-    # Add a seeded random phase per robot (same for every controller at one seed).
-    random_phase: bool = False
+    # (The seeded random phase per robot is randomization.disturbance_phase.)
 
 
 @dataclass
@@ -181,12 +178,38 @@ class EnvironmentConfig:
 
 
 @dataclass
+class RandomizationConfig:
+    """What a seed changes: the factors drawn from `simulation.seed` (docs/comparison.md).
+
+    Seed k is one realisation of these factors, the same for every controller. The
+    section is applied to every seeded run (each seed of `compare` and `sweep`, and
+    `run --seed k`: the same realisation k in all three, since they set `enabled`), and
+    to `run` without --seed only where the scenario file sets `enabled: true`. Not
+    applied (the nominal run): the start poses as given, the paper's disturbance phases
+    and, if environment.sensor_noise is on, the noise sequence of generator seed 0.
+    The defaults are what `compare` applied before this section existed.
+    """
+
+    # Apply this section to the run. compare, sweep and run --seed set it; a scenario
+    # file sets it to make its plain `run` the realisation simulation.seed.
+    enabled: bool = False
+    # Std of the Gaussian perturbation of every start pose [m, m, rad] (0: fixed start).
+    start_jitter: list[float] = field(default_factory=lambda: [0.2, 0.2, 0.1])
+    # Add one uniform phase in [0, 2 pi) per robot to both of its wheel disturbances.
+    disturbance_phase: bool = True
+    # Draw the sensor-noise sequence (environment.sensor_noise > 0) from the seed;
+    # false: every seed sees the same sequence (that of generator seed 0).
+    sensor_noise: bool = True
+
+
+@dataclass
 class SimulationConfig:
     """Integration, logging and visualisation."""
 
     # Simulated time [s].
     duration: float = 30.0
-    # Seed of every random choice of the run (jitter, phases, sensor noise).
+    # Seed of the run's random choices: which realisation of the `randomization`
+    # section (start jitter, disturbance phases, sensor noise) the run is.
     seed: int = 0
     # Fixed-step integrator of the continuous plant (runge_kutta2 | runge_kutta3 | ...).
     integrator: str = "runge_kutta2"
@@ -236,8 +259,25 @@ class Scenario:
     plant: PlantConfig = field(default_factory=PlantConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
+
+
+# Fields that moved into the `randomization` section: a scenario or --set naming the old
+# key gets an error that says where it went.
+MOVED_FIELDS = {
+    "initial.jitter": "randomization.start_jitter",
+    "disturbance.random_phase": "randomization.disturbance_phase",
+}
+
+
+def moved_field_message(dotted: str) -> str | None:
+    """ "<old>: moved to <new> ..." for a field of `MOVED_FIELDS`, else None."""
+    new = MOVED_FIELDS.get(dotted)
+    if new is None:
+        return None
+    return f"{dotted}: moved to {new} (applied to seeded runs; docs/comparison.md)"
 
 
 def shipped_scenarios() -> list[str]:
@@ -291,6 +331,9 @@ def _check_mapping(data: dict, schema: type, path: str) -> None:
     for key, value in data.items():
         where = f"{path}.{key}" if path else str(key)
         if key not in hints:
+            moved = moved_field_message(where)
+            if moved:
+                raise UserError(moved)
             close = difflib.get_close_matches(str(key), list(hints), n=1)
             hint = f" (did you mean '{close[0]}'?)" if close else ""
             raise UserError(f"{where}: unknown key{hint}; known keys: {', '.join(sorted(hints))}")
@@ -363,8 +406,6 @@ def validate_scenario(s: Scenario) -> None:
     for i, pose in enumerate(s.initial.poses):
         _require_len(pose, 3, f"initial.poses[{i}]")
     _require_len(s.initial.offset, 3, "initial.offset")
-    _require_len(s.initial.jitter, 3, "initial.jitter")
-    _require(min(s.initial.jitter) >= 0, "initial.jitter: standard deviations must be >= 0")
     a = s.allocation
     _require(a.method in ("ranked", "enumerate"), f"allocation.method: unknown {a.method!r}")
     _require(
@@ -425,6 +466,11 @@ def validate_scenario(s: Scenario) -> None:
     _require_len(e.sensor_noise, 5, "environment.sensor_noise")
     _require(min(e.sensor_noise) >= 0, "environment.sensor_noise: std must be >= 0")
     _require(e.torque_limit >= 0, "environment.torque_limit: must be >= 0 (0 = none)")
+    r = s.randomization
+    _require_len(r.start_jitter, 3, "randomization.start_jitter")
+    _require(
+        min(r.start_jitter) >= 0, "randomization.start_jitter: standard deviations must be >= 0"
+    )
     m = s.simulation
     _require(m.duration > 0, f"simulation.duration: must be positive, got {m.duration}")
     _require(m.seed >= 0, "simulation.seed: must be >= 0")
@@ -449,6 +495,9 @@ def apply_override(s: Scenario, dotted: str, value: str) -> None:
     The value is parsed as YAML, type-checked against the field, then the whole scenario is
     re-validated by the caller. Used by ``--duration``-style options and by ``sweep``.
     """
+    moved = moved_field_message(dotted)
+    if moved:
+        raise UserError(moved)
     parts = dotted.split(".")
     obj: object = s
     if len(parts) == 3 and parts[0] in ("controller", "plant") and parts[1] == "params":

@@ -12,6 +12,7 @@ import numpy as np
 from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
+from formation_drake import randomization
 from formation_drake.builder import BuiltDiagram, set_initial_state
 from formation_drake.errors import DivergenceError, UserError
 from formation_drake.metrics import compute_metrics
@@ -105,7 +106,7 @@ def simulate(
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     # Random sources (sensor noise) draw from the context's generator, seeded per run.
-    diagram.SetRandomContext(context, RandomGenerator(sim.seed))
+    diagram.SetRandomContext(context, RandomGenerator(randomization.noise_seed(s)))
     set_initial_state(built, context)
     config = SimulatorConfig(
         integration_scheme=sim.integrator,

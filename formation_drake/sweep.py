@@ -1,12 +1,16 @@
 """`python -m formation_drake.sweep SCENARIO --grid KEY=V1,V2 ...`: many runs on Dask.
 
-The cartesian product of the --grid overrides times the seeds 0..K-1, each run a Dask
-task (`formation_drake.batch`): a LocalCluster of worker processes on 127.0.0.1 by
-default, a running cluster with --scheduler, or in this process with --workers 0. Every
-finished run is appended at once to ``<out>/results.csv`` (one row per run: overrides,
-seed, every metric, wall time, status), so an interrupted sweep keeps what finished and
-the same command with the same --out runs only what is missing. At the end a summary per
-grid point is printed (mean and std over the seeds) and written to ``<out>/summary.txt``.
+The cartesian product of the --grid overrides times the seeds 0..K-1. Seed k is
+realisation k of the scenario's ``randomization`` section, exactly as in `compare` and
+``run --seed k`` (`formation_drake.randomization`); seeds that would all give the same
+run are refused unless --allow-identical-seeds, and so is a duration that ends before
+tracking starts. Each run is a Dask task (`formation_drake.batch`): a LocalCluster of
+worker processes on 127.0.0.1 by default, a running cluster with --scheduler, or in
+this process with --workers 0. Every finished run is appended at once to
+``<out>/results.csv`` (one row per run: overrides, seed, every metric, wall time,
+status), so an interrupted sweep keeps what finished and the same command with the same
+--out runs only what is missing. At the end a summary per grid point is printed (mean
+and std over the seeds) and written to ``<out>/summary.txt``.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import argparse
 import difflib
 import itertools
 import math
+import sys
 from pathlib import Path
 
 from formation_drake import atomic_io
@@ -29,11 +34,17 @@ from formation_drake.batch import (
 )
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
+from formation_drake.randomization import check_seeds_differ, describe
 from formation_drake.registry import file_texts, resolve_option
 from formation_drake.safety import safety_counts
-from formation_drake.scenario import load_scenario
+from formation_drake.scenario import load_scenario, moved_field_message
 
 EPILOG = """\
+seeds: seed k is realisation k of the scenario's randomization section (start jitter,
+disturbance phases, sensor noise; defaults in docs/comparison.md), the same run as
+compare's seed k and run --seed k. Grid the factors like any field, e.g.
+--grid "randomization.start_jitter=[0.1,0.1,0],[0.3,0.3,0]".
+
 examples:
   # the controller rate at two values times 5 seeds, on one worker process per core
   python -m formation_drake.sweep triangle_curve --grid controller.rate_hz=500,1000 --seeds 5
@@ -43,7 +54,8 @@ examples:
       --grid disturbance.scale=0,1,2 --duration 10 --out runs/dist
 
   # list values keep their brackets; commas inside them do not split
-  python -m formation_drake.sweep wedge_30 --grid "initial.jitter=[0.1,0.1,0],[0.3,0.3,0]"
+  python -m formation_drake.sweep wedge_30 \\
+      --grid "randomization.start_jitter=[0.1,0.1,0],[0.3,0.3,0]"
 
   # on a running Dask cluster (dask scheduler / dask worker), or serially in-process
   python -m formation_drake.sweep grid_300 --grid controller.rate_hz=500,1000 \\
@@ -115,6 +127,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--save-logs", action="store_true", help="also write <out>/logs/<run_id>/log.npz"
     )
+    p.add_argument(
+        "--allow-identical-seeds",
+        action="store_true",
+        help="run even if the randomization section leaves every seed the same run",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -163,6 +180,8 @@ def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
 
 def _check_key(key: str, args: argparse.Namespace) -> None:
     fields = scenario_field_paths()
+    if moved_field_message(key):
+        raise UserError(f"--grid: {moved_field_message(key)}")
     if key.startswith(("controller.params.", "plant.params.")) and key.count(".") == 2:
         return  # a block's own parameter: its factory checks the name
     if key not in fields:
@@ -177,10 +196,19 @@ def _check_key(key: str, args: argparse.Namespace) -> None:
         raise UserError("--grid: controller.name: conflicts with --controller")
     if key == "plant.name" and args.plant is not None:
         raise UserError("--grid: plant.name: conflicts with --plant")
+    if key == "randomization.enabled":
+        raise UserError(
+            "--grid: randomization.enabled: every seed of a sweep applies the "
+            "randomization; grid its factors (randomization.start_jitter, ...) instead"
+        )
 
 
 def make_specs(args: argparse.Namespace) -> tuple[list[tuple[tuple[str, str], ...]], list]:
-    """The grid points and the run specs; every override is validated (UserError) first."""
+    """The grid points and the run specs; every override is validated (UserError) first.
+
+    A grid point whose seeds would be identical runs is refused (UserError) unless
+    ``args.allow_identical_seeds``; then a warning is printed.
+    """
     if args.seeds < 1:
         raise UserError(f"--seeds: must be at least 1, got {args.seeds}")
     if args.workers is not None and args.workers < 0:
@@ -219,6 +247,10 @@ def make_specs(args: argparse.Namespace) -> tuple[list[tuple[tuple[str, str], ..
                 check_blocks(s)  # a bad block fails here, not in every worker
         except UserError as e:
             raise UserError(f"--grid {_label(point)}: {e}") from None
+        where = _label(point) if point else ""
+        warning = check_seeds_differ(s, args.seeds, args.allow_identical_seeds, where)
+        if warning:
+            print(warning, file=sys.stderr)
     specs = [
         RunSpec(args.scenario, extra + point, seed, controller, args.duration, files)
         for point in points
@@ -316,6 +348,44 @@ def summary_table(points: list, specs: list[RunSpec], rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _tracked(row: dict) -> bool:
+    """Whether an ok row has tracking metrics (its run got past the initialization)."""
+    return any(k.startswith("mean.") and v is not None for k, v in row.items())
+
+
+def untracked_points(points: list, specs: list[RunSpec], rows: list[dict]) -> list:
+    """(point, init_time) of the grid points whose ok runs all ended before tracking."""
+    out = []
+    for point in points:
+        ok = [
+            r
+            for s, r in zip(specs, rows, strict=True)
+            if s.overrides == point and r["status"] == STATUS_OK
+        ]
+        if ok and not any(_tracked(r) for r in ok):
+            out.append((point, max(float(r.get("init_time") or 0.0) for r in ok)))
+    return out
+
+
+def check_tracking(points: list, specs: list[RunSpec], rows: list[dict], duration) -> list[str]:
+    """UserError if no ok run reached tracking (as compare); else notes on the points
+    that did not."""
+    missing = untracked_points(points, specs, rows)
+    ok_points = {s.overrides for s, r in zip(specs, rows, strict=True) if r["status"] == STATUS_OK}
+    shown = f"{duration:g} s" if duration is not None else "the scenario's duration"
+    if missing and len(missing) == len(ok_points):
+        init = max(t for _, t in missing)
+        raise UserError(
+            f"--duration: {shown} ends before the tracking phase starts (initialization "
+            f"takes {init:.3f} s); no metrics to summarize (runs kept in results.csv)"
+        )
+    return [
+        f"note: {_label(p)}: the runs end before tracking starts (initialization "
+        f"{t:.3f} s), so its metrics are n/a"
+        for p, t in missing
+    ]
+
+
 def default_out_dir(scenario: str) -> Path:
     """runs/sweep-<scenario>-<UTC time>/"""
     return atomic_io.default_out_dir("sweep", Path(scenario).stem)
@@ -341,6 +411,7 @@ def main(argv: list[str] | None = None) -> int:
         f"sweep {args.scenario}: {len(points)} grid point(s) x {args.seeds} seed(s) = "
         f"{len(specs)} runs; {len(specs) - todo} already done in {out}/, {todo} to run {where}"
     )
+    print(f"seed k changes: {describe(prepare_scenario(specs[0]))}")
     write_json(
         out / "sweep.json",
         {
@@ -363,7 +434,8 @@ def main(argv: list[str] | None = None) -> int:
         progress=not args.no_progress,
         log_dir=str(out / "logs") if args.save_logs else None,
     )
-    text = summary_table(points, specs, rows)
+    notes = check_tracking(points, specs, rows, args.duration)
+    text = "\n".join([summary_table(points, specs, rows), *notes])
     print(text)
     write_text(out / "summary.txt", text + "\n")
     failed = sum(r["status"] != STATUS_OK for r in rows)

@@ -292,3 +292,81 @@ def test_live_url_shows_the_recording_while_run_waits(browser, tmp_path: Path) -
         # 2 s at 2 m/s towards the targets near the leader, i.e. to +x.
         c0, c1 = before[i].mean(axis=0), after[i].mean(axis=0)
         assert c1[0] > c0[0] + 20, (i, c0, c1)
+
+
+@pytest.fixture(scope="module")
+def compare_dir(tmp_path_factory) -> Path:
+    """A comparison folder as `compare` writes it, from hand-made runs (no simulation)."""
+    from formation_drake.batch import RunSpec
+    from formation_drake.compare import collect, write_outputs
+
+    rng = np.random.default_rng(3)
+    rows, specs = [], []
+    for seed in range(4):
+        for k, c in enumerate(("fsmc", "smc")):
+            spec = RunSpec("triangle_line", (), seed, c, 7.0)
+            row = {"run_id": spec.run_id, "controller": c, "seed": seed, "status": "ok"}
+            row["init_time"] = 5.03
+            for m in ("ave_x", "ave_y", "ave_v", "settle_v", "tv_torque", "hf_share"):
+                per = (1.0 + k) * 1e-3 * (1.0 + 0.1 * rng.standard_normal(3))
+                for i, v in enumerate(per):
+                    row[f"per_robot.{m}.{i}"] = float(v)
+                row[f"mean.{m}"] = float(per.mean())
+            rows.append(row)
+            specs.append(spec)
+    out = tmp_path_factory.mktemp("browser_compare")
+    comp = collect(out, ["fsmc", "smc"], specs, rows, out / "runs")
+    settings = [
+        "scenario: triangle_line",
+        "controllers: fsmc, smc",
+        "seeds: 0..3 (4 per controller)",
+    ]
+    write_outputs(comp, "triangle_line: fsmc vs smc", settings)
+    return out
+
+
+def test_compare_page_header_settings_and_tables(compare_dir: Path, browser) -> None:
+    """The compare page as a reader sees it: one title, one settings list, both tables."""
+    page = browser.new_page(viewport={"width": 1280, "height": 900})
+    requests: list[str] = []
+    page.on("request", lambda r: requests.append(r.url))
+    page.goto((compare_dir / "index.html").as_uri())
+    assert page.locator("h1").all_inner_texts() == ["triangle_line: fsmc vs smc"]
+    assert page.get_by_text("triangle_line: fsmc vs smc", exact=True).count() == 1
+    # The settings are one bulleted list, each line its own item, shown once.
+    items = page.locator("ul").first.locator("li").all_inner_texts()
+    assert items == [
+        "scenario: triangle_line",
+        "controllers: fsmc, smc",
+        "seeds: 0..3 (4 per controller)",
+    ]
+    assert page.get_by_text("seeds: 0..3", exact=False).count() == 1
+    tables = page.locator("table")
+    assert tables.count() == 2
+    heads = tables.nth(0).locator("th").all_inner_texts()
+    assert heads == ["Target", "Unit", "Detection point", "fsmc", "smc"]
+    points = tables.nth(0).locator("tbody tr td:nth-child(3)").all_inner_texts()
+    assert points[:4] == ["f1", "f2", "f3", "f (robot mean)"]
+    assert "f (of the mean error)" in points
+    test_heads = tables.nth(1).locator("th").all_inner_texts()
+    assert test_heads[:8] == [
+        "Target",
+        "Unit",
+        "Controller",
+        "Difference - fsmc (95 % CI)",
+        "Ratio to fsmc",
+        "p (paired t)",
+        "p (Wilcoxon)",
+        "p (Holm)",
+    ]
+    assert tables.nth(1).locator("tbody tr").count() == 6  # 6 indices x 1 controller at f
+    # The table is laid out as a table (columns side by side), not a run-on paragraph.
+    boxes = [tables.nth(0).locator("th").nth(i).bounding_box() for i in range(2)]
+    assert boxes[1]["x"] > boxes[0]["x"] + boxes[0]["width"] - 1
+    page.wait_for_function("() => [...document.images].every(i => i.complete)", timeout=10_000)
+    broken = page.evaluate(
+        "() => [...document.images].filter(i => i.naturalWidth === 0).map(i => i.src)"
+    )
+    assert broken == []
+    assert all(u.startswith(("file:", "data:", "blob:")) for u in requests), requests
+    page.close()

@@ -24,7 +24,14 @@ from formation_drake.simulate import simulate
 DATA = json.loads((Path(__file__).parent / "data" / "builtin_metrics.json").read_text())
 # Issue 11 pads the Eq. (2) detours by default, which changes the triangles' paths on
 # purpose; the values were recorded with the paper-literal allocation, pinned here.
-PAPER_DETOUR = (("allocation.detour", "paper"),)
+# Issue 13: a batch seed now applies the scenario's randomization section (start jitter,
+# random phases) as compare always did; the values were recorded from the nominal runs, so
+# the section's factors are switched off here (the sensor noise keeps generator seed 0).
+PAPER_DETOUR = (
+    ("allocation.detour", "paper"),
+    ("randomization.start_jitter", "[0, 0, 0]"),
+    ("randomization.disturbance_phase", "false"),
+)
 CASES = {
     "triangle_line": ("triangle_line", PAPER_DETOUR),
     "triangle_curve": ("triangle_curve", PAPER_DETOUR),

@@ -54,8 +54,8 @@ def test_fuzzy_gain_chatters_less_than_constant_gain():
 def test_same_seed_same_numbers_with_noise_and_random_phases():
     s = _short("triangle_line")
     s.environment.sensor_noise = [0.002, 0.002, 0.002, 0.005, 0.005]
-    s.disturbance.random_phase = True
-    s.initial.jitter = [0.1, 0.1, 0.05]
+    s.randomization.enabled = True
+    s.randomization.start_jitter = [0.1, 0.1, 0.05]
     s.simulation.seed = 7
     a = simulate(build_diagram(s), duration=1.0)
     b = simulate(build_diagram(s), duration=1.0)

@@ -75,7 +75,8 @@ def test_rows_grouped_by_controller_in_seed_order_failed_left_out():
 
 
 def test_table_means_stds_and_welch_p_against_hand_values():
-    rows = comparison_rows(results_by_controller(hand_rows(), ["A", "B"]), metrics=["ave_x"])
+    results = results_by_controller(hand_rows(), ["A", "B"])
+    rows = comparison_rows(results, metrics=["ave_x"], test="welch")
     assert [r["point"] for r in rows] == ["f1", "f2", "f"]
     f1 = row_of(rows, "ave_x", "f1")
     # A: 1, 2, 3 mm -> mean 2 mm, std 1 mm. B: 2, 4, 9 mm -> mean 5 mm,
@@ -110,7 +111,7 @@ def test_table_means_stds_and_welch_p_against_hand_values():
     assert f["B.p"] == pytest.approx(ref.pvalue, rel=1e-9)
 
 
-def test_markdown_in_paper_layout_and_units():
+def test_paired_table_against_hand_values_and_markdown():
     rows = comparison_rows(results_by_controller(hand_rows(), ["A", "B"]), metrics=["ave_x"])
     md = comparison_markdown(
         rows, ["A", "B"], "hand", settings=["seeds: 0..2"], failed=failures(hand_rows())
@@ -118,15 +119,28 @@ def test_markdown_in_paper_layout_and_units():
     lines = md.splitlines()
     assert lines[0] == "# hand"
     assert "- seeds: 0..2" in lines
-    assert "| Target | Unit | Detection point | A | B | p B vs A |" in lines
-    p1 = 2 * sps.t.sf(3.0 / math.sqrt(14.0 / 3.0), 392.0 / 170.0)
-    assert f"| Ave_x | 10^-3 m | f1 | 2.00 ± 1.0 | 5.00 ± 3.6 | {p1:.2f} |" in lines
-    p2 = sps.ttest_ind([10e-3, 12e-3, 14e-3], [3e-3, 2e-3, 0.5e-3], equal_var=False).pvalue
-    assert round(p2, 4) == 0.0033
-    assert "|  |  | f2 | 1.83 ± 1.3 | 12.0 ± 2.0 | 0.0033* |" in lines
-    assert any(line.startswith("|  |  | f | 1.92 ± 0.14 | 8.50 ± 2.8 |") for line in lines)
+    assert "| Target | Unit | Detection point | A | B |" in lines
+    assert "| Ave_x | 10^-3 m | f1 | 2.00 ± 1.0 | 5.00 ± 3.6 |" in lines
+    assert "|  |  | f (robot mean) | 1.92 ± 0.14 | 8.50 ± 2.8 |" in lines
+    # f: per seed A = 2, 2, 1.75 mm and B = 6, 8, 11.5 mm -> d = 4, 6, 9.75 mm.
+    f = row_of(rows, "ave_x", "f")
+    d = np.array([4.0, 6.0, 9.75]) * 1e-3
+    half = sps.t.ppf(0.975, 2) * d.std(ddof=1) / math.sqrt(3)
+    assert f["B.diff"] == pytest.approx(d.mean(), rel=1e-12)
+    assert (f["B.ci_low"], f["B.ci_high"]) == pytest.approx((d.mean() - half, d.mean() + half))
+    t = d.mean() / (d.std(ddof=1) / math.sqrt(3))
+    assert f["B.t"] == pytest.approx(t) and f["B.dof"] == 2
+    assert f["B.p"] == pytest.approx(2 * sps.t.sf(t, 2))
+    assert f["B.p_wilcoxon"] == pytest.approx(0.25)  # 3 positive differences: 2/2^3
+    assert f["B.ratio"] == pytest.approx(25.5 / 5.75)
+    assert f["B.p_holm"] == f["B.p"]  # a family of one test
+    assert math.isnan(row_of(rows, "ave_x", "f1")["B.p_holm"])  # per robot: not in it
+    row = next(line for line in lines if line.startswith("| Ave_x | 10^-3 m | B | "))
+    assert row.startswith(
+        f"| Ave_x | 10^-3 m | B | {d.mean() * 1e3:.2f} [{(d.mean() - half) * 1e3:.3f}, "
+    )
     assert "- A seed 7: DivergenceError: simulation diverged at t = 1.0000 s, robot 0" in lines
-    assert "Welch t-test" in md
+    assert "Paired comparison against A" in md and "Holm" in md
 
 
 def fake_logs(scale: float) -> dict[str, np.ndarray]:
@@ -230,7 +244,8 @@ def test_cli_end_to_end_files_and_identical_numbers_on_rerun(tmp_path, capsys):
     a, b = tmp_path / "a", tmp_path / "b"
     assert main([*TINY, "--out", str(a)]) == 0
     printed = capsys.readouterr().out
-    assert "| Target | Unit | Detection point | fsmc | fagntsmc | p fagntsmc vs fsmc |" in printed
+    assert "| Target | Unit | Detection point | fsmc | fagntsmc |" in printed
+    assert "| p (paired t) | p (Wilcoxon) | p (Holm) | pairs |" in printed
     for name in OUTPUTS:
         assert (a / name).is_file(), name
     assert len(list((a / "runs").glob("*/log.npz"))) == 4
@@ -242,7 +257,8 @@ def test_cli_end_to_end_files_and_identical_numbers_on_rerun(tmp_path, capsys):
         assert not ref.startswith(("http:", "https:")) and (a / ref).exists(), ref
     settings = json.loads((a / "compare.json").read_text())
     assert settings["seeds"] == [0, 1]
-    assert ["initial.jitter", "[0.2, 0.2, 0.1]"] in settings["overrides"]
+    # Only --set: what the seeds change is the scenario's randomization section.
+    assert settings["overrides"] == [["allocation.enabled", "false"], ["initial.poses", "[]"]]
     assert main([*TINY, "--out", str(b)]) == 0  # fresh runs, same seeds
     for name in ("comparison.md", "comparison.csv", "comparison.json"):
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
@@ -250,7 +266,8 @@ def test_cli_end_to_end_files_and_identical_numbers_on_rerun(tmp_path, capsys):
     ave_x = next(r for r in rows if r["metric"] == "ave_x" and r["point"] == "f")
     assert ave_x["fsmc.n"] == 2 and ave_x["fagntsmc.n"] == 2
     assert 0 < ave_x["fsmc.mean"] < 0.5 and ave_x["fsmc.std"] > 0  # seeds differ
-    assert 0 <= ave_x["fagntsmc.p"] <= 1
+    assert 0 <= ave_x["fagntsmc.p"] <= ave_x["fagntsmc.p_holm"] <= 1
+    assert ave_x["fagntsmc.n_pairs"] == 2 and ave_x["fagntsmc.ci_low"] < ave_x["fagntsmc.diff"]
     capsys.readouterr()
     # The same --out again: nothing left to run, same table.
     assert main([*TINY, "--out", str(a)]) == 0
@@ -295,6 +312,48 @@ def test_cli_end_to_end_files_and_identical_numbers_on_rerun(tmp_path, capsys):
         (
             ["--controllers", "fsmc", "smc", "--set", "robot.mass=-1"],
             "error: robot.mass: must be positive, got -1.0",
+        ),
+        (
+            ["--controllers", "fsmc", "smc", "--set", "randomization.enabled=false"],
+            "error: --set: randomization.enabled: every seed of a study applies the "
+            "randomization; set its factors (randomization.start_jitter, ...) instead",
+        ),
+        (
+            ["--controllers", "fsmc", "smc", "--set", "initial.jitter=[0.1, 0.1, 0]"],
+            "error: --set: initial.jitter: moved to randomization.start_jitter (applied to "
+            "seeded runs; docs/comparison.md)",
+        ),
+        (
+            [
+                "--controllers",
+                "fsmc",
+                "smc",
+                "--seeds",
+                "3",
+                "--set",
+                "randomization.start_jitter=[0, 0, 0]",
+                "--set",
+                "randomization.disturbance_phase=false",
+            ],
+            "error: --seeds: the 3 seeds would be 3 identical runs: "
+            "randomization.start_jitter is [0, 0, 0], randomization.disturbance_phase is "
+            "false, environment.sensor_noise is all 0; set a randomization field "
+            "(docs/comparison.md) or pass --allow-identical-seeds",
+        ),
+        (
+            [
+                "--controllers",
+                "fsmc",
+                "smc",
+                "--set",
+                "randomization.start_jitter=[0, 0, 0]",
+                "--set",
+                "disturbance.scale=0",
+            ],
+            "error: --seeds: the 5 seeds would be 5 identical runs: "
+            "randomization.start_jitter is [0, 0, 0], disturbance.scale is 0, "
+            "environment.sensor_noise is all 0; set a randomization field "
+            "(docs/comparison.md) or pass --allow-identical-seeds",
         ),
     ],
 )
@@ -370,16 +429,16 @@ def test_help_states_the_pairing_defaults(capsys):
         main(["--help"])
     assert exc.value.code == 0
     text = capsys.readouterr().out
-    assert "initial.jitter=[0.2, 0.2, 0.1]" in text
-    assert "disturbance.random_phase=true" in text
+    assert "randomization.start_jitter=[0.2, 0.2, 0.1]" in text
+    assert "randomization.disturbance_phase=true" in text
     assert "environment.torque_limit=30" in text
 
 
 def test_parse_sets_and_overrides_order():
-    sets = parse_sets(["disturbance.scale=2", "initial.jitter=[0.1, 0.1, 0]"])
-    assert sets == [("disturbance.scale", "2"), ("initial.jitter", "[0.1, 0.1, 0]")]
-    overrides = comparison_overrides("triangle_line", sets)
-    assert overrides == (("disturbance.random_phase", "true"), *sets)
+    sets = parse_sets(["disturbance.scale=2", "randomization.start_jitter=[0.1, 0.1, 0]"])
+    assert sets == [("disturbance.scale", "2"), ("randomization.start_jitter", "[0.1, 0.1, 0]")]
+    overrides = comparison_overrides("triangle_line", sets, actual_environment=True)
+    assert overrides[-2:] == tuple(sets) and overrides[0][0] == "environment.sensor_noise"
     with pytest.raises(UserError, match="expected KEY=VALUE"):
         parse_sets(["disturbance.scale"])
 

@@ -48,8 +48,27 @@ def _cells(html: str, label: str) -> list[str]:
 def test_metrics_table_in_paper_units_per_robot_and_si() -> None:
     html = metrics_table_html(_metrics(3))
     heads = re.findall(r"<th>(.*?)</th>", html)
-    assert heads[:7] == ["Index", "Paper unit", "f1", "f2", "f3", "f (mean)", "f in SI"]
+    assert heads[:7] == [
+        "Index",
+        "Paper unit",
+        "f1",
+        "f2",
+        "f3",
+        "f (robot mean)",
+        "f in SI units",
+    ]
+    # The settling times are their own table: f there is that of the robot-averaged error.
+    assert heads[7:14] == [
+        "Settling time",
+        "Paper unit",
+        "f1",
+        "f2",
+        "f3",
+        "f (of the mean error)",
+        "f in SI units",
+    ]
     assert _cells(html, "Ave_x") == ["10^-3 m", "1", "2", "3", "2", "0.002 m"]
+    assert _cells(html, "Torque energy &gt; 5 Hz")[-1] == "0.25"  # a fraction: unit 1
     assert _cells(html, "Ave_theta") == ["10^-4 rad", "2", "2", "2", "2", "0.0002 rad"]
     assert _cells(html, "Torque energy &gt; 5 Hz")[:2] == ["%", "25"]
     assert "Ave_y" not in html  # only the indices the run has
@@ -167,11 +186,23 @@ def test_comparison_page(tmp_path: Path) -> None:
     )
     page = path.read_text()
     assert "<title>triangle_line: fsmc vs fagntsmc</title>" in page
-    assert "<p>Welch&#x27;s t-test over 10 seeds.</p>" in page
-    assert "<td>f</td><td>1</td>" in page
+    assert "<p>Welch's t-test over 10 seeds.</p>" in page
+    assert re.search(r"<td>f</td>\s*<td>1</td>", page)
     assert '<img src="ave_bars.png"' in page and "Fig. 10" in page
     assert "missing.png was not written" in page
     assert 'href="table.csv"' in page and "absent.json" not in page
+
+
+def test_comparison_page_renders_the_markdown_once(tmp_path: Path) -> None:
+    md = (
+        "# line: a vs b\n\n- scenario: line\n- seeds: 0..4 (5 per controller)\n\n"
+        "| Target | a |\n|---|---|\n| Ave_x | 1 |\n\nNote with <b>html</b>.\n"
+    )
+    page = write_comparison_page(tmp_path, "line: a vs b", md).read_text()
+    assert page.count("line: a vs b") == 2  # <title> and <h1>, not a second heading
+    assert page.count("seeds: 0..4") == 1
+    assert re.search(r"<ul>\s*<li>scenario: line</li>\s*<li>seeds: 0..4", page)
+    assert "&lt;b&gt;html&lt;/b&gt;" in page  # raw HTML in the Markdown is escaped
 
 
 @pytest.mark.parametrize("name", ["index.html", "compare.html"])

@@ -3,7 +3,7 @@
 What must be identical across controllers at one seed: the start poses (jitter), the
 disturbance phases and the disturbance torques over time, the virtual leader's
 reference (open loop), and the sensor-noise sequence the controllers see. What must
-differ between seeds: all of these, once compare has switched the randomness on.
+differ between seeds: all of these, as the scenario's randomization section says.
 """
 
 from __future__ import annotations
@@ -13,9 +13,12 @@ import pytest
 from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import Simulator
 
+from formation_drake import randomization
 from formation_drake.batch import RunSpec, prepare_scenario
 from formation_drake.builder import build_diagram
-from formation_drake.compare import ACTUAL_ENVIRONMENT, PAIRING_DEFAULTS, comparison_overrides
+from formation_drake.compare import ACTUAL_ENVIRONMENT, comparison_overrides
+from formation_drake.randomization import seeded
+from formation_drake.scenario import load_scenario
 from formation_drake.simulate import simulate
 
 SCENARIO = "triangle_curve"
@@ -30,23 +33,39 @@ def paired_scenario(seed: int, controller: str, actual: bool = False, extra=()):
     return prepare_scenario(RunSpec(SCENARIO, overrides, seed, controller))
 
 
-def test_compare_switches_the_randomness_on_unless_given():
-    keys = dict(comparison_overrides(SCENARIO))
-    assert keys == dict(PAIRING_DEFAULTS)
-    mine = comparison_overrides(SCENARIO, [("initial.jitter", "[0, 0, 0]")])
-    assert mine == (("disturbance.random_phase", "true"), ("initial.jitter", "[0, 0, 0]"))
-    actual = dict(comparison_overrides(SCENARIO, actual_environment=True))
-    assert actual == dict(PAIRING_DEFAULTS + ACTUAL_ENVIRONMENT)
+def test_compare_overrides_are_only_the_actual_environment_and_set():
+    assert comparison_overrides(SCENARIO) == ()
+    mine = comparison_overrides(SCENARIO, [("randomization.start_jitter", "[0, 0, 0]")])
+    assert mine == (("randomization.start_jitter", "[0, 0, 0]"),)
+    assert dict(comparison_overrides(SCENARIO, actual_environment=True)) == dict(
+        ACTUAL_ENVIRONMENT
+    )
 
 
-def test_scenario_file_keys_win_over_the_defaults(tmp_path):
+def test_scenario_file_keys_win_over_the_actual_environment(tmp_path):
     path = tmp_path / "mine.yaml"
-    path.write_text("initial:\n  jitter: [0.0, 0.0, 0.0]\nenvironment:\n  torque_limit: 5.0\n")
+    path.write_text("environment:\n  torque_limit: 5.0\n")
     overrides = dict(comparison_overrides(str(path), actual_environment=True))
-    assert "initial.jitter" not in overrides
     assert "environment.torque_limit" not in overrides
-    assert overrides["disturbance.random_phase"] == "true"
     assert overrides["environment.actuation_delay"] == "true"
+
+
+def test_a_study_seed_is_run_seed_and_the_nominal_run_is_unchanged():
+    # compare/sweep seed k (batch.prepare_scenario) == run --seed k (randomization.seeded)
+    base = load_scenario(SCENARIO)
+    for seed in (0, 4):
+        study = prepare_scenario(RunSpec(SCENARIO, (), seed, "fsmc"))
+        assert study == seeded(base, seed)
+        assert study.randomization.enabled and study.simulation.seed == seed
+    # The plain scenario is the nominal run: its start poses exactly as in the file.
+    nominal = build_diagram(base)
+    np.testing.assert_array_equal(
+        nominal.initial_state.reshape(-1, 5)[:, :3], np.asarray(base.initial.poses)
+    )
+    assert not base.randomization.enabled
+    assert randomization.start_jitter(base).tolist() == [0.0, 0.0, 0.0]
+    assert randomization.noise_seed(seeded(base, 5)) == 5
+    assert randomization.noise_seed(base) == 0
 
 
 @pytest.mark.parametrize("seed", [0, 3])
@@ -58,7 +77,7 @@ def test_same_seed_same_initial_state_and_phases_for_every_controller(seed):
         np.testing.assert_array_equal(b.initial_state, first.initial_state)
         np.testing.assert_array_equal(b.disturbance_phases, first.disturbance_phases)
     # The jitter and the random phases are really on: not the scenario's plain values.
-    plain = build_diagram(prepare_scenario(RunSpec(SCENARIO, (), seed, "fsmc")))
+    plain = build_diagram(load_scenario(SCENARIO))
     assert not np.array_equal(first.initial_state, plain.initial_state)
     assert not np.array_equal(first.disturbance_phases, plain.disturbance_phases)
 
@@ -73,12 +92,17 @@ def test_different_seeds_differ_with_jitter_and_random_phase():
     assert d[:, :2].max() < 2.0 and d[:, 3:].max() == 0.0
 
 
-def test_without_compare_defaults_seeds_are_the_same_run():
-    # Why compare turns the randomness on: the shipped scenario is seed-independent.
-    a = build_diagram(prepare_scenario(RunSpec(SCENARIO, (), 0, "fsmc")))
-    b = build_diagram(prepare_scenario(RunSpec(SCENARIO, (), 1, "fsmc")))
+def test_without_randomization_seeds_are_the_same_run():
+    # What the identical-seeds check guards against: nothing left for the seed to change.
+    off = (
+        ("randomization.start_jitter", "[0, 0, 0]"),
+        ("randomization.disturbance_phase", "false"),
+    )
+    a = build_diagram(prepare_scenario(RunSpec(SCENARIO, off, 0, "fsmc")))
+    b = build_diagram(prepare_scenario(RunSpec(SCENARIO, off, 1, "fsmc")))
     np.testing.assert_array_equal(a.initial_state, b.initial_state)
     np.testing.assert_array_equal(a.disturbance_phases, b.disturbance_phases)
+    assert randomization.seed_effects(a.scenario) == []
 
 
 def disturbance_torques(built, times) -> np.ndarray:

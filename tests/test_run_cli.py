@@ -177,7 +177,10 @@ def test_tracking_run_prints_the_metrics_table(tracking_run) -> None:
     proc, out = tracking_run
     assert proc.returncode == 0, proc.stderr
     header = next(line for line in proc.stdout.splitlines() if line.startswith("Index"))
-    assert re.search(r"f1\s*\|\s*f2\s*\|\s*f3\s*\|\s*f \(mean\)\s*\|\s*f in SI", header)
+    assert re.search(
+        r"f1\s*\|\s*f2\s*\|\s*f3\s*\|\s*f \(robot mean\)\s*\|\s*f in SI units", header
+    )
+    assert re.search(r"^Settling time\s+\|.*\| f \(of the mean error\) \|", proc.stdout, re.M)
     for label in ("Ave_x", "Ave_y", "Ave_theta", "Ave_v", "Ave_w", "Settling time v"):
         assert re.search(rf"^{re.escape(label)}\s+\|", proc.stdout, re.M), label
     m = json.loads((out / "metrics.json").read_text())
@@ -189,8 +192,9 @@ def test_tracking_run_prints_the_metrics_table(tracking_run) -> None:
         "<th>f1</th>",
         "<th>f2</th>",
         "<th>f3</th>",
-        "<th>f (mean)</th>",
-        "<th>f in SI</th>",
+        "<th>f (robot mean)</th>",
+        "<th>f (of the mean error)</th>",
+        "<th>f in SI units</th>",
         "<td>Ave_theta</td>",
         "<td>10^-4 rad</td>",
     ):
@@ -298,3 +302,48 @@ def test_every_verb_reports_a_bad_option_in_one_line(verb: str) -> None:
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
     assert "--no-such-option" in lines[0] or "required" in lines[0]
+
+
+@pytest.mark.parametrize(
+    ("args", "yaml_text", "message"),
+    [
+        (
+            ["--set", "simulation.seed=3"],
+            None,
+            "error: --set: simulation.seed: give the seed with --seed K",
+        ),
+        (["--seed", "-1"], None, "error: --seed: must be >= 0, got -1"),
+        (
+            [],
+            "initial:\n  jitter: [0.1, 0.1, 0.0]\n",
+            "error: initial.jitter: moved to randomization.start_jitter (applied to seeded "
+            "runs; docs/comparison.md)",
+        ),
+        (
+            [],
+            "randomization:\n  start_jitter: [0.1, -0.1, 0.0]\n",
+            "error: randomization.start_jitter: standard deviations must be >= 0",
+        ),
+    ],
+)
+def test_seed_inputs_are_one_error_line(args, yaml_text, message, tmp_path, capsys) -> None:
+    from formation_drake import run
+
+    scenario = "triangle_line"
+    if yaml_text is not None:
+        scenario = str(tmp_path / "mine.yaml")
+        Path(scenario).write_text(yaml_text)
+    assert run.main([scenario, *args, "--no-meshcat", "--out", str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err.splitlines() == [message]
+    assert not (tmp_path / "out").exists()
+
+
+def test_run_seed_is_the_study_seed_and_no_seed_is_nominal() -> None:
+    from formation_drake.batch import RunSpec
+    from formation_drake.batch import prepare_scenario as study_scenario
+    from formation_drake.run import build_parser, prepare_scenario
+
+    seeded = prepare_scenario(build_parser().parse_args(["triangle_curve", "--seed", "3"]))
+    assert seeded == study_scenario(RunSpec("triangle_curve", (), 3, "fsmc"))
+    nominal = prepare_scenario(build_parser().parse_args(["triangle_curve"]))
+    assert not nominal.randomization.enabled and nominal.simulation.seed == 0

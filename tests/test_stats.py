@@ -13,8 +13,12 @@ from formation_drake.stats import (
     MetricSpec,
     comparison_table,
     describe,
+    detectable_difference,
+    holm,
+    paired,
     read_table_csv,
     read_table_json,
+    seeds_needed,
     table_markdown,
     welch,
     write_table_csv,
@@ -116,8 +120,8 @@ RESULTS = {
 }
 
 
-def test_comparison_table_rows():
-    rows = comparison_table(RESULTS, SPECS)
+def test_comparison_table_rows_welch():
+    rows = comparison_table(RESULTS, SPECS, test="welch")
     assert [(r["metric"], r["point"]) for r in rows] == [
         ("ave_x", "f1"),
         ("ave_x", "f2"),
@@ -149,34 +153,119 @@ def test_comparison_table_rows():
 
 
 def test_comparison_table_reference_and_missing_controller_data():
-    rows = comparison_table(RESULTS, SPECS[:1], reference="smc")
+    rows = comparison_table(RESULTS, SPECS[:1], reference="smc", test="welch")
     assert rows[0]["reference"] == "smc" and "fsmc.p" in rows[0] and "smc.p" not in rows[0]
     one_sided = {"a": RESULTS["fsmc"], "b": [{"per_robot": {}, "mean": {}}]}
     row = comparison_table(one_sided, SPECS[:1])[0]
     assert row["b.n"] == 0 and math.isnan(row["b.mean"]) and math.isnan(row["b.p"])
     with pytest.raises(ValueError, match="'nope'"):
         comparison_table(RESULTS, SPECS, reference="nope")
+    with pytest.raises(ValueError, match="unknown test 'student'"):
+        comparison_table(RESULTS, SPECS, test="student")
 
 
 def test_table_markdown_layout():
     rows = comparison_table(RESULTS, SPECS)
     text = table_markdown(rows, ["fsmc", "smc"])
     lines = text.splitlines()
-    assert lines[0] == "| Target | Unit | Detection point | fsmc | smc | p smc vs fsmc |"
-    assert lines[1] == "|---|---|---|---|---|---|"
-    assert rows[0]["smc.p"] == pytest.approx(0.2209, abs=1e-4)
-    assert lines[2] == "| Ave_x | 10^-3 m | f1 | 2.00 ± 1.0 | 4.00 ± 2.0 | 0.22 |"
-    assert lines[3].startswith("|  |  | f2 | 4.00 ± 1.0 | 6.00 ± 0 | ")
-    assert lines[4].startswith("|  |  | f | 3.03 ± 0.90 | 5.00 ± 1.0 | ")
-    assert lines[5].startswith("| Ave_c | 10^-4 m/rad | f | 18.0 ± 1.0 | 99.0 ± 9.0 | ")
-    assert lines[5].endswith("* |")  # p < 0.05 is starred
-    assert not lines[2].endswith("* |")
-    assert lines[-1].startswith("Note: mean ± sample standard deviation (ddof = 1) over seeds")
-    assert "(runs: fsmc 3, smc 3)" in lines[-1]
-    assert "two-sided Welch t-test (unequal variances) against fsmc" in lines[-1]
-    assert "* indicates p < 0.05" in lines[-1]
+    assert lines[0] == "| Target | Unit | Detection point | fsmc | smc |"
+    assert lines[1] == "|---|---|---|---|---|"
+    assert lines[2] == "| Ave_x | 10^-3 m | f1 | 2.00 ± 1.0 | 4.00 ± 2.0 |"
+    assert lines[3] == "|  |  | f2 | 4.00 ± 1.0 | 6.00 ± 0 |"
+    assert lines[4] == "|  |  | f (robot mean) | 3.03 ± 0.90 | 5.00 ± 1.0 |"
+    assert lines[5] == "| Ave_c | 10^-4 m/rad | f (robot mean) | 18.0 ± 1.0 | 99.0 ± 9.0 |"
+    assert lines[7].startswith("Mean ± sample standard deviation (ddof = 1) over seeds")
+    assert "(runs: fsmc 3, smc 3)" in lines[7]
+    head = lines.index(
+        "| Target | Unit | Controller | Difference - fsmc (95 % CI) | Ratio to fsmc "
+        "| p (paired t) | p (Wilcoxon) | p (Holm) | pairs | Detectable (80 %) | Seeds for 10 % |"
+    )
+    # ave_x at f: differences [2, 1.5, 2.4] e-3; ave_c: [73, 81, 89] e-4, both vs fsmc.
+    x, c = rows[2], rows[3]
+    d = np.array([2.0, 1.5, 2.4])
+    ci = sps.ttest_rel([4.0, 5.0, 6.0], [2.0, 3.5, 3.6]).confidence_interval()
+    assert x["smc.diff"] == pytest.approx(d.mean() * 1e-3)
+    ratio = 5.0 / (9.1 / 3)
+    p_t = sps.ttest_rel([4.0, 5.0, 6.0], [2.0, 3.5, 3.6]).pvalue
+    holm_x = min(1.0, 2 * p_t) if p_t < c["smc.p"] else max(2 * c["smc.p"], p_t)
+    assert x["smc.p_holm"] == pytest.approx(holm_x)
+    assert lines[head + 2].startswith(
+        f"| Ave_x | 10^-3 m | smc | {d.mean():.2f} [{ci.low:.3f}, {ci.high:.2f}] | "
+        f"{ratio:.2f} | {p_t:.3f} | 0.25 | "
+    )
+    assert lines[head + 3].startswith("| Ave_c | 10^-4 m/rad | smc | 81.0 [")
+    assert lines[head + 3].split(" | ")[7].endswith("*")  # Holm p < 0.05 is starred
+    assert "family of the 2 tests in this table (2 indices x 1 controller at f)" in text
+    assert "2/2^n, 0.25 for n = 3" in text
     si = table_markdown(rows, ["fsmc", "smc"], si=True).splitlines()
     assert "2.00 ± 1.0 (2.000e-03 m)" in si[2]
+
+
+def test_paired_against_scipy_on_the_sleep_data():
+    # Student's sleep data as pairs; R: t.test(g2, g1, paired = TRUE): t = 4.0621, df = 9,
+    # p-value = 0.002833, 95 % CI [0.7001142, 2.4598858], mean difference 1.58.
+    g1 = [0.7, -1.6, -0.2, -1.2, -0.1, 3.4, 3.7, 0.8, 0.0, 2.0]
+    g2 = [1.9, 0.8, 1.1, 0.1, -0.1, 4.4, 5.5, 1.6, 4.6, 3.4]
+    r = paired(g2, g1)
+    assert r.n == 10 and r.dof == 9
+    assert r.diff == pytest.approx(1.58)
+    assert r.t == pytest.approx(4.0621, abs=5e-5)
+    assert r.p == pytest.approx(0.002833, abs=5e-7)
+    assert (r.ci_low, r.ci_high) == pytest.approx((0.7001142, 2.4598858), abs=5e-7)
+    assert r.ratio == pytest.approx(np.mean(g2) / np.mean(g1))
+    assert r.sd_diff == pytest.approx(np.std(np.subtract(g2, g1), ddof=1))
+    assert r.p_wilcoxon == pytest.approx(sps.wilcoxon(np.subtract(g2, g1)).pvalue)
+    # Pairing matters: Welch on the same data is far less sure (p = 0.079).
+    assert welch(g2, g1).p > 20 * r.p
+
+
+def test_paired_wilcoxon_exact_and_degenerate_cases():
+    # Five positive differences: the exact two-sided Wilcoxon p is 2/2^5 = 0.0625.
+    r = paired([2.0, 3.0, 4.5, 5.0, 9.0], [1.0, 1.0, 1.0, 1.0, 1.0])
+    assert r.p_wilcoxon == pytest.approx(0.0625)
+    same = paired([1.0, 2.0], [1.0, 2.0])
+    assert (same.p, same.p_wilcoxon, same.diff, same.t) == (1.0, 1.0, 0.0, 0.0)
+    shift = paired([2.0, 3.0, 4.0], [1.0, 2.0, 3.0])
+    assert (shift.p, shift.t, shift.ci_low, shift.ci_high) == (0.0, math.inf, 1.0, 1.0)
+    one = paired([1.0, math.nan], [2.0, 3.0])
+    assert one.n == 1 and math.isnan(one.p) and "dropped 1 pairs" in one.note
+    with pytest.raises(ValueError, match="differ in length"):
+        paired([1.0], [1.0, 2.0])
+
+
+def test_holm_against_hand_values():
+    # Sorted: 0.005 x 4 = 0.02, 0.01 x 3 = 0.03, 0.03 x 2 = 0.06, 0.04 x 1 -> max(0.06, 0.04).
+    adjusted = holm([0.01, 0.04, math.nan, 0.03, 0.005])
+    assert adjusted[:2] == pytest.approx([0.03, 0.06])
+    assert math.isnan(adjusted[2])
+    assert adjusted[3:] == pytest.approx([0.06, 0.02])
+    assert holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])  # capped at 1
+    assert holm([]) == []
+
+
+def test_seeds_needed_against_known_sample_sizes():
+    # One-sample / paired t-test, two-sided 0.05, 80 % power (Cohen; G*Power): d = 1 -> 10,
+    # d = 0.5 -> 34; two independent samples d = 0.5 -> 64 per group.
+    assert seeds_needed(1.0, 1.0) == 10
+    assert seeds_needed(0.5, 1.0) == 34
+    assert seeds_needed(-0.5, 1.0) == 34
+    assert seeds_needed(0.5, 1.0, paired_design=False) == 64
+    assert seeds_needed(1e-4, 1.0) == math.inf  # beyond MAX_SEEDS
+    assert seeds_needed(1.0, 0.0) == 2 and math.isnan(seeds_needed(math.nan, 1.0))
+    mde = detectable_difference(10, 1.0)
+    assert mde == pytest.approx(0.9993, abs=0.02)  # d = 1 needs 10 seeds, so ~1 at n = 10
+    assert seeds_needed(mde * 1.0001, 1.0) == 10
+
+
+def test_paired_table_pairs_by_seed_not_by_position():
+    a = [{"seed": s, "mean": {"ave_x": v}} for s, v in [(0, 1.0), (1, 2.0), (2, 4.0)]]
+    # b lacks seed 1 and lists its runs in another order.
+    b = [{"seed": s, "mean": {"ave_x": v}} for s, v in [(2, 5.0), (0, 1.5)]]
+    row = comparison_table({"a": a, "b": b}, SPECS[:1])[0]
+    assert row["b.n_pairs"] == 2
+    assert row["b.diff"] == pytest.approx(((1.5 - 1.0) + (5.0 - 4.0)) / 2)
+    assert row["b.ratio"] == pytest.approx((1.5 + 5.0) / (1.0 + 4.0))
+    assert row["a.n"] == 3 and row["b.n"] == 2
 
 
 def _equal(a, b):
@@ -215,7 +304,10 @@ def test_csv_and_json_round_trip(tmp_path, results):
 
 
 def test_degenerate_table_never_crashes():
-    rows = comparison_table(_degenerate_results(), SPECS)
+    paired_rows = comparison_table(_degenerate_results(), SPECS)
+    assert paired_rows[0]["fagntsmc.p"] == 0.0 and math.isnan(paired_rows[0]["smc.p"])
+    table_markdown(paired_rows, ["fsmc", "smc", "fagntsmc"])
+    rows = comparison_table(_degenerate_results(), SPECS, test="welch")
     f1 = rows[0]
     # smc has one seed: no std, no test; fagntsmc vs fsmc constant and different: p = 0.
     assert math.isnan(f1["smc.std"]) and math.isnan(f1["smc.p"])
@@ -223,7 +315,7 @@ def test_degenerate_table_never_crashes():
     f2 = rows[1]
     assert f2["fagntsmc.p"] == 1.0  # constant and equal
     text = table_markdown(rows, ["fsmc", "smc", "fagntsmc"])
-    assert "| f1 | 1.00 ± 0 | 2.00 | 3.00 ± 0 | n/a | 0* |" in text
+    assert "| f1 | 1.00 ± 0 | 2.00 | 3.00 ± 0 |" in text
     assert (
         table_markdown([], ["fsmc"]).splitlines()[0]
         == "| Target | Unit | Detection point | fsmc |"

@@ -1,5 +1,6 @@
 """`sweep` on a real 2-process Dask cluster: rows equal serial runs, failures, reruns, CLI."""
 
+import re
 import subprocess
 import sys
 
@@ -21,7 +22,8 @@ from formation_drake.batch import (
 BASE = (
     ("allocation.enabled", "false"),
     ("initial.poses", "[]"),
-    ("initial.jitter", "[0.05, 0.05, 0.02]"),
+    ("randomization.start_jitter", "[0.05, 0.05, 0.02]"),
+    ("randomization.disturbance_phase", "false"),
 )
 DURATION = 1.0
 OK_SPECS = [
@@ -134,3 +136,163 @@ def test_sweep_cli_end_to_end_on_its_own_local_cluster(tmp_path):
     assert (out / "summary.txt").read_text().startswith("every point:")
     rerun = _sweep(*args, "--out", str(out), "--no-progress")
     assert "2 already done" in rerun.stdout and "0 to run" in rerun.stdout
+
+
+# ------------------------------------------- seeds: one meaning in sweep, compare and run
+
+
+def _sweep_main(*args: str) -> int:
+    from formation_drake.sweep import main
+
+    return main([*args, "--workers", "0", "--no-progress"])
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            [
+                "--grid",
+                "randomization.start_jitter=[0, 0, 0]",
+                "--grid",
+                "randomization.disturbance_phase=false",
+                "--seeds",
+                "2",
+            ],
+            "error: --seeds: the 2 seeds at randomization.start_jitter=[0, 0, 0], "
+            "randomization.disturbance_phase=false would be 2 identical runs: "
+            "randomization.start_jitter is [0, 0, 0], randomization.disturbance_phase is "
+            "false, environment.sensor_noise is all 0; set a randomization field "
+            "(docs/comparison.md) or pass --allow-identical-seeds",
+        ),
+        (
+            ["--grid", "randomization.enabled=false", "--seeds", "2"],
+            "error: --grid: randomization.enabled: every seed of a sweep applies the "
+            "randomization; grid its factors (randomization.start_jitter, ...) instead",
+        ),
+        (
+            ["--grid", "disturbance.random_phase=true,false"],
+            "error: --grid: disturbance.random_phase: moved to "
+            "randomization.disturbance_phase (applied to seeded runs; docs/comparison.md)",
+        ),
+    ],
+)
+def test_sweep_refuses_identical_seeds_and_reserved_keys(tmp_path, capsys, args, message):
+    assert _sweep_main("triangle_curve", *args, "--out", str(tmp_path / "o")) == 2
+    err = capsys.readouterr().err
+    assert err.splitlines() == [message]
+    assert not (tmp_path / "o").exists()
+
+
+def test_sweep_allows_identical_seeds_when_asked_and_says_so(tmp_path, capsys):
+    off = [
+        "--grid",
+        "randomization.start_jitter=[0,0,0]",
+        "--grid",
+        "randomization.disturbance_phase=false",
+    ]
+    args = ["triangle_line", *[a for k, v in BASE[:2] for a in ("--grid", f"{k}={v}")], *off]
+    assert (
+        _sweep_main(
+            *args,
+            "--seeds",
+            "2",
+            "--duration",
+            "0.2",
+            "--allow-identical-seeds",
+            "--out",
+            str(tmp_path),
+        )
+        == 0
+    )
+    err = capsys.readouterr().err
+    assert err.startswith("warning: --seeds: the 2 seeds at ")
+    assert err.rstrip().endswith("(--allow-identical-seeds)")
+    rows = read_table(tmp_path / "results.csv")
+    assert rows[0]["mean.ave_x"] == rows[1]["mean.ave_x"]  # the warning was right
+
+
+def test_sweep_duration_before_tracking_is_refused_like_compare(tmp_path, capsys):
+    rc = _sweep_main("triangle_curve", "--duration", "2", "--out", str(tmp_path))
+    assert rc == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1
+    assert re.fullmatch(
+        r"error: --duration: 2 s ends before the tracking phase starts \(initialization "
+        r"takes [45]\.\d{3} s\); no metrics to summarize \(runs kept in results.csv\)",
+        err[0],
+    )
+    assert len(read_table(tmp_path / "results.csv")) == 1  # the run is kept
+
+
+def test_sweep_of_two_controllers_and_five_seeds_has_spread_and_equals_compare(tmp_path, capsys):
+    """The issue's done-when: seeds differ in sweep, and sweep seed k is compare seed k."""
+    from formation_drake.compare import main as compare_main
+    from formation_drake.report.comparison import TABLE_METRICS
+
+    duration = "7"  # the initialization ends at about 5 s: 2 s of tracking
+    sweep_dir, compare_dir = tmp_path / "sweep", tmp_path / "compare"
+    assert (
+        _sweep_main(
+            "triangle_curve",
+            "--grid",
+            "controller.name=fsmc,smc",
+            "--seeds",
+            "5",
+            "--duration",
+            duration,
+            "--out",
+            str(sweep_dir),
+        )
+        == 0
+    )
+    summary = capsys.readouterr().out
+    rows = read_table(sweep_dir / "results.csv")
+    assert len(rows) == 10 and all(r["status"] == "ok" for r in rows)
+    # Every printed metric column has a spread over the seeds at both grid points.
+    lines = [line for line in summary.splitlines() if line.startswith("controller.name=")]
+    assert len(lines) == 2
+    for line in lines:
+        cells = [c.strip() for c in line.split("|")[3:]]
+        assert len(cells) == 6 and all("+-" in c for c in cells), line
+        assert all(float(c.split("+-")[1]) > 0 for c in cells), line
+    # ... and so has every index of the table, mean and per robot, where it is defined.
+    # (A robot whose velocity error starts inside the band settles at 0 s in every seed,
+    # so the per-robot settling times may tie at 0; their f of the mean error must vary.)
+    for name in ("fsmc", "smc"):
+        mine = [r for r in rows if r["controller.name"] == name]
+        for key in [k for k in mine[0] if k.startswith(("mean.", "per_robot."))]:
+            group, metric = key.split(".")[:2]
+            if metric not in TABLE_METRICS or (group == "per_robot" and "settle" in metric):
+                continue
+            values = [r[key] for r in mine]
+            if all(np.isfinite(values)):
+                assert np.std(values) > 0, (name, key)
+    assert (
+        compare_main(
+            [
+                "triangle_curve",
+                "--controllers",
+                "fsmc",
+                "smc",
+                "--seeds",
+                "5",
+                "--duration",
+                duration,
+                "--workers",
+                "0",
+                "--no-progress",
+                "--out",
+                str(compare_dir),
+            ]
+        )
+        == 0
+    )
+    compared = read_table(compare_dir / "runs.csv")
+    key = {(r["controller"], r["seed"]): r for r in compared}
+    for row in rows:
+        other = key[(row["controller.name"], row["seed"])]
+        np.testing.assert_equal(row_to_metrics(row), row_to_metrics(other))
+        assert row["init_time"] == other["init_time"]
+    # The seeds also change the allocation's start: init times differ between seeds.
+    assert len({r["init_time"] for r in rows}) == 5

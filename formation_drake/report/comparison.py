@@ -5,8 +5,10 @@ Pure given the batch rows and the logs: no simulation here. `compare` (and
 writes, with an optional file-name prefix:
 
 * ``comparison.md``, ``comparison.csv``, ``comparison.json``: the Table-2-style table
-  (per robot f1..fN and their mean f, paper units, mean ± std over seeds, Welch p-values
-  of every controller against the first) from `formation_drake.stats`;
+  (per robot f1..fN and their mean f, paper units, mean ± std over seeds) and the paired
+  statistics of every controller against the first (difference with 95 % CI, ratio,
+  paired t and Wilcoxon p, Holm's correction, power; or Welch) from
+  `formation_drake.stats`;
 * ``velocity_errors.png``: the robot-averaged velocity errors of the first seed, one curve per
   controller (Fig. 8 and 9 in one picture);
 * ``position_indices.png``: bars of Ave_x, Ave_y, Ave_theta and their combination with
@@ -101,7 +103,9 @@ def results_by_controller(
     out: dict[str, list[dict]] = {c: [] for c in controllers}
     ok = [r for r in rows if r.get("status") == STATUS_OK and r.get("controller") in out]
     for row in sorted(ok, key=lambda r: int(r["seed"])):
-        out[row["controller"]].append(row_to_metrics(dict(row)))
+        run = row_to_metrics(dict(row))
+        run["seed"] = int(row["seed"])  # what pairs the runs of two controllers
+        out[row["controller"]].append(run)
     return out
 
 
@@ -120,9 +124,10 @@ def comparison_rows(
     results: Mapping[str, Sequence[Mapping[str, Any]]],
     metrics: Sequence[str] = TABLE_METRICS,
     reference: str | None = None,
+    test: str = "paired",
 ) -> list[dict[str, Any]]:
     """The table rows (SI values; `stats.comparison_table`) of the named metrics."""
-    return comparison_table(results, metric_specs(metrics), reference=reference)
+    return comparison_table(results, metric_specs(metrics), reference=reference, test=test)
 
 
 def row_of(rows: Sequence[Mapping[str, Any]], metric: str, point: str = "f") -> dict | None:
@@ -182,11 +187,12 @@ def plot_index_bars_spread(
     path: str | Path,
     title: str,
 ) -> Path:
-    """Grouped bars per detection point, mean ± std over seeds; * marks p < 0.05.
+    """Grouped bars per detection point, mean ± std over seeds; * marks p (Holm) < 0.05.
 
     The bars of Fig. 10/11 in the paper's units, with the spread the paper does not show;
-    a star above a bar means its Welch test against the reference controller (the table's
-    first) gives p < 0.05.
+    a star above a bar at f means its test against the reference controller (the table's
+    first) gives a Holm-corrected p < 0.05 (the table's family); the per-robot bars get
+    no star.
     """
     metrics = [m for m in metrics if any(r["metric"] == m for r in rows)]
     fig, axes = plt.subplots(
@@ -205,7 +211,7 @@ def plot_index_bars_spread(
             for x, r, m, s in zip(
                 xs, [r for r in rows if r["metric"] == name], mean, std, strict=True
             ):
-                p = r.get(f"{c}.p", math.nan)
+                p = r.get(f"{c}.p_holm", math.nan)
                 if p is not None and math.isfinite(p) and p < SIGNIFICANCE:
                     top = (m + (s if math.isfinite(s) else 0.0)) * d.scale
                     ax.annotate("*", (x, top), ha="center", va="bottom", fontsize=9)
@@ -313,6 +319,7 @@ def write_comparison(
     failed: Sequence[str] = (),
     prefix: str = "",
     seed: int = 0,
+    test: str = "paired",
 ) -> ComparisonFiles:
     """Write the table (md, csv, json) and the four figures of one comparison.
 
@@ -328,9 +335,10 @@ def write_comparison(
         failed: lines naming failed runs.
         prefix: prepended to every file name (``triangle_curve_ideal_``).
         seed: the seed of `logs`, for the figure titles.
+        test: "paired" (default) or "welch" (`stats.comparison_table`).
     """
     out = Path(out_dir)
-    rows = comparison_rows(results, reference=controllers[0])
+    rows = comparison_rows(results, reference=controllers[0], test=test)
     md = comparison_markdown(rows, controllers, title, settings, failed)
     md += "\n" + safety_markdown(results, list(controllers))
     paths = {

@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import html
 import math
-import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from formation_drake import randomization
 from formation_drake.atomic_io import write_text
-from formation_drake.metrics import DISPLAY
+from formation_drake.metrics import DISPLAY, F_OF_MEAN_ERROR, F_ROBOT_MEAN, OF_MEAN_ERROR
 
 PAGE_NAME = "index.html"
 # Beyond this many robots the metrics table shows min / median / max over the robots.
@@ -237,8 +237,7 @@ def metrics_table_html(metrics: dict) -> str:
         if wide
         else [f"f{i + 1}" for i in range(n)]
     )
-    head = ["Index", "Paper unit", *cols, "f (mean)", "f in SI"]
-    rows = []
+    groups: dict[bool, list[str]] = {False: [], True: []}
     for d in DISPLAY:
         if d.name not in per:
             continue
@@ -252,19 +251,30 @@ def metrics_table_html(metrics: dict) -> str:
         m = float("nan") if m is None else float(m)
         cells = [esc(d.label), esc(d.paper_unit)]
         cells += [_fmt(v * d.scale) for v in shown]
-        cells += [f"<strong>{_fmt(m * d.scale)}</strong>", f"{_fmt(m)} {esc(d.unit)}"]
-        rows.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
-    table = (
-        "<table><thead><tr>"
-        + "".join(f"<th>{esc(h)}</th>" for h in head)
-        + "</tr></thead><tbody>"
-        + "".join(rows)
-        + "</tbody></table>"
-    )
+        si = _fmt(m) if d.unit == "1" else f"{_fmt(m)} {esc(d.unit)}"
+        cells += [f"<strong>{_fmt(m * d.scale)}</strong>", si]
+        row = "<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>"
+        groups[d.name in OF_MEAN_ERROR].append(row)
+    tables = []
+    for of_mean_error, rows in groups.items():
+        if not rows:
+            continue
+        first = "Settling time" if of_mean_error else "Index"
+        f_col = F_OF_MEAN_ERROR if of_mean_error else F_ROBOT_MEAN
+        head = [first, "Paper unit", *cols, f_col, "f in SI units"]
+        tables.append(
+            "<table><thead><tr>"
+            + "".join(f"<th>{esc(h)}</th>" for h in head)
+            + "</tr></thead><tbody>"
+            + "".join(rows)
+            + "</tbody></table>"
+        )
+    table = "\n".join(tables)
     out = [
-        "<p>Per robot (the paper's detection points f1..fN) and their mean f, over the "
-        "tracking phase; the settling times of f are those of the robot-averaged error "
-        "(Fig. 8). Definitions: <code>formation_drake/metrics.py</code>.</p>",
+        "<p>Per robot (the paper's detection points f1..fN) and f over the tracking phase: "
+        "f (robot mean) is the mean of f1..fN; for the settling times, f (of the mean "
+        "error) is the settling time of the robot-averaged error (Fig. 8), not the mean "
+        "of f1..fN. Definitions: <code>formation_drake/metrics.py</code>.</p>",
         table,
     ]
     steady = metrics.get("steady") or {}
@@ -279,7 +289,7 @@ def metrics_table_html(metrics: dict) -> str:
         ]
         out.append(
             f"<p>Steady state: the means f from t = {_fmt(form.get('steady_from'))} s.</p>"
-            "<table><thead><tr><th>Index</th><th>Paper unit</th><th>f (mean)</th></tr>"
+            "<table><thead><tr><th>Index</th><th>Paper unit</th><th>f (robot mean)</th></tr>"
             f"</thead><tbody>{''.join(srows)}</tbody></table>"
         )
     if form:
@@ -355,92 +365,25 @@ def safety_html(safety: dict, tracking_start: float) -> str:
     return head + facts_html(rows)
 
 
-_MD_INLINE = (
-    (re.compile(r"`([^`]+)`"), r"<code>\1</code>"),
-    (re.compile(r"\*\*([^*]+)\*\*"), r"<strong>\1</strong>"),
-)
-
-
-def _md_inline(text: str) -> str:
-    out = esc(text)
-    for pattern, repl in _MD_INLINE:
-        out = pattern.sub(repl, out)
-    return out
-
-
-def _md_cells(line: str) -> list[str]:
-    inner = line.strip()
-    if inner.startswith("|"):
-        inner = inner[1:]
-    if inner.endswith("|"):
-        inner = inner[:-1]
-    return [c.strip() for c in re.split(r"(?<!\\)\|", inner)]
-
-
-def _is_rule(line: str) -> bool:
-    cells = _md_cells(line)
-    return bool(cells) and all(re.fullmatch(r":?-{2,}:?", c) for c in cells)
-
-
 def markdown_to_html(text: str) -> str:
-    """Pipe tables, headings (#) and paragraphs of Markdown as HTML; HTML passes through.
+    """Markdown (CommonMark with GitHub pipe tables) as HTML, by markdown-it-py.
 
-    Enough for the tables that `formation_drake.stats` writes (GitHub pipe tables with a
-    header rule) and a few lines of text around them; `code` and **bold** are kept.
+    Raw HTML inside the Markdown is escaped, not passed through; a text that starts with
+    "<" is taken as HTML already and returned as it is.
     """
     if text.lstrip().startswith("<"):
         return text
-    lines = text.splitlines()
-    out: list[str] = []
-    i = 0
-    while i < len(lines):
-        line = lines[i]
-        if line.strip().startswith("|") and i + 1 < len(lines) and _is_rule(lines[i + 1]):
-            head = _md_cells(line)
-            aligns = []
-            for c in _md_cells(lines[i + 1]):
-                left, right = c.startswith(":"), c.endswith(":")
-                aligns.append(
-                    "center" if left and right else "left" if left else "right" if right else ""
-                )
-            i += 2
-            body = []
-            while i < len(lines) and lines[i].strip().startswith("|"):
-                body.append(_md_cells(lines[i]))
-                i += 1
+    from markdown_it import MarkdownIt
 
-            def cell(tag: str, k: int, c: str, aligns: list[str] = aligns) -> str:
-                a = aligns[k] if k < len(aligns) else ""
-                style = f' style="text-align:{a}"' if a else ""
-                return f"<{tag}{style}>{_md_inline(c.replace(chr(92) + '|', '|'))}</{tag}>"
+    return MarkdownIt("commonmark", {"html": False}).enable("table").render(text)
 
-            out.append(
-                "<table><thead><tr>"
-                + "".join(cell("th", k, c) for k, c in enumerate(head))
-                + "</tr></thead><tbody>"
-                + "".join(
-                    "<tr>" + "".join(cell("td", k, c) for k, c in enumerate(r)) + "</tr>"
-                    for r in body
-                )
-                + "</tbody></table>"
-            )
-            continue
-        stripped = line.strip()
-        if stripped.startswith("#"):
-            level = min(len(stripped) - len(stripped.lstrip("#")) + 2, 6)
-            out.append(f"<h{level}>{_md_inline(stripped.lstrip('#').strip())}</h{level}>")
-        elif stripped:
-            para = [stripped]
-            i += 1
-            while (
-                i < len(lines) and lines[i].strip() and not lines[i].strip().startswith(("|", "#"))
-            ):
-                para.append(lines[i].strip())
-                i += 1
-            out.append(f"<p>{_md_inline(' '.join(para))}</p>")
-            continue
-        i += 1
-    return "\n".join(out)
+
+def strip_title(markdown: str, title: str) -> str:
+    """`markdown` without a first line "# <title>" (the page shows the title itself)."""
+    lines = markdown.lstrip("\n").split("\n")
+    if lines and lines[0].strip() == f"# {title}".strip():
+        return "\n".join(lines[1:]).lstrip("\n")
+    return markdown
 
 
 # ---------------------------------------------------------------------------------------
@@ -452,7 +395,7 @@ def _disturbance_text(s: object) -> str:
     d = s.disturbance
     if d.scale == 0:
         return "none"
-    phase = ", seeded random phase per robot" if d.random_phase else ""
+    phase = ", seeded random phase per robot" if randomization.random_phase(s) else ""
     return (
         f"{d.scale:g} x (d_R = sin {d.frequency:g}t + cos {d.frequency:g}t, "
         f"d_L = sin {d.frequency:g}t - cos {d.frequency:g}t) N m{phase}"
@@ -515,6 +458,7 @@ def write_run_page(
         ("Plant", getattr(r, "plant", s.plant.name)),
         ("Robots", r.num_robots),
         ("Seed", r.seed),
+        ("Seed changes", randomization.describe(s)),
         ("Simulated", f"{r.duration:g} s of {s.simulation.duration:g} s planned"),
         ("Wall time", f"{r.wall_time:.2f} s (real-time factor {r.realtime_factor:.2f})"),
         ("Disturbance", _disturbance_text(s)),
@@ -552,10 +496,10 @@ def write_comparison_page(
     Args:
         out_dir: the comparison's folder; figure and link names are relative to it.
         title: page title, e.g. "triangle_line: fsmc vs fagntsmc, 10 seeds".
-        table: the comparison table as Markdown (pipe tables, e.g. what
-            `formation_drake.stats` writes) or as HTML (anything starting with "<").
+        table: the comparison as Markdown (e.g. comparison.md: its "# <title>" line is
+            dropped, the page has the title) or as HTML (anything starting with "<").
         figures: image file names in `out_dir`, shown in order (missing ones noted).
-        intro: a paragraph of Markdown shown above the table (e.g. the test used).
+        intro: Markdown shown above the table, for what `table` does not say already.
         captions: optional caption per figure name.
         links: further files in `out_dir` to link (CSV, JSON, the runs' pages).
         name: the page's file name.
@@ -564,6 +508,7 @@ def write_comparison_page(
         The path written.
     """
     sections = []
+    table = strip_title(table, title)
     body = (markdown_to_html(intro) + "\n" if intro else "") + markdown_to_html(table)
     sections.append(Section("Results", body, "results"))
     if figures:

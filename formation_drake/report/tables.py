@@ -1,10 +1,15 @@
-"""The metrics table printed by `run`: per robot f1..fN and their mean f (Table 2 layout)."""
+"""The metrics table printed by `run`: per robot f1..fN and their mean f (Table 2 layout).
+
+Two blocks: the indices, whose f is the mean of f1..fN ("f (robot mean)"), then the
+settling times, whose f is the settling time of the robot-averaged error ("f (of the
+mean error)", the paper's Fig. 8), which is not the mean of f1..fN.
+"""
 
 from __future__ import annotations
 
 import math
 
-from formation_drake.metrics import DISPLAY
+from formation_drake.metrics import DISPLAY, F_OF_MEAN_ERROR, F_ROBOT_MEAN, OF_MEAN_ERROR
 
 MAX_COLUMNS = 6  # beyond this many robots, print min / max over robots instead
 
@@ -19,6 +24,19 @@ def _fmt(x: float) -> str:
     return f"{x:.3f}".rstrip("0").rstrip(".") if abs(x) < 100 else f"{x:.1f}"
 
 
+def si_text(value: float, unit: str) -> str:
+    """A value in SI with its unit; a unit of 1 (a fraction) is not written."""
+    return _fmt(value) if unit == "1" else f"{_fmt(value)} {unit}"
+
+
+def _block(header: list[str], rows: list[list[str]]) -> list[str]:
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+    line = " | ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))
+    out = [line, "-+-".join("-" * w for w in widths)]
+    out += [" | ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    return out
+
+
 def metrics_table(metrics: dict, title: str = "") -> str:
     """Format a run's metrics: paper units per detection point, and the mean in SI."""
     per, mean = metrics.get("per_robot", {}), metrics.get("mean", {})
@@ -27,29 +45,31 @@ def metrics_table(metrics: dict, title: str = "") -> str:
     n = len(next(iter(per.values())))
     wide = n > MAX_COLUMNS
     cols = ["min over robots", "max over robots"] if wide else [f"f{i + 1}" for i in range(n)]
-    header = ["Index", "Paper unit", *cols, "f (mean)", "f in SI"]
-    rows = []
+    groups: dict[bool, list[list[str]]] = {False: [], True: []}
     for d in DISPLAY:
         if d.name not in per:
             continue
         vals = per[d.name]
         shown = [min(vals), max(vals)] if wide else vals
         m = mean.get(d.name, float("nan"))
-        rows.append(
+        groups[d.name in OF_MEAN_ERROR].append(
             [
                 d.label,
                 d.paper_unit,
                 *[_fmt(v * d.scale) for v in shown],
                 _fmt(m * d.scale),
-                f"{_fmt(m)} {d.unit}",
+                si_text(m, d.unit),
             ]
         )
     form = metrics.get("formation", {})
-    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
-    line = " | ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))
     out = [title] if title else []
-    out += [line, "-+-".join("-" * w for w in widths)]
-    out += [" | ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    for of_mean_error, rows in groups.items():
+        if rows:
+            f_col = F_OF_MEAN_ERROR if of_mean_error else F_ROBOT_MEAN
+            name = "Settling time" if of_mean_error else "Index"
+            if of_mean_error:
+                out.append("")
+            out += _block([name, "Paper unit", *cols, f_col, "f in SI units"], rows)
     steady = metrics.get("steady")
     if steady:
         shown = [d for d in DISPLAY if d.name in steady and d.name not in ("tv_torque",)]

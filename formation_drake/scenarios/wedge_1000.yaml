@@ -23,7 +23,6 @@ formation:
   spacing: 0.5
 initial:
   offset: [-3.0, 0.0, 0.0]
-  jitter: [0.02, 0.02, 0.02]
 allocation:
   enabled: true
   method: ranked
@@ -40,3 +39,10 @@ simulation:
   # to about 400 MB in memory; the chattering metrics then see the torque below 50 Hz.
   log_period: 0.02
   control_log_period: 0.01
+# The seeded start jitter applies to the plain `run` too (enabled), as it did before the
+# randomization section existed; no random disturbance phase, so the runs of a sweep and
+# of `run` are the ones of earlier releases.
+randomization:
+  enabled: true
+  start_jitter: [0.02, 0.02, 0.02]
+  disturbance_phase: false

@@ -25,7 +25,6 @@ formation:
   spacing: 0.8
 initial:
   offset: [-3.0, 0.0, 0.0]
-  jitter: [0.1, 0.1, 0.05]
 allocation:
   enabled: true
   method: ranked
@@ -42,3 +41,10 @@ simulation:
   # small; the chattering metrics then see the torque below 50 Hz only.
   log_period: 0.02
   control_log_period: 0.01
+# The seeded start jitter applies to the plain `run` too (enabled), as it did before the
+# randomization section existed; no random disturbance phase, so the runs of a sweep and
+# of `run` are the ones of earlier releases.
+randomization:
+  enabled: true
+  start_jitter: [0.1, 0.1, 0.05]
+  disturbance_phase: false

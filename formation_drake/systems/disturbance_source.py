@@ -11,16 +11,20 @@ from formation_drake.scenario import DisturbanceConfig
 
 
 def disturbance_phases(
-    config: DisturbanceConfig, num_robots: int, rng: np.random.Generator
+    config: DisturbanceConfig,
+    num_robots: int,
+    rng: np.random.Generator,
+    random_phase: bool = False,
 ) -> np.ndarray:
     """Per-wheel phases (2N,) such that d = A sin(w t + phase) reproduces Sec. 4.
 
     d_R = sin t + cos t = sqrt(2) sin(t + pi/4) and d_L = sin t - cos t
-    = sqrt(2) sin(t - pi/4); with `random_phase` every robot gets one extra seeded phase
-    (the same for both of its wheels, and the same for every controller at one seed).
+    = sqrt(2) sin(t - pi/4); with `random_phase` (randomization.disturbance_phase of a
+    seeded run) every robot gets one extra seeded phase (the same for both of its wheels,
+    and the same for every controller at one seed).
     """
     base = np.tile([math.pi / 4, -math.pi / 4], num_robots)
-    if config.random_phase:
+    if random_phase:
         base = base + np.repeat(rng.uniform(0.0, 2.0 * math.pi, num_robots), 2)
     return base
 
