@@ -12,7 +12,8 @@ VERBS = {
     "compare": ["triangle_line", "--controllers", "fsmc", "smc", "--seeds", "1",
                 "--set", "allocation.enabled=false",
                 "--duration", "0.3", "--workers", "0", "--no-progress"],
-    "sweep": ["triangle_line", "--duration", "0.3", "--workers", "0", "--no-progress"],
+    "sweep": ["triangle_line", "--grid", "allocation.enabled=false",
+              "--duration", "0.3", "--workers", "0", "--no-progress"],
     "diagram": ["triangle_line"],
     "fuzzy": [],
 }  # fmt: skip
