@@ -13,8 +13,8 @@ scenario in which
 
 A start is named by what produced it: ``initial.poses[i]`` when the user gave the
 poses; ``initial.offset`` (obstacles) or ``formation.spacing`` / ``formation.slots[j]``
-(pairs) when the poses are the slots shifted by the offset; ``initial.jitter`` with the
-seed when only the seeded perturbation makes it unsafe. The starts are exactly those of
+(pairs) when the poses are the slots shifted by the offset; ``randomization.start_jitter``
+with the seed when only the seeded perturbation makes it unsafe. The starts are exactly those of
 the simulation (`builder.initial_state` with the seed's generator), so every seed of a
 comparison or sweep is checked before a cluster starts. `check_out_dir` refuses an
 ``--out`` that exists and is not a folder, or where nothing can be written.
@@ -132,13 +132,13 @@ def check_scenario(s) -> None:
 
     given = bool(s.initial.poses)
     nominal_s = dataclasses.replace(
-        s, initial=dataclasses.replace(s.initial, jitter=[0.0, 0.0, 0.0])
+        s, randomization=dataclasses.replace(s.randomization, enabled=False)
     )
     rng_seed = s.simulation.seed
     nominal = initial_state(nominal_s, targets, n, np.random.default_rng(rng_seed))
     nominal = nominal.reshape(-1, 5)[:, :2]
     starts = initial_state(s, targets, n, np.random.default_rng(rng_seed)).reshape(-1, 5)[:, :2]
-    jitter = f"initial.jitter: with simulation.seed {rng_seed}"
+    jitter = f"randomization.start_jitter: with simulation.seed {rng_seed}"
 
     hit = _inside_obstacle(nominal, obs, fp)
     if hit is not None:

@@ -88,14 +88,16 @@ def test_derived_starts_name_what_produced_them(capsys) -> None:
 
     x, y = scenario_slots(load_scenario("wedge_30"))[1][0] + [-3.0, 0.0]
     text = run_refused(
-        capsys, f"allocation.obstacles=[[{x}, {y}, 0.1]]", "initial.jitter=[0, 0, 0]",
+        capsys, f"allocation.obstacles=[[{x}, {y}, 0.1]]", "randomization.start_jitter=[0, 0, 0]",
         scenario="wedge_30",
     )  # fmt: skip
     assert text.startswith(
         "initial.offset: robot f1 starts at its slot shifted by initial.offset, "
     )
-    text = run_refused(capsys, "initial.jitter=[0.5, 0.5, 0]", scenario="wedge_30")
-    assert text.startswith("initial.jitter: with simulation.seed 0 the jittered starts of robots")
+    text = run_refused(capsys, "randomization.start_jitter=[0.5, 0.5, 0]", scenario="wedge_30")
+    assert text.startswith(
+        "randomization.start_jitter: with simulation.seed 0 the jittered starts of robots"
+    )
     assert text.endswith("closer than allocation.safety_distance 0.3 m")
     text = run_refused(
         capsys,
@@ -111,7 +113,7 @@ def test_the_checked_starts_are_the_simulated_ones() -> None:
     from formation_drake.builder import build_diagram
 
     s = load_scenario("wedge_30")
-    apply_override(s, "initial.jitter", "[0.3, 0.3, 0]")
+    apply_override(s, "randomization.start_jitter", "[0.3, 0.3, 0]")
     bad = []
     for seed in range(6):
         s.simulation.seed = seed
@@ -163,10 +165,10 @@ def test_compare_and_sweep_check_before_a_cluster_starts(capsys, tmp_path) -> No
     text = refused(
         compare,
         ["wedge_30", "--controllers", "fsmc", "smc", "--seeds", "6", "--out", str(out),
-         "--set", "initial.jitter=[0.3, 0.3, 0]"],
+         "--set", "randomization.start_jitter=[0.3, 0.3, 0]"],
         capsys,
     )  # fmt: skip
-    assert text.startswith("initial.jitter: with simulation.seed ")
+    assert text.startswith("randomization.start_jitter: with simulation.seed ")
     text = refused(
         sweep,
         ["triangle_line", "--grid", "formation.spacing=1.0,0.2", "--out", str(out)],
