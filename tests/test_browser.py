@@ -342,13 +342,15 @@ def test_compare_page_header_settings_and_tables(compare_dir: Path, browser) -> 
     ]
     assert page.get_by_text("seeds: 0..3", exact=False).count() == 1
     tables = page.locator("table")
-    assert tables.count() == 2
+    assert tables.count() >= 2  # means, tests (and the safety counts)
     heads = tables.nth(0).locator("th").all_inner_texts()
     assert heads == ["Target", "Unit", "Detection point", "fsmc", "smc"]
     points = tables.nth(0).locator("tbody tr td:nth-child(3)").all_inner_texts()
     assert points[:4] == ["f1", "f2", "f3", "f (robot mean)"]
     assert "f (of the mean error)" in points
-    test_heads = tables.nth(1).locator("th").all_inner_texts()
+    tests = page.locator("table", has=page.locator("th", has_text="p (Holm)"))
+    assert tests.count() == 1
+    test_heads = tests.locator("th").all_inner_texts()
     assert test_heads[:8] == [
         "Target",
         "Unit",
@@ -359,7 +361,7 @@ def test_compare_page_header_settings_and_tables(compare_dir: Path, browser) -> 
         "p (Wilcoxon)",
         "p (Holm)",
     ]
-    assert tables.nth(1).locator("tbody tr").count() == 6  # 6 indices x 1 controller at f
+    assert tests.locator("tbody tr").count() == 6  # 6 indices x 1 controller at f
     # The table is laid out as a table (columns side by side), not a run-on paragraph.
     boxes = [tables.nth(0).locator("th").nth(i).bounding_box() for i in range(2)]
     assert boxes[1]["x"] > boxes[0]["x"] + boxes[0]["width"] - 1

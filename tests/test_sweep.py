@@ -253,7 +253,7 @@ def test_sweep_of_two_controllers_and_five_seeds_has_spread_and_equals_compare(t
     lines = [line for line in summary.splitlines() if line.startswith("controller.name=")]
     assert len(lines) == 2
     for line in lines:
-        cells = [c.strip() for c in line.split("|")[3:]]
+        cells = [c.strip() for c in line.split("|")[3:9]]  # the metrics (then safety)
         assert len(cells) == 6 and all("+-" in c for c in cells), line
         assert all(float(c.split("+-")[1]) > 0 for c in cells), line
     # ... and so has every index of the table, mean and per robot, where it is defined.
