@@ -53,6 +53,31 @@ def write_json(path: str | os.PathLike, obj: object) -> Path:
     return write_text(path, json.dumps(_clean(obj), indent=2, sort_keys=False) + "\n")
 
 
+# zlib level of log.npz: level 1 writes it in half the time of numpy's savez_compressed
+# (level 6) and within 0.5 % of its size (the logs are noisy floats; docs/performance.md).
+NPZ_COMPRESSLEVEL = 1
+
+
+def write_npz(
+    path: str | os.PathLike, arrays: dict, compresslevel: int = NPZ_COMPRESSLEVEL
+) -> Path:
+    """Write `arrays` (name -> array) to `path` atomically as a compressed .npz.
+
+    The same file format as `numpy.savez_compressed` (one deflated `NAME.npy` member per
+    array, read by `numpy.load`), at zlib level `compresslevel` (numpy's is 6).
+    """
+    import zipfile
+
+    import numpy as np
+
+    with atomic_path(path) as tmp:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
+            for name, value in arrays.items():
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=True)
+    return Path(path)
+
+
 def _clean(obj: object) -> object:
     import math
 

@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 
 from formation_drake import atomic_io
-from formation_drake.atomic_io import atomic_path
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
 from formation_drake.scenario import Scenario, apply_override, load_scenario
 
@@ -127,8 +126,7 @@ def save_logs(path: Path, logs: dict[str, np.ndarray]) -> None:
 
     data = dict(logs)
     data["errors"] = tracking_errors(logs["state"], logs["reference"])
-    with atomic_path(path) as tmp:
-        np.savez_compressed(tmp, **data)
+    atomic_io.write_npz(path, data)
 
 
 def allocation_summary(allocation: object, enabled: bool) -> str:

@@ -25,6 +25,7 @@ from formation_drake.atomic_io import atomic_path, write_json, write_text
 from formation_drake.builder import build_diagram
 from formation_drake.errors import UserError
 from formation_drake.report.diagram_render import write_diagram
+from formation_drake.report.figure_workers import run_concurrently
 from formation_drake.report.figures import plot_trajectory, plot_velocity_errors, robot_colors
 from formation_drake.report.page import write_run_page
 from formation_drake.report.tables import metrics_table
@@ -315,14 +316,8 @@ def write_gain_figure(
     return None
 
 
-def write_outputs(
-    s, built, result: RunResult, out_dir: Path, mc, tuner=None, quiet: bool = False
-) -> None:
-    """metrics.json, log.npz, figures, diagram, replay.html, index.html; each atomically."""
-    from formation_drake.run import save_logs
-
-    notes: list[str] = []
-    save_logs(out_dir / "log.npz", result.logs)
+def _trajectory_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[str]:
+    """trajectory.png (Fig. 7); returns its notes for the page (none)."""
     plot_trajectory(
         result.logs,
         result.allocation,
@@ -332,6 +327,11 @@ def write_outputs(
         obstacle_margin=obstacle_ring_margin(s),
         violations=worst_cases(result.metrics.get("safety", {})),
     )
+    return []
+
+
+def _velocity_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[str]:
+    """velocity_errors.png (Fig. 8/9), or a note figure when nothing was tracked."""
     t = result.logs["t"]
     if t.size and t[-1] >= result.tracking_start:
         settle = {
@@ -348,34 +348,63 @@ def write_outputs(
             title=f"{s.name}: average velocity tracking errors",
             bands=(s.metrics.settle_band[0], s.metrics.settle_band[1]),
         )
-    else:
-        msg = (
-            f"No tracking phase in the simulated {result.duration:g} s: tracking starts "
-            f"at t = {result.tracking_start:.3f} s, after the initialization paths."
-        )
-        _note_figure(
-            out_dir / "velocity_errors.png", f"{s.name}: average velocity tracking errors", msg
-        )
-        notes.append("velocity_errors.png: " + msg)
-    tuned = tuner.values() if tuner is not None else None
-    note = write_gain_figure(s, result, out_dir / "fuzzy_gain.png", tuned)
-    if note:
-        notes.append(note)
-    # The live diagram in the paper's layout; its log sinks and visualizer are hidden.
-    write_diagram(built.diagram, out_dir, num_robots=built.num_robots, quiet=quiet)
-    if mc is not None:
-        viz = built.systems["meshcat_visualizer"]
-        viz.frame(_logged_extent(s, result.logs), _min_slot_spacing(built.slots))
-        viz.record_map()
-        for k, (x, y, _) in enumerate(worst_cases(result.metrics.get("safety", {}))):
-            viz.mark_violation(k, x, y)
-        mc.StopRecording()
-        if tuner is not None:
-            tuner.close()
-        mc.PublishRecording()
-        from formation_drake.systems.formation_visualizer import add_time_readout
+        return []
+    msg = (
+        f"No tracking phase in the simulated {result.duration:g} s: tracking starts "
+        f"at t = {result.tracking_start:.3f} s, after the initialization paths."
+    )
+    _note_figure(
+        out_dir / "velocity_errors.png", f"{s.name}: average velocity tracking errors", msg
+    )
+    return ["velocity_errors.png: " + msg]
 
-        write_text(out_dir / "replay.html", add_time_readout(mc.StaticHtml()))
+
+def _write_replay(s: Scenario, built, result: RunResult, out_dir: Path, mc, tuner) -> None:
+    """replay.html: the recorded Meshcat animation, framed on what was logged."""
+    viz = built.systems["meshcat_visualizer"]
+    viz.frame(_logged_extent(s, result.logs), _min_slot_spacing(built.slots))
+    viz.record_map()
+    for k, (x, y, _) in enumerate(worst_cases(result.metrics.get("safety", {}))):
+        viz.mark_violation(k, x, y)
+    mc.StopRecording()
+    if tuner is not None:
+        tuner.close()
+    mc.PublishRecording()
+    from formation_drake.systems.formation_visualizer import add_time_readout
+
+    write_text(out_dir / "replay.html", add_time_readout(mc.StaticHtml()))
+
+
+def write_outputs(
+    s, built, result: RunResult, out_dir: Path, mc, tuner=None, quiet: bool = False
+) -> None:
+    """metrics.json, log.npz, figures, diagram, replay.html, index.html; each atomically."""
+    from formation_drake.run import save_logs
+
+    tuned = tuner.values() if tuner is not None else None
+
+    def gain_figure() -> list[str]:
+        note = write_gain_figure(s, result, out_dir / "fuzzy_gain.png", tuned)
+        return [note] if note else []
+
+    def write_the_rest() -> None:
+        save_logs(out_dir / "log.npz", result.logs)
+        # The live diagram in the paper's layout; its log sinks and visualizer are hidden.
+        write_diagram(built.diagram, out_dir, num_robots=built.num_robots, quiet=quiet)
+        if mc is not None:
+            _write_replay(s, built, result, out_dir, mc, tuner)
+
+    # The three figures are drawn in forked workers while this process writes log.npz,
+    # the diagram and the replay (report/figure_workers.py; docs/performance.md).
+    drawn = run_concurrently(
+        {
+            "trajectory.png": lambda: _trajectory_figure(s, result, out_dir),
+            "velocity_errors.png": lambda: _velocity_figure(s, result, out_dir),
+            "fuzzy_gain.png": gain_figure,
+        },
+        parent_work=write_the_rest,
+    )
+    notes = [n for figure_notes in drawn.values() for n in figure_notes]
     a = result.allocation
     extra = {}
     if tuner is not None:
