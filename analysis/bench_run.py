@@ -4,11 +4,14 @@
                                  [--out FILE]
 
 1. The whole process `python -m formation_drake.run SCENARIO --no-meshcat` (fresh
-   interpreter, warm kernel cache): wall and CPU time of the process, the simulation's
-   own wall time (`wall_time` in its metrics.json), and the difference, the time the
-   process spends on everything else.
+   interpreter, warm kernel cache): wall and CPU time of the process (with its figure
+   workers), the simulation's own wall time (`wall_time` in its metrics.json), and the
+   difference, the time the process spends on everything else. Each repeat runs it
+   twice, alternating: with the figures drawn in forked workers (the default) and with
+   FORMATION_DRAKE_FIGURE_WORKERS=0 (one after another in the process).
 2. Where that time goes: the same run in a child process with timers around the imports
-   and each step (build, simulate, logs, metrics, log.npz, each figure, diagram, page).
+   and each step (build, simulate, logs, metrics, log.npz, each figure, diagram, page),
+   with the figure workers off so that each figure's time is seen.
 3. With `--cold`: importing the kernels with an empty numba cache (what the first run
    after an install pays) and again with the filled cache.
 
@@ -44,7 +47,9 @@ STEPS = (
     ("formation_drake.report.run_outputs", "write_gain_figure"),
     ("formation_drake.report.run_outputs", "write_diagram"),
     ("formation_drake.report.run_outputs", "write_run_page"),
+    ("formation_drake.report.run_outputs", "write_outputs"),
 )
+WORKERS_OFF = {"FORMATION_DRAKE_FIGURE_WORKERS": "0"}
 
 
 def _env() -> dict:
@@ -66,13 +71,18 @@ def _timed_child(args: list[str], env: dict | None = None) -> tuple[float, float
     return wall, cpu, out.stdout
 
 
-def whole_process(scenario: str) -> dict:
-    """Wall and CPU time of one `run --no-meshcat` process and of its simulation."""
+def whole_process(scenario: str, workers: bool = True) -> dict:
+    """Wall and CPU time of one `run --no-meshcat` process and of its simulation.
+
+    CPU includes the figure workers (reaped children count in RUSAGE_CHILDREN).
+    """
+    env = _env() if workers else {**_env(), **WORKERS_OFF}
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "formation_drake.run", scenario, "--no-meshcat"]
-        wall, cpu, _ = _timed_child([*cmd, "--out", tmp])
+        wall, cpu, _ = _timed_child([*cmd, "--out", tmp], env)
         sim = json.loads((Path(tmp) / "metrics.json").read_text())["wall_time"]
     return {
+        "figure_workers": workers,
         "process_wall_s": wall,
         "process_cpu_s": cpu,
         "simulation_wall_s": sim,
@@ -124,7 +134,7 @@ def breakdown(scenario: str) -> dict:
             "import json, sys; from analysis.bench_run import _child_breakdown; "
             f"r = _child_breakdown({scenario!r}, {tmp!r}); print('JSON' + json.dumps(r))"
         )
-        _, _, out = _timed_child([sys.executable, "-c", code])
+        _, _, out = _timed_child([sys.executable, "-c", code], {**_env(), **WORKERS_OFF})
     line = next(ln for ln in out.splitlines() if ln.startswith("JSON"))
     return json.loads(line[4:])
 
@@ -160,11 +170,17 @@ def main(argv: list[str] | None = None) -> int:
         out["kernel_start"] = ks = kernel_start()
         for key, v in ks.items():
             print(f"{key:>14}: {v['wall_s']:6.2f} s wall, {v['cpu_s']:6.2f} s CPU")
-    runs = [whole_process(args.scenario) for _ in range(args.repeat)]
+    out["load_average_before"] = [round(v, 2) for v in os.getloadavg()]
+    runs = [
+        whole_process(args.scenario, workers)
+        for _ in range(args.repeat)
+        for workers in (True, False)
+    ]
     out["whole_process"] = runs
     for r in runs:
         print(
-            f"run --no-meshcat: process {r['process_wall_s']:.2f} s wall "
+            f"run --no-meshcat, figure workers {'on ' if r['figure_workers'] else 'off'}: "
+            f"process {r['process_wall_s']:.2f} s wall "
             f"({r['process_cpu_s']:.2f} s CPU), simulation {r['simulation_wall_s']:.2f} s, "
             f"everything else {r['process_minus_simulation_wall_s']:.2f} s"
         )
