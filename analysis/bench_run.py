@@ -12,7 +12,10 @@
 2. Where that time goes: the same run in a child process with timers around the imports
    and each step (build, simulate, logs, metrics, log.npz, each figure, diagram, page),
    with the figure workers off so that each figure's time is seen.
-3. With `--cold`: importing the kernels with an empty numba cache (what the first run
+3. The output stage alone (`write_outputs`: log.npz, three figures, diagram, metrics,
+   page) on one simulated result, with the figure workers on and off in alternation,
+   `--rounds` times each: wall, and CPU of the process plus its reaped workers.
+4. With `--cold`: importing the kernels with an empty numba cache (what the first run
    after an install pays) and again with the filled cache.
 
 Writes JSON atomically to analysis/results/run_benchmark.json.
@@ -139,6 +142,48 @@ def breakdown(scenario: str) -> dict:
     return json.loads(line[4:])
 
 
+def _child_outputs(scenario: str, out_dir: str, rounds: int) -> dict:
+    """In a fresh process: simulate once, then time `write_outputs` with the workers on
+    and off in alternation."""
+    from formation_drake.builder import build_diagram
+    from formation_drake.report.run_outputs import write_outputs
+    from formation_drake.run import build_parser, prepare_scenario
+    from formation_drake.simulate import simulate
+
+    s = prepare_scenario(build_parser().parse_args([scenario]))
+    built = build_diagram(s)
+    result = simulate(built)
+    times: dict[str, list[dict]] = {"on": [], "off": []}
+    for k in range(rounds):
+        for mode in ("on", "off"):
+            if mode == "off":
+                os.environ.update(WORKERS_OFF)
+            else:
+                os.environ.pop("FORMATION_DRAKE_FIGURE_WORKERS", None)
+            c0 = time.process_time()
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            w0 = time.perf_counter()
+            write_outputs(s, built, result, Path(out_dir) / f"{mode}{k}", None, quiet=True)
+            wall = time.perf_counter() - w0
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            workers = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+            own = time.process_time() - c0
+            times[mode].append({"wall_s": wall, "cpu_s": own + workers, "workers_cpu_s": workers})
+    return times
+
+
+def outputs_ab(scenario: str, rounds: int) -> dict:
+    """`_child_outputs` in a fresh child process."""
+    with tempfile.TemporaryDirectory() as tmp:
+        code = (
+            "import json; from analysis.bench_run import _child_outputs; "
+            f"r = _child_outputs({scenario!r}, {tmp!r}, {rounds}); print('JSON' + json.dumps(r))"
+        )
+        _, _, out = _timed_child([sys.executable, "-c", code])
+    line = next(ln for ln in out.splitlines() if ln.startswith("JSON"))
+    return json.loads(line[4:])
+
+
 def kernel_start() -> dict:
     """Importing the kernels with an empty cache (compiling) and then with the cache."""
     code = [sys.executable, "-c", "import formation_drake.kernels"]
@@ -161,6 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m analysis.bench_run", description=__doc__)
     ap.add_argument("--scenario", default="triangle_curve")
     ap.add_argument("--repeat", type=int, default=2, help="whole-process runs")
+    ap.add_argument("--rounds", type=int, default=3, help="output-stage rounds per mode")
     ap.add_argument("--cold", action="store_true", help="also time a cold kernel compile")
     add_machine_options(ap, DEFAULT_OUT)
     args = ap.parse_args(argv)
@@ -187,6 +233,13 @@ def main(argv: list[str] | None = None) -> int:
     out["breakdown"] = bd = breakdown(args.scenario)
     for key, v in bd.items():
         print(f"  {key:<48} {v['wall_s']:6.2f} s wall {v['cpu_s']:6.2f} s CPU")
+    out["outputs"] = ab = outputs_ab(args.scenario, args.rounds)
+    for mode, rows in ab.items():
+        for r in rows:
+            print(
+                f"  write_outputs, figure workers {mode:<3}: {r['wall_s']:5.2f} s wall "
+                f"{r['cpu_s']:5.2f} s CPU (of which workers {r['workers_cpu_s']:.2f})"
+            )
     out["load_average_after"] = [round(v, 2) for v in os.getloadavg()]
     write_json(args.out, out)
     print(f"written {args.out}")
