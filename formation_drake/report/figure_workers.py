@@ -71,10 +71,14 @@ def run_concurrently(
         if parent_work is not None:
             parent_work()
         return results
+    import gc
     import multiprocessing as mp
 
     ctx = mp.get_context("fork")
     workers = []
+    # Frozen objects are left out of the workers' garbage collections, which would
+    # otherwise write to (and so copy) every page of the inherited heap.
+    gc.freeze()
     try:
         for name, task in tasks.items():
             receive, send = ctx.Pipe(duplex=False)
@@ -82,9 +86,11 @@ def run_concurrently(
             proc.start()
             send.close()  # the parent keeps only the reading end: EOF when the worker dies
             workers.append((name, proc, receive))
+        gc.unfreeze()
         if parent_work is not None:
             parent_work()
     finally:
+        gc.unfreeze()
         answers = _collect(workers)
     results: dict[str, object] = {}
     for name, _, _ in workers:
