@@ -64,3 +64,31 @@ def cli_entry(main: F) -> Callable[..., int]:
         return 0 if rc is None else int(rc)
 
     return wrapper
+
+
+def exit_process(rc: int) -> None:
+    """End a verb's process with status `rc`, skipping the interpreter's teardown.
+
+    Freeing the loaded modules (numba's compiled kernels, Drake, matplotlib) costs 0.5-1 s
+    at exit and writes nothing. The exit handlers (`atexit`: multiprocessing, logging,
+    temporary folders) still run and stdout and stderr are flushed; every file a verb
+    writes is complete before it returns. With a non-daemon thread still running, the
+    normal exit (which waits for it) is used instead.
+    """
+    import atexit
+    import os
+    import threading
+
+    if any(
+        t.is_alive() and not t.daemon
+        for t in threading.enumerate()
+        if t is not threading.main_thread()
+    ):
+        sys.exit(rc)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can be said
+            pass
+    os._exit(rc)

@@ -10,13 +10,12 @@ on and a terminal on stdin, it keeps the live Meshcat showing the recording unti
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from formation_drake import atomic_io
-from formation_drake.errors import ArgumentParser, UserError, cli_entry
+from formation_drake.errors import ArgumentParser, UserError, cli_entry, exit_process
 from formation_drake.scenario import Scenario, apply_override, load_scenario
 
 EPILOG = """\
@@ -164,4 +163,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_process(main())
