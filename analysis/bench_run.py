@@ -7,8 +7,9 @@
    interpreter, warm kernel cache): wall and CPU time of the process (with its figure
    workers), the simulation's own wall time (`wall_time` in its metrics.json), and the
    difference, the time the process spends on everything else. Each repeat runs it
-   twice, alternating: with the figures drawn in forked workers (the default) and with
-   FORMATION_DRAKE_FIGURE_WORKERS=0 (one after another in the process).
+   twice, alternating: with the figures drawn in forked workers
+   (FORMATION_DRAKE_FIGURE_WORKERS=1, whatever the load) and with =0 (one after another
+   in the process).
 2. Where that time goes: the same run in a child process with timers around the imports
    and each step (build, simulate, logs, metrics, log.npz, each figure, diagram, page),
    with the figure workers off so that each figure's time is seen.
@@ -53,6 +54,7 @@ STEPS = (
     ("formation_drake.report.run_outputs", "write_outputs"),
 )
 WORKERS_OFF = {"FORMATION_DRAKE_FIGURE_WORKERS": "0"}
+WORKERS_ON = {"FORMATION_DRAKE_FIGURE_WORKERS": "1"}  # whatever the load
 
 
 def _env() -> dict:
@@ -79,7 +81,7 @@ def whole_process(scenario: str, workers: bool = True) -> dict:
 
     CPU includes the figure workers (reaped children count in RUSAGE_CHILDREN).
     """
-    env = _env() if workers else {**_env(), **WORKERS_OFF}
+    env = {**_env(), **(WORKERS_ON if workers else WORKERS_OFF)}
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "formation_drake.run", scenario, "--no-meshcat"]
         wall, cpu, _ = _timed_child([*cmd, "--out", tmp], env)
@@ -156,10 +158,7 @@ def _child_outputs(scenario: str, out_dir: str, rounds: int) -> dict:
     times: dict[str, list[dict]] = {"on": [], "off": []}
     for k in range(rounds):
         for mode in ("on", "off"):
-            if mode == "off":
-                os.environ.update(WORKERS_OFF)
-            else:
-                os.environ.pop("FORMATION_DRAKE_FIGURE_WORKERS", None)
+            os.environ.update(WORKERS_OFF if mode == "off" else WORKERS_ON)
             c0 = time.process_time()
             r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             w0 = time.perf_counter()

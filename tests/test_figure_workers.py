@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 import zipfile
 from pathlib import Path
 
@@ -15,7 +16,8 @@ from formation_drake.report import figure_workers
 from formation_drake.report.figure_workers import FigureWorkerError, run_concurrently
 
 fork_only = pytest.mark.skipif(
-    not figure_workers.workers_enabled(), reason="figure workers need Linux and 2 CPUs"
+    not sys.platform.startswith("linux") or len(os.sched_getaffinity(0)) < 2,
+    reason="figure workers need Linux and 2 CPUs",
 )
 
 
@@ -48,6 +50,18 @@ def test_without_workers_the_same_results_in_this_process() -> None:
 def test_switch_turns_the_workers_off(monkeypatch) -> None:
     monkeypatch.setenv(figure_workers.ENV_SWITCH, "0")
     assert not figure_workers.workers_enabled()
+
+
+@fork_only
+def test_workers_only_when_a_cpu_is_free_unless_forced(monkeypatch) -> None:
+    cpus = len(os.sched_getaffinity(0))
+    monkeypatch.delenv(figure_workers.ENV_SWITCH, raising=False)
+    monkeypatch.setattr(os, "getloadavg", lambda: (cpus - 0.1, 0.0, 0.0))
+    assert figure_workers.workers_enabled()
+    monkeypatch.setattr(os, "getloadavg", lambda: (float(cpus), 0.0, 0.0))
+    assert not figure_workers.workers_enabled()
+    monkeypatch.setenv(figure_workers.ENV_SWITCH, "1")
+    assert figure_workers.workers_enabled()
 
 
 @fork_only
@@ -152,6 +166,7 @@ def test_a_failing_figure_in_a_run_is_one_error_line_and_no_page(
         raise UserError("obstacles: cannot draw an obstacle of radius -1")
 
     monkeypatch.setattr(run_outputs, "plot_trajectory", broken)  # the fork inherits it
+    monkeypatch.setenv(figure_workers.ENV_SWITCH, "1")  # workers whatever the load
     out = tmp_path / "r"
     rc = run.main(["triangle_line", "--duration", "0.3", "--no-meshcat", "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()

@@ -15,9 +15,12 @@ worker's traceback as a note; a worker that dies without an answer (killed, cras
 raises `FigureWorkerError` naming its task and exit status. Nothing waits forever on a
 dead worker: its end of the pipe closes when it dies.
 
-Forking is used on Linux when the process may run on two or more CPUs; elsewhere (macOS,
-Windows: no safe fork), on one CPU, or with `FORMATION_DRAKE_FIGURE_WORKERS=0`, the tasks
-run one after another in the process itself, with the same results.
+Forking is used on Linux when the process may run on two or more CPUs and the machine has
+one to spare (1-minute load average below the number of usable CPUs): measured, the
+workers shorten the output stage only when a core is free, and on a busy machine they
+lengthen it and cost 10-25 % more CPU (docs/performance.md). Elsewhere (macOS, Windows:
+no safe fork) or on one CPU the tasks run one after another in the process itself, with
+the same files. `FORMATION_DRAKE_FIGURE_WORKERS=1` forks whatever the load, `=0` never.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ import sys
 import traceback
 from collections.abc import Callable
 
-# Environment variable: "0" draws the figures in the process itself (no workers).
+# Environment variable: "1" always forks workers (where fork is safe), "0" never; unset:
+# fork when a CPU is free.
 ENV_SWITCH = "FORMATION_DRAKE_FIGURE_WORKERS"
 
 
@@ -37,10 +41,15 @@ class FigureWorkerError(RuntimeError):
 
 
 def workers_enabled() -> bool:
-    """Whether `run_concurrently` forks: Linux, two or more usable CPUs, not switched off."""
-    if os.environ.get(ENV_SWITCH, "").strip() == "0" or not sys.platform.startswith("linux"):
+    """Whether `run_concurrently` forks: Linux, two or more usable CPUs and (unless
+    FORMATION_DRAKE_FIGURE_WORKERS says 1 or 0) a 1-minute load below their number."""
+    switch = os.environ.get(ENV_SWITCH, "").strip()
+    if switch == "0" or not sys.platform.startswith("linux"):
         return False
-    return len(os.sched_getaffinity(0)) >= 2
+    cpus = len(os.sched_getaffinity(0))
+    if cpus < 2:
+        return False
+    return switch == "1" or os.getloadavg()[0] < cpus
 
 
 def run_concurrently(
