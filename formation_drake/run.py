@@ -10,14 +10,12 @@ on and a terminal on stdin, it keeps the live Meshcat showing the recording unti
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from formation_drake import atomic_io, randomization
-from formation_drake.atomic_io import atomic_path
-from formation_drake.errors import ArgumentParser, UserError, cli_entry
+from formation_drake.errors import ArgumentParser, UserError, cli_entry, exit_process
 from formation_drake.scenario import Scenario, apply_override, load_scenario
 
 EPILOG = """\
@@ -136,8 +134,7 @@ def save_logs(path: Path, logs: dict[str, np.ndarray]) -> None:
 
     data = dict(logs)
     data["errors"] = tracking_errors(logs["state"], logs["reference"])
-    with atomic_path(path) as tmp:
-        np.savez_compressed(tmp, **data)
+    atomic_io.write_npz(path, data)
 
 
 def allocation_summary(allocation: object, enabled: bool) -> str:
@@ -175,4 +172,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_process(main())
