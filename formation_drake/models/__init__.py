@@ -1,0 +1,1 @@
+"""Robot models shipped as package data (SDFormat templates) and their renderers."""
