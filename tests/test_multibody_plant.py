@@ -181,3 +181,13 @@ def test_bad_parameters_name_the_field():
         UserError, match=r"^plant\.params\.discrete_contact_approximation: unknown"
     ):
         MultibodyWheeledPlant(1, params=MultibodyParams(discrete_contact_approximation="x"))
+
+
+def test_the_motor_torque_limit_caps_the_joint_torque():
+    times = [0.3]
+    capped, _ = _run(MultibodyWheeledPlant(1), np.zeros(5), np.array([50.0, -50.0]), times)
+    at_limit, _ = _run(MultibodyWheeledPlant(1), np.zeros(5), np.array([10.0, -10.0]), times)
+    np.testing.assert_array_equal(capped, at_limit)
+    free = MultibodyWheeledPlant(1, params=MultibodyParams(motor_torque_limit=0.0))
+    uncapped, _ = _run(free, np.zeros(5), np.array([12.0, -12.0]), times)
+    assert abs(uncapped[0, 4]) > abs(at_limit[0, 4]) * 1.1

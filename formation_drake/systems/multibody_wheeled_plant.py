@@ -27,7 +27,7 @@ from pydrake.multibody.plant import (
     MultibodyPlantConfig,
 )
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
-from pydrake.systems.primitives import Adder, Gain
+from pydrake.systems.primitives import Adder, Gain, Saturation
 
 from formation_drake.errors import UserError
 from formation_drake.laws.plant import WHEELS, RobotParams, validate_robot_params
@@ -64,6 +64,11 @@ class MultibodyParams:
     penetration_allowance: float = 0.001
     # Slip speed below which friction acts as stiction (regularisation) [m/s].
     stiction_tolerance: float = 0.0001
+    # Peak torque of a wheel motor, |k u| <= motor_torque_limit [N m]; 0 = unlimited.
+    # The paper gives none; 10 N m is about the traction limit on the default floor
+    # (mu_static M g r / 2 = 9.8 N m). Unlimited, the paper's controllers ask for
+    # thousands of N m at the start of tracking, which tips the robot over its caster.
+    motor_torque_limit: float = 10.0
     # Period of the heading unwrapping of the state output [s] (turn less than pi in it).
     unwrap_period: float = 0.01
     # The robot's shape beyond RobotParams: wheel mass, casters, chassis centre of mass.
@@ -85,6 +90,11 @@ def validate_multibody_params(p: MultibodyParams, robot: RobotParams) -> None:
         value = getattr(p, name)
         if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
             raise UserError(f"{pre}.{name}: must be a positive number, got {value!r}")
+    limit = p.motor_torque_limit
+    if not (isinstance(limit, int | float) and math.isfinite(limit) and limit >= 0):
+        raise UserError(
+            f"{pre}.motor_torque_limit: must be a non-negative number (0 = none), got {limit!r}"
+        )
     if p.mu_static < p.mu_dynamic:
         raise UserError(f"{pre}.mu_static: {p.mu_static} is less than mu_dynamic {p.mu_dynamic}")
     if p.contact_model not in CONTACT_MODELS:
@@ -144,7 +154,8 @@ def numeric_defaults() -> dict[str, float]:
 class MultibodyWheeledPlant(Diagram):
     """N multibody differential-drive robots with wheel torques and disturbances as inputs.
 
-    Inside: `wheel_torque` -> motor_gain (k) -> actuation_sum (+ `disturbance`) ->
+    Inside: `wheel_torque` -> motor_gain (k) -> motor_torque_limit -> actuation_sum
+    (+ `disturbance`) ->
     the MultibodyPlant's wheel-joint actuation; its state -> PlanarRobotState -> `state`.
     Viscous wheel friction c is the wheel joints' damping; J is split between the wheel
     bodies and a rotor inertia (`formation_drake.models.diff_drive.mass_distribution`).
@@ -225,7 +236,13 @@ class MultibodyWheeledPlant(Diagram):
 
         gain = builder.AddNamedSystem("motor_gain", Gain(rp.motor_gain, WHEELS * n))
         adder = builder.AddNamedSystem("actuation_sum", Adder(2, WHEELS * n))
-        builder.Connect(gain.get_output_port(), adder.get_input_port(0))
+        motor = gain.get_output_port()
+        if p.motor_torque_limit > 0:
+            lim = np.full(WHEELS * n, float(p.motor_torque_limit))
+            sat = builder.AddNamedSystem("motor_torque_limit", Saturation(-lim, lim))
+            builder.Connect(motor, sat.get_input_port())
+            motor = sat.get_output_port()
+        builder.Connect(motor, adder.get_input_port(0))
         builder.Connect(adder.get_output_port(), plant.get_actuation_input_port())
         self._state = builder.AddNamedSystem(
             "planar_robot_state",
