@@ -115,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     machine = machine_info()
     rows = []
     print(
-        f"{'variant':<24} {'build s':>8} {'simulate s':>11} {'CPU s':>7} {'x wall':>7} {'x CPU':>6}"
+        f"{'variant':<24} {'build s':>8} {'simulate s':>11} {'CPU s':>7} "
+        f"{'x wall':>7} {'x CPU':>6}"
     )
     for label, plant, params in VARIANTS:
         r = time_run(plant, params, args.duration)
