@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-
 import pytest
 
 # The plant registry (issue 10); until it is on this branch the block cannot be named.
