@@ -889,6 +889,7 @@ def report_body(
         "",
         " ".join(f"![{n}]({n})" for n in fig7),
         "",
+        *model_mismatch_section(out),
         "## Files",
         "",
         "Per experiment `<scenario>_<environment>_comparison.md|csv|json` (the full "
@@ -1011,6 +1012,12 @@ def write_report(
     text = "\n".join(lines + summary_bullets(body) + body) + "\n"
     write_text(out / "REPORT.md", text)
     return text
+
+
+def model_mismatch_section(out: Path) -> list[str]:
+    """REPORT.md's model-mismatch section: `analysis.model_mismatch`'s Markdown, if it ran."""
+    path = out / "model_mismatch.md"
+    return [path.read_text().rstrip("\n"), ""] if path.is_file() else []
 
 
 def summary_bullets(body: list[str]) -> list[str]:
