@@ -155,9 +155,9 @@ def test_low_friction_the_wheels_slip_as_derived_by_hand():
     rolling = r * drive / c * (1.0 - np.exp(-c * times / J))
     for k in range(len(times)):
         g, rl = speeds[k]
-        np.testing.assert_allclose(g[0], ground[k], rtol=0.02)
-        np.testing.assert_allclose(rl[0], rolling[k], rtol=0.02)
-        assert states[k, 3] == pytest.approx(ground[k], rel=0.02)
+        np.testing.assert_allclose(g[0], ground[k], rtol=0.01)
+        np.testing.assert_allclose(rl[0], rolling[k], rtol=0.01)
+        assert states[k, 3] == pytest.approx(ground[k], rel=0.01)
     # The simple plant (no slip) would be at v = 2 u a_v / f_v (1 - e^{-f_v t}), twice as fast.
     co = plant_coefficients(ROBOT)
     v_simple = co.a_v * 2 * u / co.f_v * (1.0 - math.exp(-co.f_v * 1.0))
