@@ -136,6 +136,31 @@ def mismatch_table(runs: dict[str, dict[tuple[str, int], dict]], seeds: int) -> 
     return rows
 
 
+# A robot "spins out" when, after the tracking start, its heading turns a whole extra
+# turn against its reference heading (both unwrapped) [rad].
+SPIN_OUT_ANGLE = 2.0 * math.pi
+
+
+def spin_outs(folder: Path, runs: dict[tuple[str, int], dict], seeds: int) -> dict[str, str]:
+    """Per controller: robots that turned a whole extra turn against their reference."""
+    out = {}
+    for controller in CONTROLLERS:
+        hit = total = 0
+        for k in range(seeds):
+            row = runs.get((controller, k))
+            log = folder / "runs" / str(row["run_id"]) / "log.npz" if row else None
+            if row is None or row.get("status") != "ok" or not log.is_file():
+                continue
+            with np.load(log) as d:
+                after = d["t"] >= float(row["formation.tracking_start"])
+                lag = d["state"][after, :, 2] - d["reference"][after, :, 2]
+            drift = np.abs(lag - lag[0]).max(axis=0)
+            hit += int(np.sum(drift > SPIN_OUT_ANGLE))
+            total += len(drift)
+        out[controller] = f"{hit}/{total}"
+    return out
+
+
 def _fmt(x: float, digits: int = 3) -> str:
     if not math.isfinite(x):
         return "n/a"
@@ -144,7 +169,9 @@ def _fmt(x: float, digits: int = 3) -> str:
     return f"{x:.{digits}g}"
 
 
-def markdown(rows: list[dict], seeds: int, duration: float | None) -> str:
+def markdown(
+    rows: list[dict], seeds: int, duration: float | None, spins: dict[str, dict[str, str]]
+) -> str:
     """The "Model mismatch" section of REPORT.md."""
     labels = {key: label for key, label, *_ in PLANTS}
     lines = [
@@ -181,6 +208,17 @@ def markdown(rows: list[dict], seeds: int, duration: float | None) -> str:
             if key != "simple":
                 cells += [_fmt(r[f"{key}_ratio"]), _fmt(r[f"{key}_p"], 2)]
         lines.append("| " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Robots that spun out (after the tracking start, turned a whole extra turn "
+        "against their reference heading), of all robots of the finished runs:",
+        "",
+        "| controller | " + " | ".join(labels[key] for key, *_ in PLANTS) + " |",
+        "|---|" + "---|" * len(PLANTS),
+    ]
+    for controller in CONTROLLERS:
+        cells = [spins[key][controller] for key, *_ in PLANTS]
+        lines.append(f"| {controller} | " + " | ".join(cells) + " |")
     lines.append("")
     return "\n".join(lines)
 
@@ -203,12 +241,13 @@ def main(argv: list[str] | None = None) -> int:
     paths = run_comparisons(args.seeds, args.duration, args.workers, args.runs)
     runs = {key: read_runs(path) for key, path in paths.items()}
     rows = mismatch_table(runs, args.seeds)
-    text = markdown(rows, args.seeds, args.duration)
+    spins = {key: spin_outs(paths[key].parent, runs[key], args.seeds) for key in paths}
+    text = markdown(rows, args.seeds, args.duration, spins)
     args.report.mkdir(parents=True, exist_ok=True)
     write_text(args.report / "model_mismatch.md", text)
     write_json(
         args.report / "model_mismatch.json",
-        {"seeds": args.seeds, "duration": args.duration, "rows": rows},
+        {"seeds": args.seeds, "duration": args.duration, "rows": rows, "spin_outs": spins},
     )
     print(text)
     print(f"written {args.report / 'model_mismatch.md'}")
