@@ -3,14 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
-# The plant registry (issue 10); until it is on this branch the block cannot be named.
-pytest.importorskip("formation_drake.registry", reason="needs the block registry of issue 10")
-
-from formation_drake.builder import build_diagram  # noqa: E402
-from formation_drake.scenario import load_scenario  # noqa: E402
-from formation_drake.simulate import simulate  # noqa: E402
+from formation_drake.builder import build_diagram
+from formation_drake.scenario import load_scenario
+from formation_drake.simulate import simulate
 
 
 def _scenario(duration: float = 0.5, **params: float):
