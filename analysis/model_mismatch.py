@@ -169,6 +169,39 @@ def _fmt(x: float, digits: int = 3) -> str:
     return f"{x:.{digits}g}"
 
 
+def verdict(
+    rows: list[dict], spins: dict[str, dict[str, str]], labels: dict[str, str]
+) -> list[str]:
+    """Bullets computed from the table: how far each floor moves Ave_x, and why."""
+    out = []
+    for key, *_ in PLANTS[1:]:
+        ave_x = [r for r in rows if r["index"] == "Ave_x"]
+        ratios = [r[f"{key}_ratio"] for r in ave_x]
+        significant = [r["controller"] for r in ave_x if r[f"{key}_p"] < 0.05]
+        spun = ", ".join(f"{c} {spins[key][c]}" for c in CONTROLLERS)
+        out.append(
+            f"- **{labels[key]}**: Ave_x is {_fmt(min(ratios))} to {_fmt(max(ratios))} times "
+            f"the paper's model's (paired p < 0.05 for {', '.join(significant) or 'none'}); "
+            f"robots that spun out: {spun} (paper's model: "
+            + ", ".join(f"{c} {spins['simple'][c]}" for c in CONTROLLERS)
+            + ")."
+        )
+    out.append(
+        "- Why (seen in single runs' traces): the paper's laws ask for the torque of the "
+        "ideal model, which here saturates at the motor limit near the tyres' traction "
+        "limit (mu_static M g r / 2 = 9.8 N m a wheel on the high-friction floor); a "
+        "saturated u_R = u_L leaves no yaw authority, the tyres slip and lose lateral "
+        "grip, the robot yaws away, and the loops, tuned for the no-slip model, keep "
+        "commanding full torque. The paper's model spins robots out under the same torque "
+        "limit too, but they regain their slots sooner (its Ave_x is far smaller). On the "
+        "low-friction floor the traction limit is 3 N m a wheel and no robot holds its "
+        "slot. Without slip and saturation the two plants agree (the consistency tests "
+        "of docs/multibody.md). The torque's total variation falls on Drake physics "
+        "because the motors sit at their limit for long stretches."
+    )
+    return out
+
+
 def markdown(
     rows: list[dict], seeds: int, duration: float | None, spins: dict[str, dict[str, str]]
 ) -> str:
@@ -208,6 +241,7 @@ def markdown(
             if key != "simple":
                 cells += [_fmt(r[f"{key}_ratio"]), _fmt(r[f"{key}_p"], 2)]
         lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", *verdict(rows, spins, labels), ""]
     lines += [
         "",
         "Robots that spun out (after the tracking start, turned a whole extra turn "
