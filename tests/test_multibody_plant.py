@@ -56,7 +56,8 @@ def _run(plant, x0, torque, times):
 def test_the_model_has_the_simple_plants_mass_and_inertias():
     plant = MultibodyWheeledPlant(1)
     mbp = plant.plant
-    ctx = mbp.CreateDefaultContext()
+    root = plant.CreateDefaultContext()
+    ctx = plant.GetSubsystemContext(mbp, root)
     bodies = [mbp.GetBodyByName(b).index() for b in ("chassis", "right_wheel", "left_wheel")]
     assert mbp.CalcTotalMass(ctx) == pytest.approx(ROBOT.mass, rel=1e-12)
     chassis = mbp.GetBodyByName("chassis")
