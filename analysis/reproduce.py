@@ -889,7 +889,6 @@ def report_body(
         "",
         " ".join(f"![{n}]({n})" for n in fig7),
         "",
-        *model_mismatch_section(out),
         "## Files",
         "",
         "Per experiment `<scenario>_<environment>_comparison.md|csv|json` (the full "
@@ -1010,6 +1009,10 @@ def write_report(
         "",
     ]
     text = "\n".join(lines + summary_bullets(body) + body) + "\n"
+    mismatch = model_mismatch_section(out)
+    if mismatch:
+        head, sep, files = text.partition("\n## Files")
+        text = head + "\n" + "\n".join(mismatch) + sep + files
     write_text(out / "REPORT.md", text)
     return text
 
