@@ -17,14 +17,16 @@ analysis/results/multibody_benchmark.json.
 from __future__ import annotations
 
 import argparse
-import cProfile
-import io
 import os
-import pstats
 import time
 from pathlib import Path
 
-from analysis.bench_simulation import add_machine_options, machine_info, wait_for_quiet
+from analysis.bench_simulation import (
+    add_machine_options,
+    machine_info,
+    profile_simulation,
+    wait_for_quiet,
+)
 
 RESULTS = Path(__file__).parent / "results"
 DEFAULT_OUT = RESULTS / "multibody_benchmark.json"
@@ -72,30 +74,7 @@ def time_run(plant: str, params: dict, duration: float) -> dict:
 
 def profile_run(plant: str, params: dict, duration: float, top: int = 15) -> list[dict]:
     """cProfile (CPU time) of one run: the `top` functions by own time."""
-    from formation_drake.simulate import simulate
-
-    built = _built(plant, params, duration)
-    prof = cProfile.Profile(time.process_time)
-    prof.enable()
-    simulate(built)
-    prof.disable()
-    stats = pstats.Stats(prof, stream=io.StringIO())
-    total = sum(v[2] for v in stats.stats.values())
-    rows = []
-    for (file, line, name), (_cc, calls, tottime, cumtime, _) in sorted(
-        stats.stats.items(), key=lambda kv: -kv[1][2]
-    )[:top]:
-        where = f"{Path(file).name}:{line}" if line else file
-        rows.append(
-            {
-                "function": f"{where}({name})",
-                "calls": calls,
-                "tottime_s": tottime,
-                "cumtime_s": cumtime,
-                "share_of_total": tottime / total if total else float("nan"),
-            }
-        )
-    return rows
+    return profile_simulation(_built(plant, params, duration), top)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -153,11 +153,16 @@ def profile_run(n: int, duration: float, top: int = 15) -> list[dict]:
     """cProfile of one run: the `top` functions by own (tottime) CPU time."""
     from formation_drake.builder import build_diagram
     from formation_drake.scenario import load_scenario
-    from formation_drake.simulate import simulate
 
     s = load_scenario(SCENARIOS[n])
     s.simulation.duration = duration
-    built = build_diagram(s)
+    return profile_simulation(build_diagram(s), top)
+
+
+def profile_simulation(built: object, top: int = 15) -> list[dict]:
+    """cProfile (CPU time) of `simulate(built)`: the `top` functions by own time."""
+    from formation_drake.simulate import simulate
+
     # CPU time, not wall time: the shares then hold on a machine busy with other work.
     prof = cProfile.Profile(time.process_time)
     prof.enable()

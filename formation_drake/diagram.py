@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
+from formation_drake.registry import CONTROLLER_HELP, PLANT_HELP
 
 STYLES = ("paper", "drake")
 
@@ -31,23 +32,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("scenario", nargs="+", help="shipped scenario name(s) or YAML path(s)")
     who = p.add_mutually_exclusive_group()
-    who.add_argument(
-        "--controller",
-        metavar="BLOCK",
-        help="controller block: fsmc | smc | smc_sat | fagntsmc, an entry point name, "
-        "package.module:factory or path/to/file.py[:factory] (default: scenario's)",
-    )
+    who.add_argument("--controller", metavar="BLOCK", help=CONTROLLER_HELP)
     who.add_argument(
         "--every-controller",
         action="store_true",
         help="one diagram per built-in controller (fsmc, smc, smc_sat, fagntsmc)",
     )
-    p.add_argument(
-        "--plant",
-        metavar="BLOCK",
-        help="plant block: wheeled (the paper's robots) or a name/path as for --controller "
-        "(default: scenario's)",
-    )
+    p.add_argument("--plant", metavar="BLOCK", help=PLANT_HELP)
     p.add_argument(
         "--style",
         choices=STYLES,

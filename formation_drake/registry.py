@@ -18,6 +18,7 @@ found gets the near matches in its message.
 
 from __future__ import annotations
 
+import argparse
 import difflib
 import hashlib
 import importlib
@@ -312,6 +313,22 @@ def _from_file(group: str, spec: str, path: Path, attr: str | None) -> Entry:
     _, factory = found[0]
     info = block_info(factory)
     return Entry(info.name or path.stem, group, factory, info, absolute, file=absolute)
+
+
+CONTROLLER_HELP = (
+    "controller block: fsmc | smc | smc_sat | fagntsmc, an entry point name, "
+    "package.module:factory or path/to/file.py[:factory] (default: scenario's)"
+)
+PLANT_HELP = (
+    "plant block: wheeled (the paper's robots) or a name/path as for --controller "
+    "(default: scenario's)"
+)
+
+
+def add_block_arguments(parser: argparse.ArgumentParser) -> None:
+    """The verbs' `--controller BLOCK` and `--plant BLOCK` options (docs/extending.md)."""
+    parser.add_argument("--controller", metavar="BLOCK", help=CONTROLLER_HELP)
+    parser.add_argument("--plant", metavar="BLOCK", help=PLANT_HELP)
 
 
 def resolve_option(option: str, group: str, spec: str) -> Entry:

@@ -16,6 +16,7 @@ import numpy as np
 
 from formation_drake import atomic_io, randomization
 from formation_drake.errors import ArgumentParser, UserError, cli_entry, exit_process
+from formation_drake.registry import add_block_arguments
 from formation_drake.scenario import Scenario, apply_override, load_scenario
 
 EPILOG = """\
@@ -39,18 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scenario", help="shipped scenario name (e.g. triangle_curve) or YAML path")
-    p.add_argument(
-        "--controller",
-        metavar="BLOCK",
-        help="controller block: fsmc | smc | smc_sat | fagntsmc, an entry point name, "
-        "package.module:factory or path/to/file.py[:factory] (default: scenario's)",
-    )
-    p.add_argument(
-        "--plant",
-        metavar="BLOCK",
-        help="plant block: wheeled (the paper's robots) or a name/path as for --controller "
-        "(default: scenario's)",
-    )
+    add_block_arguments(p)
     p.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
     p.add_argument(
         "--seed",

@@ -35,7 +35,7 @@ from formation_drake.batch import (
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.randomization import check_seeds_differ, describe
-from formation_drake.registry import file_texts, resolve_option
+from formation_drake.registry import add_block_arguments, file_texts, resolve_option
 from formation_drake.safety import safety_counts
 from formation_drake.scenario import load_scenario, moved_field_message
 
@@ -111,18 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
         "serially in this process",
     )
     p.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
-    p.add_argument(
-        "--controller",
-        metavar="BLOCK",
-        help="controller block: fsmc | smc | smc_sat | fagntsmc, an entry point name, "
-        "package.module:factory or path/to/file.py[:factory] (default: scenario's)",
-    )
-    p.add_argument(
-        "--plant",
-        metavar="BLOCK",
-        help="plant block: wheeled (the paper's robots) or a name/path as for --controller "
-        "(default: scenario's)",
-    )
+    add_block_arguments(p)
     p.add_argument("--out", type=Path, help="output folder (default runs/sweep-<scenario>-<UTC>)")
     p.add_argument(
         "--save-logs", action="store_true", help="also write <out>/logs/<run_id>/log.npz"
