@@ -372,3 +372,46 @@ def test_compare_page_header_settings_and_tables(compare_dir: Path, browser) -> 
     assert broken == []
     assert all(u.startswith(("file:", "data:", "blob:")) for u in requests), requests
     page.close()
+
+
+# The 3-D robots of Drake's MeshcatVisualizer in the replay: which model instances are
+# under drake/visualizer, and each right wheel's world orientation and each chassis'
+# world position at animation time t.
+MULTIBODY_PROBE = """(t) => {
+  viewer.animator.pause(); viewer.animator.seek(t);
+  const root = viewer.scene_tree.find(["drake", "visualizer"]);
+  const models = Object.keys(root.children).filter(k => k.startsWith("robot_")).sort();
+  const pose = (model, link) => {
+    const o = root.children[model].children[link].object;
+    o.updateMatrixWorld(true);
+    const e = o.matrixWorld.elements;
+    return { m: Array.from(e), x: e[12], y: e[13], z: e[14] }; };
+  return { models,
+           wheels: models.map(m => pose(m, "right_wheel").m),
+           chassis: models.map(m => pose(m, "chassis")) };
+}"""
+
+
+def test_multibody_replay_shows_3d_robots_with_turning_wheels(tmp_path: Path, browser) -> None:
+    """`--plant multibody` records Drake's MeshcatVisualizer (issue 15): three robot models
+    in the replay, their chassis move and their wheels turn with the animation time."""
+    from formation_drake.report.run_outputs import execute_run
+    from formation_drake.scenario import load_scenario
+
+    s = load_scenario("triangle_line")
+    s.plant.name = "multibody"
+    s.simulation.duration = 1.5  # initialization: the robots drive towards their targets
+    execute_run(s, tmp_path, meshcat=True, quiet=True)
+    page = browser.new_page(viewport=VIEWPORT)
+    page.goto((tmp_path / "replay.html").as_uri())
+    page.wait_for_function(
+        "() => window.viewer && viewer.animator.actions.length > 0", timeout=20_000
+    )
+    early, late = page.evaluate(MULTIBODY_PROBE, 0.1), page.evaluate(MULTIBODY_PROBE, 1.4)
+    assert early["models"] == ["robot_0", "robot_1", "robot_2"]
+    for i in range(3):
+        a, b = early["chassis"][i], late["chassis"][i]
+        assert np.hypot(b["x"] - a["x"], b["z"] - a["z"]) > 0.3, (i, a, b)  # it drove
+        turned = np.abs(np.subtract(early["wheels"][i][:12], late["wheels"][i][:12])).max()
+        assert turned > 0.2, (i, turned)  # the wheel's orientation changed
+    page.close()
