@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
-from formation_drake.registry import CONTROLLER_HELP, PLANT_HELP
+from formation_drake.registry import CONTROLLER_HELP, PLANT_HELP, builtin_names
 
 STYLES = ("paper", "drake")
 
@@ -59,13 +59,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def builtin_controllers() -> list[str]:
-    """The controllers that formation_drake itself registers (not a user's blocks)."""
-    from formation_drake.registry import registered
-
-    return [n for n in registered("controller") if n in ("fsmc", "smc", "smc_sat", "fagntsmc")]
-
-
 def default_out_dir(scenario: str) -> Path:
     """runs/diagram-<scenario>-<UTC>/, like run, compare and sweep."""
     from formation_drake import atomic_io
@@ -90,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     jobs = []
     for s in scenarios:
         if args.every_controller:
-            names = builtin_controllers()
+            names = builtin_names("controller")
         else:
             names = [args.controller or s.controller.name]
         jobs += [(s, c) for c in names]

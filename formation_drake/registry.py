@@ -148,6 +148,12 @@ def registered(group: str) -> list[str]:
     return list(_registry[group])
 
 
+def builtin_names(group: str) -> list[str]:
+    """The names formation_drake itself registers in `group`, in registration order."""
+    _load_builtins()
+    return [name for name, entry in _registry[group].items() if entry.builtin]
+
+
 def _load_builtins() -> None:
     global _builtins_loaded, _loading_builtins
     if _builtins_loaded or _loading_builtins:
