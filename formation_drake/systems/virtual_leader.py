@@ -151,7 +151,6 @@ class VirtualLeader(LeafSystem, KeptViews):
         self._leader[5] = allocation.init_time
         tracking_reference(t, self._leader, p, q, dth, speed, self._out_view)
 
-    @releases_views
     def _calc_leader(self, context: Context, output: BasicVector) -> None:
         allocation = self._alloc_port.Eval(context)
         output.SetFromVector(self.leader_pose_at(context.get_time(), allocation.init_time))
