@@ -21,7 +21,7 @@ the loop below, which calls the same pure functions of `formation_drake.laws` an
   and sliding variables every `control_log_period`, as the diagram's loggers do.
 
 Set-up (slots, start poses, disturbance phases) is taken from the built diagram; the
-allocation is recomputed by `allocation.allocate`; both are outside the timed loop
+allocation is recomputed by `TargetAllocator.compute`; both are outside the timed loop
 except the allocation, which `simulate` times too. Prints the wall times, the ratio
 Drake / numpy, and the largest difference between the two logged state trajectories,
 and writes them atomically as the "numpy_floor" section of
@@ -39,35 +39,20 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_drake.allocation import allocate, identity_allocation, path_point
+from formation_drake.allocation import path_point
 from formation_drake.laws.formation import follower_errors, leader_pose, slot_reference
 from formation_drake.laws.fuzzy import FuzzyGainSchedule, build_gain_table
 from formation_drake.laws.plant import plant_coefficients, plant_derivatives
 from formation_drake.laws.position_loop import kanayama, kinematic_smc
 from formation_drake.laws.speed_loops import mix_wheel_torques, smc_speed_law
 from formation_drake.simulate import logged_metrics
+from formation_drake.systems.target_allocator import TargetAllocator
 
 SCENARIOS = {3: "triangle_curve", 30: "wedge_30", 300: "grid_300", 1000: "wedge_1000"}
 RESULTS = Path(__file__).parent / "results"
 # Targets of issue #12 for Drake / numpy (wall time of 30 s simulated).
 RATIO_TARGETS = {3: 0.5, 300: 1.0}
 DEFAULT_OUT = RESULTS / "simulation_benchmark.json"
-
-
-def _allocation(s, x0: np.ndarray, targets: np.ndarray, n: int):
-    starts = x0.reshape(-1, 5)[:, :2]
-    a = s.allocation
-    if not a.enabled:
-        return identity_allocation(starts, targets[:n], a.speed)
-    return allocate(
-        starts,
-        targets,
-        speed=a.speed,
-        safety_distance=a.safety_distance,
-        obstacles=[tuple(o) for o in a.obstacles],
-        method=a.method,
-        timing=a.timing,
-    )
 
 
 def simulate_numpy(
@@ -128,7 +113,9 @@ def simulate_numpy(
     }
 
     wall0 = time.perf_counter()
-    alloc = _allocation(s, x0, targets, n)
+    # The allocator's own pure computation (padded detours and the path-aware collision
+    # check included), so that the floor starts from the allocation the diagram uses.
+    alloc = TargetAllocator(n, targets, s.allocation, s.robot.footprint_radius).compute(x0)
     pq = slots[alloc.assignment]
     p, q = pq[:, 0].copy(), pq[:, 1].copy()
 
