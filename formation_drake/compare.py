@@ -33,7 +33,7 @@ from formation_drake.batch import (
     run_many,
     scenario_field_paths,
 )
-from formation_drake.errors import ArgumentParser, UserError, cli_entry
+from formation_drake.errors import EXIT_RUN_FAILED, ArgumentParser, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.registry import block_name, file_texts, resolve_option, shippable
 from formation_drake.scenario import load_scenario, moved_field_message, resolve_scenario_path
@@ -169,6 +169,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="run even if the randomization section leaves every seed the same run",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--allow-failures",
+        action="store_true",
+        help="exit 0 even when runs failed (by default any failed run gives exit status 3)",
+    )
     return p
 
 
@@ -482,7 +487,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.plant:
         files += file_texts("plant", [args.plant])
     specs = comparison_specs(args.scenario, blocks, seeds, args.duration, overrides, files)
-    out = check_out_dir(args.out) if args.out else default_out_dir(args.scenario)
+    out = check_out_dir(args.out if args.out else default_out_dir(args.scenario))
     table_path, log_dir = out / "runs.csv", out / "runs"
     done = ResultTable(table_path).completed_run_ids()
     todo = len({s.run_id for s in specs} - done)
@@ -540,7 +545,7 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
     print(f"results written to {out}/", file=sys.stderr)
-    return 0
+    return EXIT_RUN_FAILED if failed and not args.allow_failures else 0
 
 
 if __name__ == "__main__":

@@ -1,14 +1,36 @@
-"""User-facing errors and the exit-status contract of every verb (SPEC section 10)."""
+"""User-facing errors and the exit-status contract of every verb (README "Exit statuses").
+
+Every verb's main is wrapped in `cli_entry`, which maps what can go wrong to one line on
+stderr and one of the statuses below, never to a traceback:
+
+    0    every run ok
+    2    user error (bad option, scenario, value; a folder that cannot be written)
+    3    a run diverged or failed (compare, sweep: any failed run, unless --allow-failures)
+    130  interrupted by Ctrl-C (SIGINT)
+    143  terminated by SIGTERM (a scheduler, `timeout`, systemd)
+    141  stdout closed early (`| head`): nothing more is said, as Unix tools do
+"""
 
 from __future__ import annotations
 
 import argparse
+import errno
 import functools
+import os
+import signal
 import sys
 from collections.abc import Callable
 from typing import TypeVar
 
+EXIT_OK = 0
 EXIT_USER_ERROR = 2
+EXIT_RUN_FAILED = 3
+EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 141
+EXIT_TERMINATED = 143
+
+INTERRUPTED_LINE = "interrupted: results written so far are kept"
+TERMINATED_LINE = "terminated (SIGTERM): results written so far are kept"
 
 F = TypeVar("F", bound=Callable[..., int | None])
 
@@ -45,11 +67,95 @@ class DivergenceError(Exception):
         self.detail = detail
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM arrived. A KeyboardInterrupt, so that every clean-up written for Ctrl-C
+    (temporary files removed, workers and clusters stopped) runs for it too."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
+def handle_sigterm() -> None:
+    """Turn SIGTERM into `Terminated` in this process (and in the processes it forks).
+
+    Only from the main thread (Python's rule for signal handlers); elsewhere a no-op.
+    """
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise_terminated)
+
+
+def _interruption(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt behind `exc` (itself or its context), if any.
+
+    A Ctrl-C inside a Dask client call can come out as a CancelledError raised while the
+    interrupted call unwinds; it is the interruption that the user must see.
+    """
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__context__ or exc.__cause__
+    return None
+
+
+def os_error_line(e: OSError) -> str:
+    """One line for an OS error: what failed, on which path, and what to do."""
+    where = f" {e.filename}" if e.filename else ""
+    what = e.strerror or str(e)
+    hint = {
+        errno.ENOSPC: "free some space or write elsewhere with --out",
+        errno.EDQUOT: "free some space or write elsewhere with --out",
+        errno.EACCES: "choose a folder you can write with --out, or run from one",
+        errno.EPERM: "choose a folder you can write with --out, or run from one",
+        errno.EROFS: "choose a writable folder with --out",
+    }.get(e.errno, "")
+    return f"cannot write{where}: {what}" + (f" ({hint})" if hint else "")
+
+
+_stdout_closed = False
+
+
+def say(*parts: object, flush: bool = False) -> None:
+    """print() to stdout that survives its reader going away (`| head -1`).
+
+    The first broken pipe points stdout at /dev/null and the verb goes on writing its
+    files; `cli_entry` then exits with EXIT_BROKEN_PIPE, printing nothing more.
+    """
+    global _stdout_closed
+    if _stdout_closed:
+        return
+    try:
+        print(*parts, flush=flush)
+    except BrokenPipeError:
+        _stdout_closed = True
+        _quiet_stdout()
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so the final flush says nothing."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+
+
 def cli_entry(main: F) -> Callable[..., int]:
-    """Wrap a verb's main: a UserError or DivergenceError becomes one line and exit 2/3."""
+    """Wrap a verb's main: every expected failure becomes one line and its exit status.
+
+    UserError -> 2; DivergenceError -> 3; SIGINT -> 130, SIGTERM -> 143 (SIGTERM is
+    handled like Ctrl-C while the verb runs); an OSError (full disk, no permission) ->
+    one ``error:`` line and 2; stdout closed by its reader -> 141 and nothing printed.
+    """
 
     @functools.wraps(main)
     def wrapper(*args: object, **kwargs: object) -> int:
+        handle_sigterm()
         try:
             rc = main(*args, **kwargs)
         except UserError as e:
@@ -57,13 +163,34 @@ def cli_entry(main: F) -> Callable[..., int]:
             return EXIT_USER_ERROR
         except DivergenceError as e:
             print(f"error: {e}", file=sys.stderr)
-            return 3
-        except KeyboardInterrupt:
-            print("interrupted: results written so far are kept", file=sys.stderr)
-            return 130
-        return 0 if rc is None else int(rc)
+            return EXIT_RUN_FAILED
+        except BrokenPipeError:
+            _quiet_stdout()
+            return EXIT_BROKEN_PIPE
+        except OSError as e:
+            if e.errno == errno.EPIPE:
+                _quiet_stdout()
+                return EXIT_BROKEN_PIPE
+            print(f"error: {os_error_line(e)}", file=sys.stderr)
+            return EXIT_USER_ERROR
+        except BaseException as e:
+            stop = _interruption(e)
+            if stop is None:
+                raise
+            return _interrupted(stop)
+        rc = EXIT_OK if rc is None else int(rc)
+        return EXIT_BROKEN_PIPE if _stdout_closed and rc == EXIT_OK else rc
 
     return wrapper
+
+
+def _interrupted(stop: KeyboardInterrupt) -> int:
+    terminated = isinstance(stop, Terminated)
+    try:
+        print(TERMINATED_LINE if terminated else INTERRUPTED_LINE, file=sys.stderr)
+    except (OSError, ValueError):
+        pass
+    return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 
 def exit_process(rc: int) -> None:

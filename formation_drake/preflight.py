@@ -198,3 +198,32 @@ def check_out_dir(path: str | os.PathLike, option: str = "--out") -> Path:
     os.close(fd)
     os.unlink(tmp)
     return out
+
+
+def check_fresh_run_dir(
+    path: str | os.PathLike, force: bool, own_files: tuple[str, ...], option: str = "--out"
+) -> Path:
+    """`check_out_dir`, and refuse a folder that already holds files (another run's).
+
+    A run folder holds one run: writing a second one into it would leave the first one's
+    files (a replay, a figure) beside the new ones, and the page would show them. With
+    `force` the files of `own_files` left by an earlier run are removed first; anything
+    else in the folder is left alone.
+    """
+    out = check_out_dir(path, option)
+    if not out.is_dir():
+        return out
+    present = sorted(p.name for p in out.iterdir())
+    if not present:
+        return out
+    if not force:
+        shown = ", ".join(present[:4]) + (" ..." if len(present) > 4 else "")
+        raise UserError(
+            f"{option}: {out} is not empty ({shown}); choose a new folder, or give --force "
+            "to replace the run written there"
+        )
+    for name in own_files:
+        target = out / name
+        if target.is_file() or target.is_symlink():
+            target.unlink()
+    return out

@@ -52,6 +52,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", type=Path, help="output folder (default runs/<scenario>-<controller>-<UTC>)"
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an --out folder that holds an earlier run (its files are replaced)",
+    )
     p.add_argument("--no-meshcat", action="store_true", help="no Meshcat server, no replay.html")
     p.add_argument(
         "--no-wait",
@@ -147,12 +152,17 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.run`."""
     args = build_parser().parse_args(argv)
     s = prepare_scenario(args)
-    from formation_drake.preflight import check_out_dir
-    from formation_drake.report.run_outputs import execute_run
+    from formation_drake.preflight import check_fresh_run_dir
+    from formation_drake.report.run_outputs import RUN_FILES, execute_run
 
     execute_run(
         s,
-        out_dir=check_out_dir(args.out) if args.out else default_out_dir(s),
+        out_dir=check_fresh_run_dir(
+            args.out or default_out_dir(s),
+            args.force,
+            RUN_FILES,
+            "--out" if args.out else "runs/ (the default output folder; give --out)",
+        ),
         meshcat=not args.no_meshcat,
         realtime=args.realtime or args.interactive,
         interactive=args.interactive,

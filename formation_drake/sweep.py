@@ -32,7 +32,7 @@ from formation_drake.batch import (
     run_many,
     scenario_field_paths,
 )
-from formation_drake.errors import ArgumentParser, UserError, cli_entry
+from formation_drake.errors import EXIT_RUN_FAILED, ArgumentParser, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.randomization import check_seeds_differ, describe
 from formation_drake.registry import add_block_arguments, file_texts, resolve_option
@@ -122,6 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="run even if the randomization section leaves every seed the same run",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--allow-failures",
+        action="store_true",
+        help="exit 0 even when runs failed (by default any failed run gives exit status 3)",
+    )
     return p
 
 
@@ -385,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.sweep`."""
     args = build_parser().parse_args(argv)
     points, specs = make_specs(args)
-    out = check_out_dir(args.out) if args.out else default_out_dir(args.scenario)
+    out = check_out_dir(args.out if args.out else default_out_dir(args.scenario))
     table_path = out / "results.csv"
     done = ResultTable(table_path).completed_run_ids()
     todo = len({s.run_id for s in specs} - done)
@@ -429,6 +434,13 @@ def main(argv: list[str] | None = None) -> int:
     write_text(out / "summary.txt", text + "\n")
     failed = sum(r["status"] != STATUS_OK for r in rows)
     print(f"{len(rows) - failed} ok, {failed} failed; table: {table_path}")
+    if failed and not args.allow_failures:
+        print(
+            f"error: {failed} of {len(rows)} runs failed (their errors are in {table_path}; "
+            "--allow-failures exits 0)",
+            file=sys.stderr,
+        )
+        return EXIT_RUN_FAILED
     return 0
 
 

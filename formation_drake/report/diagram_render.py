@@ -24,9 +24,14 @@ from formation_drake.diagram import STYLES
 from formation_drake.report.signal_flow import STAGES, SignalFlow, edge_port_name, signal_flow
 
 MISSING_DOT = (
-    "note: Graphviz's `dot` is not installed, so diagram.svg was not written "
-    "(install it with `apt-get install graphviz`); diagram.dot is there."
+    "diagram.svg: not drawn, Graphviz's `dot` is not installed (install it with "
+    "`apt-get install graphviz`); diagram.dot is there"
 )
+
+
+class GraphvizError(RuntimeError):
+    """Graphviz's `dot` is there but failed (a broken or half-installed Graphviz)."""
+
 
 # Titles and paper references of the built-in blocks (a user's block gets its own name
 # and class). Keys are system names as builder.py adds them.
@@ -328,14 +333,34 @@ def diagram_dot(diagram: Diagram, style: str = "paper", num_robots: int | None =
 
 
 def render_svg(dot_path: Path, svg_path: Path) -> Path | None:
-    """`dot -Tsvg` of `dot_path` into `svg_path` atomically; None without Graphviz."""
+    """`dot -Tsvg` of `dot_path` into `svg_path` atomically; None without Graphviz.
+
+    Raises:
+        GraphvizError: `dot` exists but exits non-zero or cannot be started; the message
+            is one line naming its status and first line of stderr.
+    """
     exe = shutil.which("dot")
     if exe is None:
         return None
     with atomic_path(svg_path) as tmp:
-        subprocess.run(
-            [exe, "-Tsvg", str(dot_path), "-o", str(tmp)], check=True, capture_output=True
-        )
+        try:
+            proc = subprocess.run(
+                [exe, "-Tsvg", str(dot_path), "-o", str(tmp)], capture_output=True, text=True
+            )
+        except OSError as e:
+            raise GraphvizError(
+                f"{svg_path.name}: not drawn, Graphviz's {exe} cannot be started "
+                f"({e.strerror or e}); check the Graphviz install (`dot -V`); "
+                f"{dot_path.name} is there"
+            ) from None
+        if proc.returncode != 0:
+            said = next((ln.strip() for ln in proc.stderr.splitlines() if ln.strip()), "")
+            raise GraphvizError(
+                f"{svg_path.name}: not drawn, Graphviz's {exe} exited with status "
+                f"{proc.returncode}" + (f" ({said})" if said else "") + "; check the "
+                f"Graphviz install (`dot -V`, `apt-get install --reinstall graphviz`); "
+                f"{dot_path.name} is there"
+            )
     return svg_path
 
 
@@ -346,16 +371,27 @@ def write_diagram(
     style: str = "paper",
     num_robots: int | None = None,
     quiet: bool = False,
+    warnings: list[str] | None = None,
 ) -> list[Path]:
-    """Write `<stem>.dot` and, if `dot` exists, `<stem>.svg`; returns the written paths.
+    """Write `<stem>.dot` and, if `dot` works, `<stem>.svg`; returns the written paths.
 
-    Prints a one-line note when Graphviz is missing instead of failing (unless quiet).
+    Graphviz missing or failing does not fail the call: the reason (one line) is
+    appended to `warnings` when given, else printed as a ``warning:`` line on stderr
+    (unless quiet); the DOT file is written either way.
     """
+    import sys
+
     out = Path(out_dir)
     dot_path = write_text(out / f"{stem}.dot", diagram_dot(diagram, style, num_robots))
-    svg = render_svg(dot_path, out / f"{stem}.svg")
-    if svg is None:
-        if not quiet:
-            print(MISSING_DOT)
-        return [dot_path]
-    return [dot_path, svg]
+    try:
+        svg = render_svg(dot_path, out / f"{stem}.svg")
+        problem = MISSING_DOT.replace("diagram.", f"{stem}.") if svg is None else None
+    except GraphvizError as e:
+        svg, problem = None, str(e)
+    if problem is None:
+        return [dot_path, svg]
+    if warnings is not None:
+        warnings.append(problem)
+    elif not quiet:
+        print(f"warning: {problem}", file=sys.stderr)
+    return [dot_path]

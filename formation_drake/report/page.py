@@ -53,6 +53,7 @@ iframe.replay { width: 100%; aspect-ratio: 4 / 3; border: 1px solid #ccc; }
 div.diagram { overflow-x: auto; border: 1px solid #eee; }
 img.diagram { max-width: none; }
 .note { color: #8a5300; }
+div.verdict { border: 2px solid #b00020; color: #b00020; padding: 0 1em; margin: 1em 0; }
 nav a { margin-right: 1em; }
 """
 
@@ -178,8 +179,9 @@ def diagram_html(out_dir: str | Path, stem: str = "diagram") -> str:
         )
     if (out / dot).is_file():
         return (
-            f'<p class="note">No picture: Graphviz\'s <code>dot</code> was not found; '
-            f'<a href="{dot}">{dot}</a> renders with <code>dot -Tsvg {dot}</code>.</p>'
+            f'<p class="note">No picture: Graphviz\'s <code>dot</code> is missing or '
+            f'failed (install Graphviz); <a href="{dot}">{dot}</a> renders with '
+            f"<code>dot -Tsvg {dot}</code>.</p>"
         )
     return '<p class="note">No diagram was written.</p>'
 
@@ -402,16 +404,48 @@ def _disturbance_text(s: object) -> str:
     )
 
 
-def _environment_text(s: object) -> str:
+def _environment_text(s: object, torque: dict | None = None) -> str:
+    """Noise, delay and every torque limit in force (the plant's own included)."""
     e = s.environment
     parts = []
     if any(v > 0 for v in e.sensor_noise):
         parts.append(f"sensor noise std {list(e.sensor_noise)}")
     if e.actuation_delay:
         parts.append("one-sample actuation delay")
-    if e.torque_limit > 0:
-        parts.append(f"torque limit {e.torque_limit:g} N m")
+    limits = list((torque or {}).get("limits", []))
+    if not limits and e.torque_limit > 0:
+        limits = [f"torque limit {e.torque_limit:g} N m"]
+    parts += limits
     return ", ".join(parts) if parts else "ideal (no noise, delay or torque limit)"
+
+
+def verdict_html(verdict: Sequence[str]) -> str:
+    """The verdict line at the top of a run's page: failed (and why) or nothing."""
+    if not verdict:
+        return ""
+    items = "".join(f"<li>{esc(v)}</li>" for v in verdict)
+    return (
+        '<div class="verdict"><p><strong>Verdict: this run failed.</strong> It ended '
+        f"without an error, but:</p><ul>{items}</ul></div>"
+    )
+
+
+def missing_outputs_html(missing: Sequence[str]) -> str:
+    """A note listing the optional outputs that could not be written, and why."""
+    if not missing:
+        return ""
+    items = "".join(f"<li>{esc(m)}</li>" for m in missing)
+    return f'<div class="note"><p><strong>Missing outputs:</strong></p><ul>{items}</ul></div>'
+
+
+def torque_text(torque: dict) -> str:
+    """Largest commanded and applied wheel torque, and the time at the limit."""
+    commanded, applied = torque.get("max_abs_commanded"), torque.get("max_abs_applied")
+    text = f"largest commanded {_fmt(commanded)} N m, largest applied {_fmt(applied)} N m"
+    share = torque.get("saturated_share")
+    if share is not None and math.isfinite(float(share)):
+        text += f"; at the limit {100 * float(share):.0f} % of the tracking phase"
+    return text
 
 
 def write_run_page(
@@ -428,6 +462,9 @@ def write_run_page(
         "diagram.svg",
         "replay.html",
     ),
+    verdict: Sequence[str] = (),
+    missing: Sequence[str] = (),
+    torque: dict | None = None,
 ) -> Path:
     """Write the run's index.html into `out_dir` (after every other file of the run).
 
@@ -439,6 +476,9 @@ def write_run_page(
         figures: figure files to show, in order; a missing one becomes a note.
         notes: extra remarks shown near the top (e.g. a figure that was skipped).
         files: result files to link.
+        verdict: why the run failed (`formation_drake.verdict.run_verdict`), shown first.
+        missing: the optional outputs that could not be written, one line each.
+        torque: the commanded and applied torque (`verdict.applied_torque`).
 
     Returns:
         The path of index.html.
@@ -462,9 +502,11 @@ def write_run_page(
         ("Simulated", f"{r.duration:g} s of {s.simulation.duration:g} s planned"),
         ("Wall time", f"{r.wall_time:.2f} s (real-time factor {r.realtime_factor:.2f})"),
         ("Disturbance", _disturbance_text(s)),
-        ("Environment", _environment_text(s)),
+        ("Environment", _environment_text(s, torque)),
     ]
-    overview = facts_html(facts)
+    if torque:
+        facts.append(("Wheel torque", torque_text(torque)))
+    overview = verdict_html(verdict) + missing_outputs_html(missing) + facts_html(facts)
     if notes:
         overview += "".join(f'<p class="note">{esc(n)}</p>' for n in notes)
     sections = [

@@ -23,7 +23,7 @@ import numpy as np
 
 from formation_drake.atomic_io import atomic_path, write_json, write_text
 from formation_drake.builder import build_diagram
-from formation_drake.errors import UserError
+from formation_drake.errors import UserError, say
 from formation_drake.report.diagram_render import write_diagram
 from formation_drake.report.figure_workers import run_concurrently
 from formation_drake.report.figures import plot_trajectory, plot_velocity_errors, robot_colors
@@ -34,6 +34,16 @@ from formation_drake.scenario import Scenario
 from formation_drake.simulate import RunResult, simulate
 
 FIGURES = ("trajectory.png", "velocity_errors.png", "fuzzy_gain.png")
+# Every file a run writes (what `run --force` replaces in an earlier run's folder).
+RUN_FILES = (
+    "metrics.json",
+    "log.npz",
+    *FIGURES,
+    "diagram.dot",
+    "diagram.svg",
+    "replay.html",
+    "index.html",
+)
 # The fuzzy-gain figure draws at most this many robots (evenly spread over the indices).
 MAX_GAIN_ROBOTS = 8
 # Live tuning reads the sliders after every chunk of this many simulated seconds.
@@ -116,7 +126,7 @@ def _min_slot_spacing(slots: np.ndarray) -> float:
 def _wait_for_browser(mc, timeout: float) -> None:
     if timeout <= 0 or mc.GetNumActiveConnections() > 0:
         return
-    print(f"waiting up to {timeout:g} s for a browser at {mc.web_url()} ...", flush=True)
+    say(f"waiting up to {timeout:g} s for a browser at {mc.web_url()} ...", flush=True)
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end and mc.GetNumActiveConnections() == 0:
         time.sleep(0.1)
@@ -164,7 +174,7 @@ def execute_run(
 
         mc = start_meshcat()
         if not quiet:
-            print(f"Meshcat (localhost only): {mc.web_url()}")
+            say(f"Meshcat (localhost only): {mc.web_url()}")
     built = build_diagram(s, meshcat=mc)
     viz = built.systems.get("meshcat_visualizer")
     if viz is not None:
@@ -177,7 +187,7 @@ def execute_run(
 
         tuner = LiveTuner(mc, built)
         if not quiet:
-            print(tuner.instructions(), flush=True)
+            say(tuner.instructions(), flush=True)
         if tuner_hook is not None:
             tuner_hook(tuner)
         _wait_for_browser(mc, browser_wait)
@@ -208,26 +218,26 @@ def execute_run(
         bar.close()
     if not quiet:
         if result.duration < s.simulation.duration - 1e-9:
-            print(f"stopped early at t = {result.duration:g} s")
-        print(
+            say(f"stopped early at t = {result.duration:g} s")
+        say(
             f"{s.name} with {result.controller}: {result.num_robots} robots, "
             f"{result.duration:g} s simulated in {result.wall_time:.2f} s "
             f"(real-time factor {result.realtime_factor:.1f})"
         )
-        print(allocation_text(s, result))
-        print(
+        say(allocation_text(s, result))
+        say(
             metrics_table(
                 result.metrics,
                 title=f"Metrics ({result.controller}, paper units; f = mean over robots)",
             )
         )
-        print(safety_text(result.metrics.get("safety", {})))
+        say(safety_text(result.metrics.get("safety", {})))
     # Printed even when quiet: a run that hit something must say so (docs/safety.md).
     for line in violation_lines(result.metrics.get("safety", {}), result.tracking_start):
         print(f"warning: {line}", file=sys.stderr)
     write_outputs(s, built, result, out_dir, mc, tuner=tuner, quiet=quiet)
     if not quiet:
-        print(f"results written to {out_dir}/ (open {out_dir / 'index.html'})")
+        say(f"results written to {out_dir}/ (open {out_dir / 'index.html'})")
     if keep_serving and mc is not None and not ctrl_c:
         from formation_drake.meshcat_wait import wait_for_exit
 
@@ -375,38 +385,72 @@ def _write_replay(s: Scenario, built, result: RunResult, out_dir: Path, mc, tune
     write_text(out_dir / "replay.html", add_time_readout(mc.StaticHtml()))
 
 
+def _optional(stage: str, work, warnings: list[str]):
+    """Run one optional output stage; its failure becomes one line in `warnings`.
+
+    Only Exceptions: Ctrl-C and SIGTERM still stop the run (its files so far are kept).
+    """
+    try:
+        return work()
+    except Exception as e:  # noqa: BLE001 - an optional stage never loses the run
+        warnings.append(f"{stage}: not written ({optional_failure(e)})")
+        return None
+
+
+def optional_failure(e: BaseException) -> str:
+    """What went wrong in an optional stage, and what to check, in one line."""
+    if isinstance(e, OSError):
+        from formation_drake.errors import os_error_line
+
+        return os_error_line(e)
+    first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+    return f"{type(e).__name__}: {first}; check the installed matplotlib and Drake"
+
+
+def _run_metrics_json(s, result: RunResult, torque: dict, verdict: list[str], extra: dict):
+    a = result.allocation
+    return {
+        "scenario": s.name,
+        "controller": result.controller,
+        "plant": result.plant,
+        "seed": result.seed,
+        "num_robots": result.num_robots,
+        "duration": result.duration,
+        "wall_time": result.wall_time,
+        "allocation": {
+            "assignment": [int(v) for v in a.assignment],
+            "total_path": float(a.total_path),
+            "longest_path": float(a.longest_path),
+            "init_time": float(a.init_time),
+            "rank": int(a.rank),
+            "candidates_checked": int(a.candidates_checked),
+        },
+        **result.metrics,
+        "torque": torque,
+        "verdict": {"ok": not verdict, "problems": verdict},
+        **extra,
+    }
+
+
 def write_outputs(
     s, built, result: RunResult, out_dir: Path, mc, tuner=None, quiet: bool = False
-) -> None:
-    """metrics.json, log.npz, figures, diagram, replay.html, index.html; each atomically."""
+) -> list[str]:
+    """Write a run's files; returns the warning lines of the optional stages that failed.
+
+    First the results, each atomically: log.npz, then metrics.json. A failure there is an
+    error (the run's numbers would be lost). Then the optional stages: the figures, the
+    diagram, replay.html and index.html last. Each that fails becomes one warning line
+    (printed on stderr here) and the page lists what is missing (docs/failures.md).
+    """
     from formation_drake.run import save_logs
+    from formation_drake.verdict import applied_torque, run_verdict, torque_limits
 
     tuned = tuner.values() if tuner is not None else None
-
-    def gain_figure() -> list[str]:
-        note = write_gain_figure(s, result, out_dir / "fuzzy_gain.png", tuned)
-        return [note] if note else []
-
-    def write_the_rest() -> None:
-        save_logs(out_dir / "log.npz", result.logs)
-        # The live diagram in the paper's layout; its log sinks and visualizer are hidden.
-        write_diagram(built.diagram, out_dir, num_robots=built.num_robots, quiet=quiet)
-        if mc is not None:
-            _write_replay(s, built, result, out_dir, mc, tuner)
-
-    # The three figures are drawn in forked workers while this process writes log.npz,
-    # the diagram and the replay (report/figure_workers.py; docs/performance.md).
-    drawn = run_concurrently(
-        {
-            "trajectory.png": lambda: _trajectory_figure(s, result, out_dir),
-            "velocity_errors.png": lambda: _velocity_figure(s, result, out_dir),
-            "fuzzy_gain.png": gain_figure,
-        },
-        parent_work=write_the_rest,
-    )
-    notes = [n for figure_notes in drawn.values() for n in figure_notes]
-    a = result.allocation
-    extra = {}
+    limits = torque_limits(s, built.plant)
+    torque = applied_torque(result.logs, limits, result.tracking_start)
+    verdict = run_verdict(result.metrics, torque, tuple(s.metrics.settle_band))
+    extra: dict = {}
+    notes: list[str] = []
     if tuner is not None:
         extra["live_tuning"] = {
             "final_gains": tuner.values(),
@@ -416,29 +460,89 @@ def write_outputs(
             "Live-tuned run; final slider values: "
             + ", ".join(f"{k} = {v:g}" for k, v in tuner.values().items())
         )
-    write_json(
-        out_dir / "metrics.json",
-        {
-            "scenario": s.name,
-            "controller": result.controller,
-            "plant": result.plant,
-            "seed": result.seed,
-            "num_robots": result.num_robots,
-            "duration": result.duration,
-            "wall_time": result.wall_time,
-            "allocation": {
-                "assignment": [int(v) for v in a.assignment],
-                "total_path": float(a.total_path),
-                "longest_path": float(a.longest_path),
-                "init_time": float(a.init_time),
-                "rank": int(a.rank),
-                "candidates_checked": int(a.candidates_checked),
+    save_logs(out_dir / "log.npz", result.logs)
+    write_json(out_dir / "metrics.json", _run_metrics_json(s, result, torque, verdict, extra))
+    for line in verdict:
+        print(f"warning: {line}", file=sys.stderr)
+
+    warnings: list[str] = []
+    parent_warnings: list[str] = []
+
+    def figure(name: str, draw):
+        def task() -> tuple[list[str], list[str]]:
+            failed: list[str] = []
+            drawn = _optional(name, draw, failed)
+            return (drawn or []), failed
+
+        return task
+
+    def gain_figure() -> list[str]:
+        note = write_gain_figure(s, result, out_dir / "fuzzy_gain.png", tuned)
+        return [note] if note else []
+
+    def write_the_rest() -> None:
+        # The live diagram in the paper's layout; its log sinks and visualizer are hidden.
+        _optional(
+            "diagram",
+            lambda: write_diagram(
+                built.diagram,
+                out_dir,
+                num_robots=built.num_robots,
+                quiet=quiet,
+                warnings=parent_warnings,
+            ),
+            parent_warnings,
+        )
+        if mc is not None:
+            _optional(
+                "replay.html",
+                lambda: _write_replay(s, built, result, out_dir, mc, tuner),
+                parent_warnings,
+            )
+
+    # The three figures are drawn in forked workers while this process writes the
+    # diagram and the replay (report/figure_workers.py; docs/performance.md).
+    from formation_drake.report.figure_workers import FigureWorkerError
+
+    try:
+        drawn = run_concurrently(
+            {
+                "trajectory.png": figure(
+                    "trajectory.png", lambda: _trajectory_figure(s, result, out_dir)
+                ),
+                "velocity_errors.png": figure(
+                    "velocity_errors.png", lambda: _velocity_figure(s, result, out_dir)
+                ),
+                "fuzzy_gain.png": figure("fuzzy_gain.png", gain_figure),
             },
-            **result.metrics,
-            **extra,
-        },
-    )
+            parent_work=write_the_rest,
+        )
+    except FigureWorkerError as e:
+        drawn = {}
+        warnings.append(f"figures: not all drawn ({e}); check free memory and matplotlib")
+    figure_notes = [n for drawn_notes, _ in drawn.values() for n in drawn_notes]
+    notes = [*figure_notes, *notes]
+    warnings += [w for _, failed in drawn.values() for w in failed]
+    warnings += parent_warnings
     for n in notes:
         if not quiet:
-            print("note:", n)
-    write_run_page(out_dir, s, result, allocation_text(s, result), FIGURES, notes)
+            say("note:", n)
+    missing = list(warnings)
+    _optional(
+        "index.html",
+        lambda: write_run_page(
+            out_dir,
+            s,
+            result,
+            allocation_text(s, result),
+            FIGURES,
+            notes,
+            verdict=verdict,
+            missing=missing,
+            torque=torque,
+        ),
+        warnings,
+    )
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    return warnings
