@@ -27,9 +27,12 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
         yield Path(tmp)
         os.chmod(tmp, 0o644)  # mkstemp creates 0600; results are for reading
         os.replace(tmp, target)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(e, OSError) and not e.filename and e.errno is not None:
+            # Name the file the user asked for, not the hidden temporary (or nothing).
+            raise OSError(e.errno, e.strerror or str(e), str(target)) from e
         raise
 
 

@@ -19,6 +19,13 @@ The table (`results.csv`) is an append-only log with one row per finished run:
 * A row with a column the header lacks (more robots, another override key) makes the
   writer rewrite the file atomically with the union of the columns; older rows get empty
   cells there.
+* Every row ends with ``row_check``: a hash of the row's non-empty cells with their
+  column names, so a row cut short, merged with another or edited by hand is told from
+  a good one. On resume (`ResultTable.repair`) a line that is not valid UTF-8, has
+  another number of fields than the header or fails its check is reported in one line
+  (``results.csv line 7: malformed, it will be run again``), moved to
+  ``results.csv.rejected`` and dropped from the table, so its run is done again. A
+  header that is not a results table's is an error: nothing of the file is trusted.
 * Rerunning skips every spec whose `run_id` has an "ok" row. Failed runs are run again:
   a failure may come from the machine (a worker killed, memory) or from a bug fixed
   since, and a deterministic failure costs little because it fails again early. When a
@@ -35,6 +42,7 @@ CSV (``results.parquet``); it is optional and not a dependency.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import copy
 import csv
 import dataclasses
@@ -69,6 +77,8 @@ RUN_COLUMNS = (
 TEXT_COLUMNS = frozenset({"run_id", "scenario", "controller", "status", "error"})
 METRIC_GROUPS = ("mean", "formation", "per_robot")
 RUN_ID_LENGTH = 12
+# The last column of every row: `_row_check` of its other cells.
+ROW_CHECK = "row_check"
 
 
 @dataclass(frozen=True)
@@ -341,6 +351,17 @@ def _decode(column: str, text: str) -> object:
         return text
 
 
+def _row_check(cells: dict[str, str]) -> str:
+    """A hash of the row's non-empty cells and their columns (not of the column order,
+    so that a rewrite with more columns keeps every row's check)."""
+    h = hashlib.sha256()
+    for column in sorted(cells):
+        value = cells[column]
+        if column != ROW_CHECK and value != "":
+            h.update(f"{column}\x1e{value}\x1f".encode())
+    return h.hexdigest()[:RUN_ID_LENGTH]
+
+
 def _format_line(cells: list[str]) -> str:
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerow(cells)
@@ -373,7 +394,8 @@ def order_columns(keys: Iterable[str]) -> list[str]:
         groups["per_robot"].sort(key=robot_key)
     ordered = [g for g in METRIC_GROUPS if g in groups]
     ordered += [g for g in groups if g not in METRIC_GROUPS]
-    return [*front, *overrides, *run, *[k for g in ordered for k in groups[g]]]
+    columns = [*front, *overrides, *run, *[k for g in ordered for k in groups[g]]]
+    return [k for k in columns if k != ROW_CHECK] + ([ROW_CHECK] if ROW_CHECK in keys else [])
 
 
 def _current(body: list[list[str]], header: list[str]) -> list[int]:
@@ -398,25 +420,83 @@ class ResultTable:
         self.path = Path(path)
         self._columns: list[str] | None = None
 
-    def _raw(self) -> tuple[list[str], list[list[str]]]:
-        """Header and complete records; a last line without its newline is skipped."""
+    def _parse(self) -> tuple[list[str], list[list[str]], list[tuple[int, bytes, str]]]:
+        """Header, valid records and the rejected lines (line number, bytes, reason).
+
+        A last line without its newline (a crash mid-write) is neither: it is cut off by
+        the next writer.
+
+        Raises:
+            UserError: the first line is not the header of a results table.
+        """
         if not self.path.exists():
-            return [], []
-        text = self.path.read_text(encoding="utf-8")
-        lines = text.split("\n")[:-1]  # the last piece is "" or an unfinished line
+            return [], [], []
+        lines = self.path.read_bytes().split(b"\n")[:-1]  # last: "" or unfinished
         if not lines:
-            return [], []
-        records = [next(csv.reader([line]), []) for line in lines]
-        header, body = records[0], records[1:]
+            return [], [], []
+        try:
+            header = next(csv.reader([lines[0].decode("utf-8")]), [])
+        except UnicodeDecodeError:
+            header = []
         if "run_id" not in header or "status" not in header:
-            return [], []
-        return header, [r for r in body if len(r) == len(header)]
+            raise UserError(
+                f"{self.path} line 1: not the header of a results table; move the file "
+                "aside or choose another --out"
+            )
+        checked = ROW_CHECK in header
+        body, rejected = [], []
+        for number, raw in enumerate(lines[1:], start=2):
+            try:
+                record = next(csv.reader([raw.decode("utf-8")]), [])
+            except UnicodeDecodeError:
+                rejected.append((number, raw, "not UTF-8 text"))
+                continue
+            except csv.Error:
+                record = []
+            cells = dict(zip(header, record, strict=False))
+            if len(record) != len(header) or (checked and cells[ROW_CHECK] != _row_check(cells)):
+                rejected.append((number, raw, "malformed"))
+                continue
+            body.append(record)
+        return header, body, rejected
+
+    def _raw(self) -> tuple[list[str], list[list[str]]]:
+        """Header and valid records (see `_parse`)."""
+        header, body, _ = self._parse()
+        return header, body
+
+    def repair(self) -> list[str]:
+        """Move the lines that do not validate to ``<table>.rejected``; one line each.
+
+        The table is rewritten atomically with the valid rows only, the current row of
+        each run once. Returns the report lines (already printed on stderr).
+        """
+        header, body, rejected = self._parse()
+        if not rejected:
+            return []
+        report = [
+            f"{self.path.name} line {number}: {reason}, it will be run again"
+            + ("" if reason == "malformed" else " (malformed)")
+            for number, _, reason in rejected
+        ]
+        aside = self.path.with_name(self.path.name + ".rejected")
+        with open(aside, "ab") as f:
+            for _, raw, _ in rejected:
+                f.write(raw + b"\n")
+        keep = _current(body, header) if body else []
+        self._rewrite(header, [dict(zip(header, body[i], strict=True)) for i in keep])
+        for line in report:
+            print(f"warning: {line} (moved to {aside.name})", file=sys.stderr)
+        return report
 
     def read(self, current_only: bool = True) -> list[dict]:
         """The rows, typed, in file order: the current row of each run, or all of them."""
         header, body = self._raw()
         keep = _current(body, header) if current_only and header else range(len(body))
-        return [{c: _decode(c, v) for c, v in zip(header, body[i], strict=True)} for i in keep]
+        return [
+            {c: _decode(c, v) for c, v in zip(header, body[i], strict=True) if c != ROW_CHECK}
+            for i in keep
+        ]
 
     def latest(self) -> dict[str, dict]:
         """run_id -> its current row."""
@@ -440,12 +520,15 @@ class ResultTable:
             with open(tmp, "w", encoding="utf-8", newline="") as f:
                 f.write(_format_line(columns))
                 for row in rows:
+                    if ROW_CHECK in columns:
+                        row = {**row, ROW_CHECK: _row_check(row)}
                     f.write(_format_line([row.get(c, "") for c in columns]))
         self._columns = columns
 
     def append(self, row: dict) -> None:
         """Add one finished run: one write in append mode (or an atomic rewrite)."""
-        cells = {k: _encode(v) for k, v in row.items()}
+        cells = {k: _encode(v) for k, v in row.items() if k != ROW_CHECK}
+        cells[ROW_CHECK] = _row_check(cells)
         if self._columns is None:
             self._repair_tail()
             self._columns = self._raw()[0] or None
@@ -545,7 +628,31 @@ def _run_on_dask(specs: list[RunSpec], on_row: Callable[[dict], None], client, l
             submit_next()
     finally:
         if running:  # interrupted: nothing more runs
-            client.cancel(list(running))
+            with _quiet_dask():
+                client.cancel(list(running))
+
+
+@contextlib.contextmanager
+def _quiet_dask():
+    """While an interrupted batch stops its cluster: no Dask log lines or tracebacks.
+
+    Cancelling and closing a cluster that Ctrl-C or SIGTERM interrupted can raise
+    CancelledError from inside Dask and log its pending tasks; the user asked to stop,
+    so only the verb's one "interrupted" line is shown.
+    """
+    import logging
+
+    loggers = [logging.getLogger(name) for name in ("distributed", "asyncio", "tornado")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    except (Exception, asyncio.CancelledError):  # noqa: BLE001 - stopping anyway
+        pass
+    finally:
+        for lg, level in zip(loggers, levels, strict=True):
+            lg.setLevel(level)
 
 
 class _Cluster:
@@ -627,6 +734,7 @@ def run_many(
     if workers is not None and workers < 0:
         raise UserError(f"--workers: must be >= 0, got {workers}")
     table = ResultTable(table_path)
+    table.repair()
     done = table.completed_run_ids()
     pending = list({s.run_id: s for s in specs if s.run_id not in done}.values())
     if pending:
@@ -647,10 +755,15 @@ def run_many(
             else:
                 cluster = _Cluster(scheduler, workers, client)
                 _run_on_dask(pending, on_row, cluster.client, log_dir)
-        finally:
+        except BaseException:
             bar.close()
             if cluster is not None:
-                cluster.close()
+                with _quiet_dask():
+                    cluster.close()
+            raise
+        bar.close()
+        if cluster is not None:
+            cluster.close()
         table.compact()
     rows = table.read()
     if pending:

@@ -489,7 +489,9 @@ def main(argv: list[str] | None = None) -> int:
     specs = comparison_specs(args.scenario, blocks, seeds, args.duration, overrides, files)
     out = check_out_dir(args.out if args.out else default_out_dir(args.scenario))
     table_path, log_dir = out / "runs.csv", out / "runs"
-    done = ResultTable(table_path).completed_run_ids()
+    table = ResultTable(table_path)
+    table.repair()
+    done = table.completed_run_ids()
     todo = len({s.run_id for s in specs} - done)
     where = (
         "in this process"
@@ -541,7 +543,8 @@ def main(argv: list[str] | None = None) -> int:
     failed = sum(r["status"] != STATUS_OK for r in rows)
     if failed:
         print(
-            f"warning: {failed} of {len(rows)} runs failed (listed in comparison.md)",
+            f"warning: {failed} of {len(rows)} runs failed (listed in comparison.md; exit "
+            "status 3 unless --allow-failures)",
             file=sys.stderr,
         )
     print(f"results written to {out}/", file=sys.stderr)

@@ -76,15 +76,17 @@ def _raise_terminated(signum: int, frame: object) -> None:
     raise Terminated()
 
 
-def handle_sigterm() -> None:
+def handle_sigterm() -> object:
     """Turn SIGTERM into `Terminated` in this process (and in the processes it forks).
 
-    Only from the main thread (Python's rule for signal handlers); elsewhere a no-op.
+    Returns the previous handler (for `signal.signal`), or None off the main thread,
+    where Python allows no handler and nothing is changed.
     """
     import threading
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _raise_terminated)
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _raise_terminated)
 
 
 def _interruption(exc: BaseException) -> KeyboardInterrupt | None:
@@ -155,7 +157,16 @@ def cli_entry(main: F) -> Callable[..., int]:
 
     @functools.wraps(main)
     def wrapper(*args: object, **kwargs: object) -> int:
-        handle_sigterm()
+        global _stdout_closed
+        _stdout_closed = False
+        previous = handle_sigterm()
+        try:
+            return _run(*args, **kwargs)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+
+    def _run(*args: object, **kwargs: object) -> int:
         try:
             rc = main(*args, **kwargs)
         except UserError as e:

@@ -392,7 +392,9 @@ def main(argv: list[str] | None = None) -> int:
     points, specs = make_specs(args)
     out = check_out_dir(args.out if args.out else default_out_dir(args.scenario))
     table_path = out / "results.csv"
-    done = ResultTable(table_path).completed_run_ids()
+    table = ResultTable(table_path)
+    table.repair()
+    done = table.completed_run_ids()
     todo = len({s.run_id for s in specs} - done)
     where = (
         "in this process"

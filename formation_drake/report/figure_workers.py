@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import signal
 import sys
 import traceback
 from collections.abc import Callable
@@ -34,6 +35,8 @@ from collections.abc import Callable
 # Environment variable: "1" always forks workers (where fork is safe), "0" never; unset:
 # fork when a CPU is free.
 ENV_SWITCH = "FORMATION_DRAKE_FIGURE_WORKERS"
+# Held back while a worker is forked (see run_concurrently).
+STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
 class FigureWorkerError(RuntimeError):
@@ -92,7 +95,13 @@ def run_concurrently(
         for name, task in tasks.items():
             receive, send = ctx.Pipe(duplex=False)
             proc = ctx.Process(target=_worker, args=(send, task), name=f"figure {name}")
-            proc.start()
+            # A Ctrl-C or SIGTERM inside fork's own callbacks would be swallowed there
+            # ("Exception ignored"); held until the fork is done, it interrupts here.
+            signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+            try:
+                proc.start()
+            finally:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
             send.close()  # the parent keeps only the reading end: EOF when the worker dies
             workers.append((name, proc, receive))
         gc.unfreeze()
@@ -112,6 +121,7 @@ def run_concurrently(
 
 def _worker(send, task: Callable[[], object]) -> None:
     """In the forked child: run the task, send ("ok", value) or ("error", details)."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked over the fork
     try:
         value = task()
         send.send(("ok", value))
