@@ -14,14 +14,14 @@ import numpy as np
 import pytest
 from playwright.sync_api import sync_playwright
 
-CHROMIUM = shutil.which("chromium") or (
-    "/usr/bin/chromium" if Path("/usr/bin/chromium").exists() else None
-)
+# Found on PATH only, so that a PATH without it (.ci/run's fresh-machine step) skips.
+CHROMIUM = shutil.which("chromium")
 # playwright is a declared dev dependency (imported, never skipped); Chromium is a system
 # package that .ci/run installs, so only its absence skips, and says so.
 pytestmark = pytest.mark.skipif(
     CHROMIUM is None,
-    reason="Chromium is not installed (no `chromium`; .ci/run installs Debian's chromium)",
+    reason="Chromium is not installed (no `chromium` on PATH; install Debian's chromium: "
+    "`apt-get install chromium`)",
 )
 
 # Headless Chromium without GPU, network or background services (WebGL by SwiftShader).

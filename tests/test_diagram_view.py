@@ -250,5 +250,6 @@ def test_diagram_verb_styles_and_every_controller(tmp_path: Path, monkeypatch, c
     names = sorted(p.name for p in out.glob("*.dot"))
     assert names == [f"triangle_line-{c}.dot" for c in ("fagntsmc", "fsmc", "smc", "smc_sat")]
     assert "name=wheeled_robot_plant" in (out / "triangle_line-smc.dot").read_text()
+    capsys.readouterr()  # without Graphviz: one warning per diagram, the DOT files written
     assert main(["triangle_line", "--every-controller", "--stem", "x"]) == 2
     assert capsys.readouterr().err.startswith("error: --stem:")

@@ -169,8 +169,8 @@ def test_page_links_exist_and_are_offline(plain_run) -> None:
     text = (out / "index.html").read_text()
     assert "triangle_line" in text and "fsmc" in text
     assert "No tracking phase" in text and "--no-meshcat" in text
-    if not shutil.which("dot"):
-        assert "<pre>digraph" in text
+    if not shutil.which("dot"):  # one note and a link to the DOT file, not its source
+        assert "<pre>digraph" not in text and "renders with <code>dot -Tsvg" in text
 
 
 def test_tracking_run_prints_the_metrics_table(tracking_run) -> None:

@@ -179,7 +179,7 @@ def diagram_html(out_dir: str | Path, stem: str = "diagram") -> str:
         )
     if (out / dot).is_file():
         return (
-            f'<p class="note">No picture: Graphviz\'s <code>dot</code> is missing or '
+            f'<p class="note">No picture: Graphviz\'s <code>dot</code> was not found or '
             f'failed (install Graphviz); <a href="{dot}">{dot}</a> renders with '
             f"<code>dot -Tsvg {dot}</code>.</p>"
         )
