@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +95,23 @@ def test_cache_folder_choice(tmp_path, monkeypatch) -> None:
     assert path.parent == Path(tempfile.gettempdir())
     assert path.name.startswith("formation_drake-numba-")
     assert numba.core.config.CACHE_DIR == str(path)  # numba already imported: told too
+
+
+def test_an_unwritable_numba_cache_dir_is_replaced_and_named(tmp_path, monkeypatch, capsys):
+    import numba.core.config
+
+    monkeypatch.setattr(numba.core.config, "CACHE_DIR", numba.core.config.CACHE_DIR)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(blocker / "cache"))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    path = kernels.configure_cache()
+    assert path == tmp_path / "xdg" / "formation_drake" / "numba"
+    assert capsys.readouterr().err == (
+        f"warning: formation_drake: $NUMBA_CACHE_DIR ({blocker / 'cache'}) cannot be written; "
+        f"the numba kernels are cached in {path} instead\n"
+    )
+    assert os.environ["NUMBA_CACHE_DIR"] == str(path) == numba.core.config.CACHE_DIR
 
 
 @pytest.mark.parametrize("law", ["smc", "kanayama"])

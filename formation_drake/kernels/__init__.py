@@ -45,15 +45,32 @@ def _writable(path: Path) -> bool:
         return False
 
 
+def _fallback_cache_dir() -> Path:
+    """The user cache folder if writable, else one in the system's temporary folder."""
+    path = default_cache_dir()
+    if not _writable(path):
+        uid = os.getuid() if hasattr(os, "getuid") else "user"
+        path = Path(tempfile.gettempdir()) / f"formation_drake-numba-{uid}"
+    return path
+
+
 def configure_cache() -> Path:
-    """Choose the cache folder and export it as $NUMBA_CACHE_DIR (before numba loads)."""
-    if os.environ.get(CACHE_ENV):
-        path = Path(os.environ[CACHE_ENV])
+    """Choose the cache folder and export it as $NUMBA_CACHE_DIR (before numba loads).
+
+    A $NUMBA_CACHE_DIR that cannot be written is replaced (numba would otherwise cache
+    somewhere of its own choosing), and a warning names both folders.
+    """
+    given = os.environ.get(CACHE_ENV)
+    if given and _writable(Path(given)):
+        path = Path(given)
     else:
-        path = default_cache_dir()
-        if not _writable(path):
-            uid = os.getuid() if hasattr(os, "getuid") else "user"
-            path = Path(tempfile.gettempdir()) / f"formation_drake-numba-{uid}"
+        path = _fallback_cache_dir()
+        if given:
+            print(
+                f"warning: formation_drake: ${CACHE_ENV} ({given}) cannot be written; the "
+                f"numba kernels are cached in {path} instead",
+                file=sys.stderr,
+            )
         os.environ[CACHE_ENV] = str(path)
     if "numba" in sys.modules:  # imported earlier by someone else: tell its config too
         from numba.core import config
