@@ -156,7 +156,7 @@ def test_write_npz_that_fails_leaves_no_file(tmp_path: Path) -> None:
 
 
 @fork_only
-def test_a_failing_figure_in_a_run_is_one_error_line_and_no_page(
+def test_a_failing_figure_in_a_run_is_one_warning_line_and_the_page_says_so(
     tmp_path: Path, monkeypatch, capsys
 ) -> None:
     from formation_drake import run
@@ -170,10 +170,14 @@ def test_a_failing_figure_in_a_run_is_one_error_line_and_no_page(
     out = tmp_path / "r"
     rc = run.main(["triangle_line", "--duration", "0.3", "--no-meshcat", "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2
-    assert err[-1] == "error: obstacles: cannot draw an obstacle of radius -1"
-    # The other figures and log.npz are complete; no page claims a finished run.
-    assert not (out / "index.html").exists() and not (out / "trajectory.png").exists()
+    # A figure is optional (docs/failures.md): the run keeps its results and says what is
+    # missing, on stderr and on its page.
+    assert rc == 0
+    assert err[-1] == (
+        "warning: trajectory.png: not written (obstacles: cannot draw an obstacle of radius -1)"
+    )
+    assert not (out / "trajectory.png").exists()
+    assert "trajectory.png: not written" in (out / "index.html").read_text()
     assert (out / "velocity_errors.png").stat().st_size > 0
     with np.load(out / "log.npz") as z:
         assert z["t"][-1] == pytest.approx(0.3)

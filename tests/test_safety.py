@@ -254,7 +254,8 @@ def test_paper_literal_mode_reports_the_violation(tmp_path) -> None:
         "--out", str(out),
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    warnings = [line for line in proc.stderr.splitlines() if line.startswith("warning:")]
+    # Safety warnings (a 2.5 s run also gets the verdict that it did not settle).
+    warnings = [ln for ln in proc.stderr.splitlines() if ln.startswith("warning: obstacle")]
     assert len(warnings) == 1, proc.stderr
     assert warnings[0].startswith(
         "warning: obstacle clearance violated: robot f5 (footprint radius 0.225 m) "

@@ -404,6 +404,8 @@ def optional_failure(e: BaseException) -> str:
 
         return os_error_line(e)
     first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+    if isinstance(e, UserError):  # says itself what to change
+        return first
     return f"{type(e).__name__}: {first}; check the installed matplotlib and Drake"
 
 
