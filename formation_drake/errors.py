@@ -190,6 +190,13 @@ def cli_entry(main: F) -> Callable[..., int]:
                 raise
             return _interrupted(stop)
         rc = EXIT_OK if rc is None else int(rc)
+        try:  # what is still buffered: a reader gone now must not fail the exit
+            sys.stdout.flush()
+        except BrokenPipeError:
+            _quiet_stdout()
+            return EXIT_BROKEN_PIPE if rc == EXIT_OK else rc
+        except (OSError, ValueError):
+            pass
         return EXIT_BROKEN_PIPE if _stdout_closed and rc == EXIT_OK else rc
 
     return wrapper

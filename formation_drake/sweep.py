@@ -66,8 +66,9 @@ Rerunning the same command with the same --out skips the runs that finished (fai
 runs are tried again). Rows of results.csv: run_id, scenario, controller, seed,
 duration, one column per grid key, status, error, wall_time, realtime_factor,
 num_robots, init_time, total_path, longest_path, mean.<metric>, formation.<metric>,
-per_robot.<metric>.<i>, safety.<name> (docs/safety.md). The summary counts the runs with
-a safety violation per grid point.
+per_robot.<metric>.<i>, safety.<name> (docs/safety.md), row_check (a row that fails it
+is set aside and run again: docs/failures.md). The summary counts the runs with a safety
+violation per grid point. Exit status 3 if any run failed, unless --allow-failures.
 """
 
 # Printed per grid point: (column, label, scale into the printed unit).

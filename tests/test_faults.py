@@ -412,3 +412,36 @@ def test_a_run_that_does_not_settle_says_so(tmp_path: Path, capsys) -> None:
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["verdict"]["ok"] is False
     assert "Verdict: this run failed." in (out / "index.html").read_text()
+
+
+@pytest.mark.parametrize(
+    ("signum", "status", "line"),
+    [
+        (signal.SIGINT, 130, "interrupted: results written so far are kept"),
+        (signal.SIGTERM, EXIT_TERMINATED, TERMINATED_LINE),
+    ],
+)
+def test_a_signalled_sweep_on_dask_is_one_line_without_a_dask_traceback(
+    tmp_path: Path, signum: int, status: int, line: str
+) -> None:
+    out = tmp_path / "sweep"
+    args = ["triangle_line", "--grid", "allocation.enabled=false", "--grid", "initial.poses=[]"]
+    args += ["--grid", "controller.rate_hz=500,1000", "--duration", "20", "--workers", "1"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "formation_drake.sweep", *args, "--no-progress"]
+        + ["--out", str(out)],
+        cwd=REPO,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(),
+    )
+    assert "to run on a local cluster" in proc.stdout.readline()
+    time.sleep(6.0)  # the cluster is up and its worker inside the first run
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == status, err
+    assert _last_line(err) == line
+    assert "Traceback" not in err and "CancelledError" not in err
+    assert not (out / "results.csv").exists()  # no run finished: no row, no empty table
