@@ -75,7 +75,11 @@ def wait_for_exit(
             ready, _, _ = select.select([stdin], [], [], min(left, POLL_SLICE))
             if ready:
                 return "enter" if stdin.readline() else "eof"
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
+        from formation_drake.errors import Terminated
+
+        if isinstance(e, Terminated):  # not the user at the keyboard: exit 143 as asked
+            raise
         print(file=out, flush=True)
         return "interrupt"
     print(
