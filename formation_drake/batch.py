@@ -655,6 +655,23 @@ def _quiet_dask():
             lg.setLevel(level)
 
 
+def _abandon_clusters() -> None:
+    """Stop the clusters of this process that an interruption caught half started.
+
+    Without this, Dask's own exit hook closes them later and prints the traceback of a
+    worker that never finished starting ("AssertionError: Status.init").
+    """
+    import atexit
+
+    from distributed.deploy import spec
+
+    with _quiet_dask():
+        for cluster in list(spec.SpecCluster._instances):
+            with _quiet_dask():
+                cluster.close(timeout=5)
+    atexit.unregister(spec.close_clusters)
+
+
 class _Cluster:
     """The Dask client of a batch: given, by address, or a LocalCluster on loopback."""
 
@@ -672,23 +689,31 @@ class _Cluster:
             except (OSError, TimeoutError, ValueError) as e:
                 raise UserError(f"--scheduler: cannot connect to {scheduler!r}: {e}") from None
         else:
-            import logging
-
-            from distributed import LocalCluster
-
-            self._cluster = LocalCluster(
-                n_workers=workers or os.cpu_count() or 1,
-                threads_per_worker=1,
-                processes=True,
-                host="127.0.0.1",
-                dashboard_address=None,
-                # Without a dashboard the scheduler still serves /health; on a random
-                # loopback port it never clashes with another cluster's 8787.
-                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                silence_logs=logging.ERROR,
-            )
-            self._own_client = Client(self._cluster)
+            try:
+                self._start_local(workers)
+            except BaseException:  # Ctrl-C or SIGTERM while the cluster starts
+                _abandon_clusters()
+                raise
         self.client = self._own_client
+
+    def _start_local(self, workers: int | None) -> None:
+        """A LocalCluster of `workers` processes on 127.0.0.1 and its client."""
+        import logging
+
+        from distributed import Client, LocalCluster
+
+        self._cluster = LocalCluster(
+            n_workers=workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            # Without a dashboard the scheduler still serves /health; on a random
+            # loopback port it never clashes with another cluster's 8787.
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+            silence_logs=logging.ERROR,
+        )
+        self._own_client = Client(self._cluster)
 
     def close(self) -> None:
         if self._own_client is not None:

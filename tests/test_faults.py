@@ -415,14 +415,16 @@ def test_a_run_that_does_not_settle_says_so(tmp_path: Path, capsys) -> None:
 
 
 @pytest.mark.parametrize(
-    ("signum", "status", "line"),
+    ("signum", "delay", "status", "line"),
     [
-        (signal.SIGINT, 130, "interrupted: results written so far are kept"),
-        (signal.SIGTERM, EXIT_TERMINATED, TERMINATED_LINE),
+        # while the cluster starts (on a busy machine: maybe later; any moment must do)
+        (signal.SIGINT, 1.5, 130, "interrupted: results written so far are kept"),
+        # the cluster is up and its worker inside a run
+        (signal.SIGTERM, 6.0, EXIT_TERMINATED, TERMINATED_LINE),
     ],
 )
 def test_a_signalled_sweep_on_dask_is_one_line_without_a_dask_traceback(
-    tmp_path: Path, signum: int, status: int, line: str
+    tmp_path: Path, signum: int, delay: float, status: int, line: str
 ) -> None:
     out = tmp_path / "sweep"
     args = ["triangle_line", "--grid", "allocation.enabled=false", "--grid", "initial.poses=[]"]
@@ -438,10 +440,12 @@ def test_a_signalled_sweep_on_dask_is_one_line_without_a_dask_traceback(
         env=_env(),
     )
     assert "to run on a local cluster" in proc.stdout.readline()
-    time.sleep(6.0)  # the cluster is up and its worker inside the first run
+    time.sleep(delay)
     proc.send_signal(signum)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == status, err
     assert _last_line(err) == line
-    assert "Traceback" not in err and "CancelledError" not in err
-    assert not (out / "results.csv").exists()  # no run finished: no row, no empty table
+    for noise in ("Traceback", "CancelledError", "Exception ignored", "distributed."):
+        assert noise not in err, err
+    if (out / "results.csv").exists():  # a run finished before the signal: its row is whole
+        assert ResultTable(out / "results.csv").repair() == []
