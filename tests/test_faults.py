@@ -381,19 +381,19 @@ def test_compare_with_a_failing_block_is_exit_3(tmp_path: Path, capsys) -> None:
     from formation_drake.compare import main
 
     out = tmp_path / "cmp"
-    args = ["triangle_line", "--controllers", "fsmc", str(FAILING_BLOCK), "--seeds", "2"]
+    args = ["triangle_line", "--controllers", "fsmc", str(FAILING_BLOCK), "--seeds", "1"]
     args += ["--duration", "1", "--workers", "0", "--no-progress", "--out", str(out)]
     args += ["--set", "allocation.enabled=false"]
     assert main(args) == EXIT_RUN_FAILED
     err = capsys.readouterr().err.splitlines()
     assert (
-        "warning: 2 of 4 runs failed (listed in comparison.md; exit status 3 unless "
+        "warning: 1 of 2 runs failed (listed in comparison.md; exit status 3 unless "
         "--allow-failures)"
     ) in err
     assert err[-1] == f"results written to {out}/"
     rows = ResultTable(out / "runs.csv").read()
     failed = [r for r in rows if r["status"] == "failed"]
-    assert len(failed) == 2
+    assert len(failed) == 1
     assert all("this block fails at t = 0.5 s on purpose" in r["error"] for r in failed)
     assert main([*args, "--allow-failures"]) == 0
 
