@@ -476,7 +476,6 @@ class ResultTable:
             return []
         report = [
             f"{self.path.name} line {number}: {reason}, it will be run again"
-            + ("" if reason == "malformed" else " (malformed)")
             for number, _, reason in rejected
         ]
         aside = self.path.with_name(self.path.name + ".rejected")

@@ -202,8 +202,7 @@ def test_a_row_that_does_not_validate_is_reported_moved_aside_and_run_again(
     bad = corrupt(good)
     path.write_bytes(b"\n".join(bad) + b"\n")
     table = ResultTable(path)
-    suffix = "" if reason == "malformed" else " (malformed)"
-    message = f"results.csv line {line}: {reason}, it will be run again{suffix}"
+    message = f"results.csv line {line}: {reason}, it will be run again"
     assert table.repair() == [message]
     assert capsys.readouterr().err == f"warning: {message} (moved to results.csv.rejected)\n"
     assert _lines(tmp_path / "results.csv.rejected") == [bad[line - 1]]
