@@ -463,6 +463,7 @@ def build_diagram(
             from pydrake.geometry import MeshcatVisualizer
 
             MeshcatVisualizer.AddToBuilder(builder, robots.outputs["geometry_query"], meshcat)
+            viz.use_oblique_camera()  # 3-D robots: a view that can be orbited
 
     diagram = builder.Build()
     diagram.set_name(f"formation_{s.name}_{ctrl_entry.name}")

@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 
 from formation_drake.atomic_io import atomic_path, write_text  # noqa: E402
 from formation_drake.metrics import DISPLAY  # noqa: E402
+from formation_drake.report import colours  # noqa: E402
 from formation_drake.report.figures import (  # noqa: E402
     mean_velocity_errors,
     plot_velocity_errors,
@@ -206,7 +207,14 @@ def plot_index_bars_spread(
             points, mean, std = index_values(rows, c, name)
             xs = np.arange(len(points)) + (k - (len(controllers) - 1) / 2) * width
             ax.bar(
-                xs, mean * d.scale, width, yerr=np.nan_to_num(std * d.scale), capsize=2, label=c
+                xs,
+                mean * d.scale,
+                width,
+                yerr=np.nan_to_num(std * d.scale),
+                capsize=2,
+                color=colours.controller_colour(k),
+                ecolor=colours.BOUND,
+                label=c,
             )
             for x, r, m, s in zip(
                 xs, [r for r in rows if r["metric"] == name], mean, std, strict=True
@@ -242,7 +250,7 @@ def plot_chattering(
         seed: that seed, for the axis label.
     """
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.9))
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = list(colours.CONTROLLER_PALETTE)
     xs = np.arange(len(controllers))
     for ax, name in zip(axes[:2], CHATTERING_INDICES, strict=True):
         d = _DISPLAY[name]
@@ -255,6 +263,7 @@ def plot_chattering(
             0.6,
             yerr=np.nan_to_num(std),
             capsize=3,
+            ecolor=colours.BOUND,
             color=[colors[k % len(colors)] for k in range(len(controllers))],
         )
         ax.set_xticks(xs, controllers)

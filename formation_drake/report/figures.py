@@ -13,16 +13,15 @@ import numpy as np  # noqa: E402
 
 from formation_drake.atomic_io import atomic_path  # noqa: E402
 from formation_drake.metrics import tracking_errors  # noqa: E402
+from formation_drake.report import colours  # noqa: E402
 
 # Up to this many robots the trajectory legend names each one (f1..fN).
 MAX_LEGEND_ROBOTS = 8
 
 
 def robot_colors(n: int) -> list:
-    """One colour per robot, the same as the Meshcat replay's."""
-    from formation_drake.systems.formation_visualizer import robot_color
-
-    return [(c.r(), c.g(), c.b()) for c in (robot_color(i, n) for i in range(n))]
+    """One colour per robot, the same as the Meshcat replay's (`colours.robot_colours`)."""
+    return colours.robot_colours(n)
 
 
 def _save(fig: plt.Figure, path: str | Path) -> Path:
@@ -71,9 +70,10 @@ def plot_trajectory(
     if not listed:
         from matplotlib.lines import Line2D
 
-        proxy = Line2D([], [], color=colors[0], lw=1.4)
-        proxy.set_label(f"robot paths f1..f{n} (hue from red f1 round the colour wheel)")
-    ax.plot(leader[:, 0], leader[:, 1], "k--", lw=1.0, label="virtual leader")
+        proxy = Line2D([], [], color=colors[n // 2], lw=1.4)
+        how = "colour bar" if colours.uses_colormap(n) else "palette"
+        proxy.set_label(f"robot paths f1..f{n} (colour by index: {how})")
+    ax.plot(leader[:, 0], leader[:, 1], "--", color=colours.LEADER, lw=1.0, label="virtual leader")
     t0 = float(getattr(allocation, "init_time", 0.0))
     if t0 > 0:
         from formation_drake.allocation import path_point
@@ -87,7 +87,7 @@ def plot_trajectory(
                 pts[:, i, 0],
                 pts[:, i, 1],
                 ":",
-                color="0.3",
+                color=colours.INIT_PATH,
                 lw=1.0,
                 label="allocated initialization path" if i == 0 else None,
             )
@@ -118,7 +118,7 @@ def plot_trajectory(
             [vy],
             s=160,
             facecolors="none",
-            edgecolors="magenta",
+            edgecolors=colours.WORST_CASE,
             linewidths=2.0,
             zorder=6,
             label="worst safety violation" if k == 0 else None,
@@ -127,7 +127,7 @@ def plot_trajectory(
             label,
             (vx, vy),
             fontsize=7,
-            color="darkmagenta",
+            color=colours.WORST_CASE,
             xytext=(8, -10),
             textcoords="offset points",
             bbox={"fc": "white", "alpha": 0.8, "ec": "none"},
@@ -141,6 +141,19 @@ def plot_trajectory(
         handles.insert(0, proxy)
     handles += obstacle_handles
     # Beside the plot, never over it: paths, detours and obstacles fill any corner.
+    cmap = colours.robot_colormap(n)
+    if cmap is not None:
+        from matplotlib.cm import ScalarMappable
+        from matplotlib.colors import Normalize
+
+        bar = fig.colorbar(
+            ScalarMappable(Normalize(1, n), cmap),
+            ax=ax,
+            location="bottom",
+            shrink=0.6,
+            pad=0.1,
+        )
+        bar.set_label("robot f1 .. fN (path colour)")
     ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Formation trajectories (paper Fig. 7)")
     return _save(fig, path)
@@ -156,12 +169,14 @@ def _draw_obstacles(ax, obstacles: list[list[float]], margin: float | None) -> l
     from formation_drake.systems.formation_visualizer import FOOTPRINT_RADIUS
 
     margin = FOOTPRINT_RADIUS if margin is None else float(margin)
-    color = "tab:red"
+    color = colours.OBSTACLE
     ob = np.asarray(obstacles, dtype=float)
     for x, y, r in ob:
         ax.add_patch(plt.Circle((x, y), r, color=color, alpha=0.6, lw=0, zorder=4))
         if margin > 0:
-            ring = plt.Circle((x, y), r + margin, fill=False, ec=color, lw=0.8)
+            ring = plt.Circle(
+                (x, y), r + margin, fill=False, ec=color, lw=0.8, ls=colours.MARGIN_STYLE
+            )
             ax.add_patch(ring)
     ax.plot(ob[:, 0], ob[:, 1], "o", color=color, ms=3, zorder=5)
     radii = ", ".join(f"{r:g}" for r in sorted(set(ob[:, 2].tolist())))
@@ -171,7 +186,7 @@ def _draw_obstacles(ax, obstacles: list[list[float]], margin: float | None) -> l
     ]  # fmt: skip
     if margin > 0:
         handles.append(
-            Line2D([], [], ls="", marker="o", ms=9, mfc="none", mec=color,
+            Line2D([], [], ls=colours.MARGIN_STYLE, color=color, lw=0.8,
                    label=f"obstacle margin ring (+{margin:g} m robot footprint)")
         )  # fmt: skip
     return handles
@@ -184,7 +199,7 @@ def _draw_formation(ax, pts: np.ndarray, edges, colors, label: str | None = None
             [pts[i, 0], pts[j, 0]],
             [pts[i, 1], pts[j, 1]],
             "-",
-            color="0.5",
+            color=colours.OUTLINE,
             lw=0.8,
             label=label if k == 0 else None,
         )
@@ -260,13 +275,22 @@ def plot_velocity_errors(
         return _save(fig, path)
     if bands is not None:
         for ax, band, unit in zip(axes, bands, ("m/s", "rad/s"), strict=True):
-            ax.axhline(band, color="0.4", ls=":", lw=0.9, label=f"settling band {band:g} {unit}")
+            ax.axhline(
+                band,
+                color=colours.BAND,
+                ls=colours.BAND_STYLE,
+                lw=0.9,
+                label=f"settling band {band:g} {unit}",
+            )
+    palette = colours.controller_colours(list(runs))
     for label, logs in runs.items():
         ev, ew = mean_velocity_errors(logs)
         tt = logs["t"] - tracking_start
         keep = tt >= 0
         # Floor at 1e-6 so the log axis shows exact zeros instead of dropping them.
-        (line,) = axes[0].plot(tt[keep], np.maximum(ev[keep], 1e-6), lw=1.0, label=label)
+        (line,) = axes[0].plot(
+            tt[keep], np.maximum(ev[keep], 1e-6), lw=1.0, color=palette[label], label=label
+        )
         axes[1].plot(
             tt[keep], np.maximum(ew[keep], 1e-6), lw=1.0, color=line.get_color(), label=label
         )
@@ -312,7 +336,13 @@ def plot_index_bars(
         xs = np.arange(len(points))
         for k, c in enumerate(controllers):
             vals = np.asarray(table[c].get(name, [np.nan] * len(points)), dtype=float) * scale
-            ax.bar(xs + (k - (len(controllers) - 1) / 2) * width, vals, width, label=c)
+            ax.bar(
+                xs + (k - (len(controllers) - 1) / 2) * width,
+                vals,
+                width,
+                color=colours.controller_colour(k),
+                label=c,
+            )
         ax.set_xticks(xs, points)
         ax.set_ylabel(label)
         ax.set_xlabel("detection point")

@@ -25,6 +25,7 @@ from formation_drake.laws.fuzzy import (
     normalise_inputs,
     rule_strengths,
 )
+from formation_drake.report import colours
 
 # (label, unit of s, unit of q, unit of s s') per channel.
 _CHANNELS = {
@@ -80,12 +81,16 @@ def _gain_curve(ax, rb: FuzzyRuleBase, ch: FuzzyChannel, key: str, bound: float 
     s = np.linspace(0.0, 1.25 * hi * ch.s_scale, 601)
     x = normalise_inputs(rb, ch, s)
     q = gain_from_output(ch, mamdani_infer(rb, x), tuple(rb.output.universe))
-    ax.plot(s, q, color="C0", lw=2, label=f"$q_{sym}(|s_{sym}|)$")
-    ax.axhline(ch.q_min, color="C2", ls="--", lw=1, label=f"$q_{{min}}$ = {ch.q_min:g}")
-    ax.axhline(ch.q_max, color="C3", ls="--", lw=1, label=f"$q_{{max}}$ = {ch.q_max:g}")
+    ax.plot(s, q, color=colours.CURVE, lw=2, label=f"$q_{sym}(|s_{sym}|)$")
+    # Bounds are greys told apart by their dashes (report/colours.py), never a hue.
+    ax.axhline(ch.q_min, color=colours.BOUND, ls="--", lw=1, label=f"$q_{{min}}$ = {ch.q_min:g}")
+    ax.axhline(ch.q_max, color=colours.BOUND, ls=(0, (6, 2, 1, 2)), lw=1,
+               label=f"$q_{{max}}$ = {ch.q_max:g}")  # fmt: skip
     if bound is not None:
         ax.axhline(bound, color="k", ls=":", lw=1, label=f"disturbance bound {bound:.3g}")
-    ax.axvline(hi * ch.s_scale, color="0.5", ls="-.", lw=1, label=f"s_scale = {ch.s_scale:g}")
+    ax.axvline(
+        hi * ch.s_scale, color=colours.BAND, ls="-.", lw=1, label=f"s_scale = {ch.s_scale:g}"
+    )
     ax.set_xlabel(f"$|s_{sym}|$ [{s_unit}]")
     ax.set_ylabel(f"$q_{sym}$ [{q_unit}]")
     ax.set_title(f"{key} channel (s$_{sym}$ = {sym}$_c$ - {sym})", fontsize=9)
@@ -195,8 +200,10 @@ def _history(
             )
     else:
         lo, med, hi = np.percentile(Y, [5, 50, 95], axis=1)
-        ax.fill_between(t, lo, hi, color="C0", alpha=0.3, label=f"5-95 % of {Y.shape[1]} robots")
-        ax.plot(t, med, color="C0", lw=1, label="median")
+        ax.fill_between(
+            t, lo, hi, color=colours.BAND, alpha=0.4, label=f"5-95 % of {Y.shape[1]} robots"
+        )
+        ax.plot(t, med, color="k", lw=1, label="median")
     ax.set_xlabel("time t [s]")
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
@@ -207,7 +214,7 @@ def _gain_bounds(ax, ch: FuzzyChannel) -> None:
     line, q_min below it), with room for the labels: no legend box over the lines."""
     span = max(ch.q_max - ch.q_min, 1e-9)
     for value, name, where, dy in ((ch.q_max, "max", "bottom", 2), (ch.q_min, "min", "top", -2)):
-        ax.axhline(value, color="C2", ls="--", lw=1)
+        ax.axhline(value, color=colours.BOUND, ls="--", lw=1)
         ax.annotate(
             f"$q_{{{name}}}$ = {value:g}",
             xy=(1.0, value),
@@ -217,7 +224,7 @@ def _gain_bounds(ax, ch: FuzzyChannel) -> None:
             ha="right",
             va=where,
             fontsize=7,
-            color="C2",
+            color=colours.BOUND,
         )
     lo, hi = ax.get_ylim()
     ax.set_ylim(min(lo, ch.q_min - 0.12 * span), max(hi, ch.q_max + 0.12 * span))
@@ -296,7 +303,7 @@ def plot_gain_history(
         (axs[2, 1], config.angular, s_w, "angular"),
     ):
         w, count = _mean_strengths(rb, ch, t, S)
-        ax.bar(pos, w, color="C1", label=f"{key} channel, mean over {count} samples")
+        ax.bar(pos, w, color=colours.CURVE, label=f"{key} channel, mean over {count} samples")
         ax.set_xticks(pos, names, rotation=60, ha="right", fontsize=7)
         ax.set_xlabel("rule [-]")
         ax.set_ylabel("mean firing strength [-]")

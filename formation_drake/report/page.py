@@ -24,14 +24,23 @@ PAGE_NAME = "index.html"
 # Beyond this many robots the metrics table shows min / median / max over the robots.
 MAX_ROBOT_COLUMNS = 12
 
-# What each figure of a run shows (paper figure numbers where there is one).
+# What each figure of a run shows and how to read it (paper figure numbers where there
+# is one; colours as in report/colours.py and docs/visualization.md).
 FIGURE_CAPTIONS = {
-    "trajectory.png": "Formation trajectories: robot paths f1..fN, the virtual leader, "
-    "initialization paths and obstacles (paper Fig. 7).",
-    "velocity_errors.png": "Average linear and angular velocity tracking errors over the "
-    "tracking phase (paper Fig. 8/9).",
-    "fuzzy_gain.png": "Fuzzy switching gains q_v(t), q_w(t) beside the sliding variables, "
-    "and which rules fired (Eq. (16), Fig. 6).",
+    "trajectory.png": "Did the formation form and hold? Robot paths f1..fN in their "
+    "colours (one colour per robot, the same in every figure and the replay), the virtual "
+    "leader's path (black dashed), the allocated initialization paths (grey dotted) from "
+    "the start circles, the formation's outline at a few instants with their times, "
+    "obstacles as grey discs to scale inside a dashed grey margin ring, and the worst "
+    "safety violation (magenta ring), if any (paper Fig. 7).",
+    "velocity_errors.png": "How fast the speeds settled: the robot-averaged |v_d - v| "
+    "(top) and |w_d - w| (bottom) on a log axis against the time since tracking started; "
+    "the dotted grey lines are the settling bands (metrics.settle_band), a dashed vertical "
+    "line marks when the error entered its band for good (paper Fig. 8/9).",
+    "fuzzy_gain.png": "The fuzzy switching gains q_v(t), q_w(t) beside the sliding "
+    "variables s_v, s_w per robot (robot colours; above 8 robots a shaded 5-95 % band "
+    "over robots with its median), dashed grey lines at q_min and q_max, and how often "
+    "each rule fired (Eq. (16), Fig. 6).",
 }
 
 _STYLE = """
@@ -49,9 +58,12 @@ pre { background: #f6f6f6; padding: 0.8em; overflow-x: auto; font-size: 0.85em; 
 figure { margin: 1em 0 2em; }
 figure img { max-width: 100%; border: 1px solid #eee; }
 figcaption { color: #555; font-size: 0.9em; }
+figcaption code { font-size: 0.95em; }
+p.verdict { font-size: 1.05em; background: #f4f6f8; border-left: 4px solid #888;
+            padding: 0.5em 0.8em; }
 iframe.replay { width: 100%; aspect-ratio: 4 / 3; border: 1px solid #ccc; }
-div.diagram { overflow-x: auto; border: 1px solid #eee; }
-img.diagram { max-width: none; }
+div.diagram { border: 1px solid #eee; }
+img.diagram { max-width: 100%; height: auto; }
 .note { color: #8a5300; }
 nav a { margin-right: 1em; }
 """
@@ -144,7 +156,8 @@ def figure_html(out_dir: str | Path, name: str, caption: str = "") -> str:
     cap = caption or FIGURE_CAPTIONS.get(name, "")
     return (
         f'<figure><a href="{esc(name)}"><img src="{esc(name)}" alt="{esc(name)}"></a>'
-        f"<figcaption>{esc(name)}{': ' + esc(cap) if cap else ''}</figcaption></figure>"
+        f"<figcaption>{esc(cap) + ' ' if cap else ''}(<code>{esc(name)}</code>)"
+        "</figcaption></figure>"
     )
 
 
@@ -193,14 +206,16 @@ def replay_html(out_dir: str | Path, name: str = "replay.html") -> str:
         )
     return (
         f'<p>The recorded Meshcat animation, seen from above: <a href="{name}">open '
-        f"{name} full window</a>. It plays by itself (the simulation time is in the "
-        "corner); the <em>Open Controls</em> panel has Animations &rarr; play / pause / "
-        "time scrubber. Robots are coloured boxes (black nose = front) over a pale halo, "
-        "each inside the dark ring of its slot; pale trails grow with the time; grey bars "
-        "join the robots along the formation's outline; the dark disc with a bar is the "
-        "virtual leader; obstacles are dark discs of their true radius inside a red ring "
-        "at radius + the robot's footprint; a magenta disc marks the worst safety "
-        "violation (if any; see Safety).</p>"
+        f"{name} full window</a>. It plays by itself; the time of the frame shown is in "
+        "the top-left corner, a legend in the bottom-left and a scale bar in the "
+        "bottom-right; the <em>Open Controls</em> panel has Animations &rarr; play / "
+        "pause / time scrubber. Robots are boxes in their colours (black nose = front) "
+        "over a pale halo, each inside the dark square of its slot; pale trails grow with "
+        "the time; grey bars join the robots along the formation's outline; the dark disc "
+        "with a bar is the virtual leader; obstacles are grey discs of their true radius "
+        "inside a dashed grey ring at radius + the robot's footprint; a magenta disc marks "
+        "the worst safety violation (if any; see Safety). A 3-D plant's replay opens "
+        "with an oblique camera: drag to orbit, scroll to zoom.</p>"
         f'<iframe class="replay" src="{name}" title="Meshcat replay" loading="lazy">'
         "</iframe>"
     )
@@ -365,6 +380,54 @@ def safety_html(safety: dict, tracking_start: float) -> str:
     return head + facts_html(rows)
 
 
+def run_verdict(metrics: dict, tracking_start: float, notes: Sequence[str] = ()) -> str:
+    """The run's verdict in one line: settled (and when), safety, what is missing.
+
+    Args:
+        metrics: the run's metrics (metrics.json): mean settle_v / settle_w, safety.
+        tracking_start: end of the initialization [s].
+        notes: the run's notes (a figure not drawn, a reduced replay, ...).
+    """
+    from formation_drake.safety import violation_lines
+
+    mean = metrics.get("mean") or {}
+    if not metrics.get("per_robot"):
+        settled = f"no tracking phase (initialization ends at t = {_fmt(tracking_start)} s)"
+    else:
+        sv, sw = mean.get("settle_v"), mean.get("settle_w")
+        ok = [v is not None and math.isfinite(float(v)) for v in (sv, sw)]
+        if all(ok):
+            settled = (
+                f"settled: v after {_fmt(sv)} s, w after {_fmt(sw)} s of tracking "
+                "(robot-averaged error inside its band)"
+            )
+        else:
+            which = " and ".join(k for k, good in zip(("v", "w"), ok, strict=True) if not good)
+            settled = f"NOT settled: {which} never stayed inside its band"
+    safety = metrics.get("safety") or {}
+    lines = violation_lines(safety, tracking_start) if safety else []
+    if not safety:
+        safe = "safety: not measured"
+    elif lines:
+        safe = f"safety: {len(lines)} kind(s) of violation (see Safety)"
+    else:
+        safe = (
+            f"safety: no violation (closest robots {_fmt(safety.get('min_robot_distance'))} m"
+            + (
+                f", obstacle clearance {_fmt(safety.get('min_obstacle_clearance'))} m"
+                if safety.get("min_obstacle_clearance") is not None
+                and math.isfinite(float(safety.get("min_obstacle_clearance")))
+                else ""
+            )
+            + ")"
+        )
+    missing = [n for n in notes if "not drawn" in n or "not written" in n]
+    outputs = (
+        f"{len(missing)} output(s) missing (see notes)" if missing else "every output written"
+    )
+    return f"{settled}; {safe}; {outputs}."
+
+
 def markdown_to_html(text: str) -> str:
     """Markdown (CommonMark with GitHub pipe tables) as HTML, by markdown-it-py.
 
@@ -465,16 +528,21 @@ def write_run_page(
         ("Environment", _environment_text(s)),
     ]
     overview = facts_html(facts)
+    # Figures first: the trajectory answers "did it work", then the verdict, then tables.
+    first, rest = list(figures[:1]), list(figures[1:])
+    verdict = run_verdict(r.metrics, r.tracking_start, notes)
+    result_body = figures_html(out_dir, first) + f'<p class="verdict">{esc(verdict)}</p>'
     if notes:
-        overview += "".join(f'<p class="note">{esc(n)}</p>' for n in notes)
+        result_body += "".join(f'<p class="note">{esc(n)}</p>' for n in notes)
     sections = [
-        Section("Run", overview, "run"),
-        Section("Allocation (Sec. 3.1)", f"<pre>{esc(allocation_text)}</pre>", "allocation"),
+        Section("Result", result_body, "result"),
         Section("Metrics (Table 2 layout)", metrics_table_html(r.metrics), "metrics"),
         Section("Safety", safety_html(r.metrics.get("safety", {}), r.tracking_start), "safety"),
-        Section("Figures", figures_html(out_dir, figures), "figures"),
+        Section("More figures", figures_html(out_dir, rest), "figures"),
         Section("Meshcat replay", replay_html(out_dir), "replay"),
         Section("Diagram", diagram_html(out_dir), "diagram"),
+        Section("Run", overview, "run"),
+        Section("Allocation (Sec. 3.1)", f"<pre>{esc(allocation_text)}</pre>", "allocation"),
         Section("Files", links_html(out_dir, files), "files"),
     ]
     subtitle = s.description or ""
@@ -490,6 +558,8 @@ def write_comparison_page(
     captions: dict[str, str] | None = None,
     links: Sequence[str] = (),
     name: str = PAGE_NAME,
+    verdict: str = "",
+    runs: Sequence[tuple[str, str]] = (),
 ) -> Path:
     """Write the index.html of a comparison (`compare`) into `out_dir`.
 
@@ -503,16 +573,40 @@ def write_comparison_page(
         captions: optional caption per figure name.
         links: further files in `out_dir` to link (CSV, JSON, the runs' pages).
         name: the page's file name.
+        verdict: one line shown under the first figure (`comparison_verdict`).
+        runs: (label, relative folder) of each per-seed run, linked in "Runs".
 
     Returns:
         The path written.
+
+    The page opens with the first figure (the one that answers "which is better"), the
+    verdict, then the tables, the other figures, the runs and the files.
     """
     sections = []
     table = strip_title(table, title)
     body = (markdown_to_html(intro) + "\n" if intro else "") + markdown_to_html(table)
-    sections.append(Section("Results", body, "results"))
+    captions = captions or {}
     if figures:
-        sections.append(Section("Figures", figures_html(out_dir, figures, captions), "figures"))
+        head = figures_html(out_dir, figures[:1], captions)
+        if verdict:
+            head += f'<p class="verdict">{esc(verdict)}</p>'
+        sections.append(Section("Result", head, "result"))
+    sections.append(Section("Tables", body, "results"))
+    if len(figures) > 1:
+        more = figures_html(out_dir, figures[1:], captions)
+        sections.append(Section("More figures", more, "figures"))
+    if runs:
+        items = "".join(
+            f'<li><a href="{esc(path)}/">{esc(label)}</a></li>' for label, path in runs
+        )
+        sections.append(
+            Section(
+                "Runs",
+                "<p>One folder per controller and seed, with its <code>log.npz</code> "
+                f'(the format of <code>run</code>):</p><ul class="runs">{items}</ul>',
+                "runs",
+            )
+        )
     if links:
         sections.append(Section("Files", links_html(out_dir, links), "files"))
     return write_page(out_dir, title, sections, name=name)

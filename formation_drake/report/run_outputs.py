@@ -323,7 +323,7 @@ def _trajectory_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[st
         result.allocation,
         s.allocation.obstacles,
         out_dir / "trajectory.png",
-        title=f"{s.name}: formation trajectories ({result.controller})",
+        title=f"{s.name}: formation trajectories ({result.controller}, {result.plant} plant)",
         obstacle_margin=obstacle_ring_margin(s),
         violations=worst_cases(result.metrics.get("safety", {})),
     )
@@ -345,7 +345,7 @@ def _velocity_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[str]
             result.tracking_start,
             out_dir / "velocity_errors.png",
             settle=settle,
-            title=f"{s.name}: average velocity tracking errors",
+            title=f"{s.name}: average velocity tracking errors ({result.plant} plant)",
             bands=(s.metrics.settle_band[0], s.metrics.settle_band[1]),
         )
         return []
@@ -372,7 +372,7 @@ def _write_replay(s: Scenario, built, result: RunResult, out_dir: Path, mc, tune
     mc.PublishRecording()
     from formation_drake.systems.formation_visualizer import add_time_readout
 
-    write_text(out_dir / "replay.html", add_time_readout(mc.StaticHtml()))
+    write_text(out_dir / "replay.html", add_time_readout(mc.StaticHtml(), viz.legend_html()))
 
 
 def write_outputs(
@@ -405,6 +405,9 @@ def write_outputs(
         parent_work=write_the_rest,
     )
     notes = [n for figure_notes in drawn.values() for n in figure_notes]
+    viz = built.systems.get("meshcat_visualizer")
+    if mc is not None and viz is not None and viz.reduction_note():
+        notes.append(viz.reduction_note())
     a = result.allocation
     extra = {}
     if tuner is not None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import colorsys
 from collections.abc import Sequence
 
 import numpy as np
@@ -10,11 +9,9 @@ from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatParams, Rgba, Sphere
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import Context, LeafSystem
 
+from formation_drake.report import colours
+
 ROBOT_BODY = (0.36, 0.27, 0.10)  # length, width (= wheelbase 2b), height [m]
-# Saturation and value of the robot colours: vivid, so that each robot's hue survives
-# Meshcat's Phong shading (and can be found in a screenshot, tests/test_browser.py).
-ROBOT_SATURATION = 0.9
-ROBOT_VALUE = 0.95
 # Share of white mixed into a robot's colour for its trail, halo and slot marker, so
 # that they read as "belonging to" the robot without being mistaken for it.
 PALE = 0.6
@@ -38,23 +35,41 @@ FOOTPRINT_RADIUS = float(np.hypot(ROBOT_BODY[0], ROBOT_BODY[1]) / 2.0)
 # many pieces in all (a piece is one Meshcat object), at least this many frames each.
 MAX_TRAIL_PIECES = 4000
 MIN_PIECE_FRAMES = 4
-# Colours of the map: formation outline, obstacle, obstacle safety ring.
-OUTLINE_COLOR = Rgba(0.2, 0.2, 0.2, 0.55)
-OBSTACLE_COLOR = Rgba(0.15, 0.15, 0.15, 0.9)
-# Muted (saturation 0.64), so that it is not mistaken for a robot of a red hue.
-OBSTACLE_RING_COLOR = Rgba(0.7, 0.25, 0.25, 1.0)
+# Above this many robots the replay is reduced so that it stays small and loads fast
+# (docs/visualization.md, "Large formations"): it keeps one published frame in
+# `replay_frame_step` (about REDUCED_ROBOT_FRAMES_PER_S robot-frames per simulated
+# second; Meshcat interpolates between them), draws each robot as its body only (no
+# nose, halo or slot marker) and the trails of REDUCED_TRAIL_ROBOTS robots (evenly spread
+# over the indices) in at most REDUCED_TRAIL_PIECES pieces. Measured on grid_300 (30 s):
+# 8.3 MB with 1000 robot-frames/s and every trail, 26 MB unreduced.
+FULL_REPLAY_MAX_ROBOTS = 100
+REDUCED_ROBOT_FRAMES_PER_S = 400.0
+REDUCED_TRAIL_ROBOTS = 24
+REDUCED_TRAIL_PIECES = 8
+# Colours of the map (report/colours.py): formation outline, obstacle, obstacle margin.
+OUTLINE_COLOR = Rgba(*colours.OUTLINE, 0.7)
+OBSTACLE_COLOR = Rgba(*colours.OBSTACLE, 0.9)
+OBSTACLE_RING_COLOR = Rgba(*colours.OBSTACLE, 1.0)
+WORST_CASE_COLOR = Rgba(*colours.WORST_CASE, 0.6)
 # Heights of the layers (the camera looks down the z axis; higher draws on top) [m].
 Z_TRAIL, Z_OUTLINE, Z_SLOT = 0.01, 0.015, 0.2
 
 
 def robot_color(i: int, n: int) -> Rgba:
-    """A distinct, saturated colour per robot: hue i/n (used in Meshcat and the figures).
+    """Robot i's colour of n (`colours.robot_colour`; the same in Meshcat and figures).
 
     For 3 robots these are red, green and blue.
     """
-    h = (i / max(n, 1)) % 1.0
-    r, g, b = colorsys.hsv_to_rgb(h, ROBOT_SATURATION, ROBOT_VALUE)
-    return Rgba(r, g, b, 1.0)
+    return Rgba(*colours.robot_colour(i, n), 1.0)
+
+
+def replay_frame_step(num_robots: int, period: float) -> int:
+    """Every how many publishes (of `period` s) the replay keeps a frame: 1 up to
+    FULL_REPLAY_MAX_ROBOTS robots, beyond that enough to keep the replay near
+    REDUCED_ROBOT_FRAMES_PER_S robot-frames per simulated second."""
+    if num_robots <= FULL_REPLAY_MAX_ROBOTS:
+        return 1
+    return max(1, int(np.ceil(num_robots / (REDUCED_ROBOT_FRAMES_PER_S * period))))
 
 
 def pale(color: Rgba, alpha: float = 1.0, amount: float = PALE) -> Rgba:
@@ -64,9 +79,26 @@ def pale(color: Rgba, alpha: float = 1.0, amount: float = PALE) -> Rgba:
 
 
 def marker_color(color: Rgba) -> Rgba:
-    """A dark, muted version of a robot's colour for its slot ring (saturation 0.6)."""
-    h, _, _ = colorsys.rgb_to_hsv(color.r(), color.g(), color.b())
-    return Rgba(*colorsys.hsv_to_rgb(h, 0.6, 0.5), 1.0)
+    """A dark, muted version of a robot's colour for its slot marker (`colours.dark`)."""
+    return Rgba(*colours.dark((color.r(), color.g(), color.b())), 1.0)
+
+
+def square_vertices(half: float, z: float = 0.0) -> np.ndarray:
+    """(3, 5) vertices of a closed square of half side `half` around the origin: the
+    slot marker's shape (obstacles are circles)."""
+    x = np.array([-1.0, 1.0, 1.0, -1.0, -1.0]) * half
+    y = np.array([-1.0, -1.0, 1.0, 1.0, -1.0]) * half
+    return np.vstack([x, y, np.full(5, z)])
+
+
+def dashed_circle(radius: float, z: float = 0.0, dashes: int = 24) -> tuple[np.ndarray, ...]:
+    """(start, end) (3, dashes) vertex arrays of a dashed circle (`Meshcat.SetLineSegments`):
+    an obstacle's margin ring."""
+    a = np.linspace(0.0, 2.0 * np.pi, 2 * dashes + 1)[:-1]
+    a0, a1 = a[0::2], a[1::2]
+    start = np.vstack([radius * np.cos(a0), radius * np.sin(a0), np.full_like(a0, z)])
+    end = np.vstack([radius * np.cos(a1), radius * np.sin(a1), np.full_like(a1, z)])
+    return start, end
 
 
 def circle_vertices(radius: float, z: float = 0.0, segments: int = 48) -> np.ndarray:
@@ -128,14 +160,18 @@ class FormationVisualizer(LeafSystem):
 
     Each robot is an oriented box in its own colour (`robot_color`) with a black nose on
     its front showing its heading, over a pale disc of the same hue (its halo) that keeps
-    it visible when the view frames a long run. Its slot (its reference, SPEC section 4)
-    is a ring in a dark shade of its hue, drawn above the robot so that both stay
-    visible when the robot sits on its slot. The virtual leader is a dark grey disc
-    with a bar along its heading; obstacles (`draw_obstacles`) are dark discs of their
-    true influence radius inside a red ring at their safety margin. The 2-D top-down
-    camera frames `set_view`'s box. Transforms are published with the simulation time,
-    so a Meshcat recording (``Meshcat.StartRecording``) followed by ``StaticHtml()``
-    replays the run offline.
+    it visible when the view frames a long run. Its slot (its reference) is a square in
+    a dark shade of its hue, drawn above the robot so that both stay visible when the
+    robot sits on its slot. The virtual leader is a dark grey disc with a bar along its
+    heading; obstacles (`draw_obstacles`) are grey discs of their true influence radius
+    inside a dashed grey ring at their safety margin (colours: `report.colours`). The
+    2-D top-down camera frames `set_view`'s box; `use_oblique_camera` makes it a 3-D
+    view that can be orbited (the multibody plant's robots).
+
+    Beyond FULL_REPLAY_MAX_ROBOTS robots the replay is reduced (`reduction_note`): one
+    frame in `replay_frame_step`, bodies only, trails in REDUCED_TRAIL_PIECES pieces.
+    Transforms are published with the simulation time, so a Meshcat recording
+    (``Meshcat.StartRecording``) followed by ``StaticHtml()`` replays the run offline.
 
     While the run goes on, each robot's trail is a pale line of its hue, redrawn every
     `trail_every` publishes. `record_map()` (after the run, before
@@ -184,6 +220,13 @@ class FormationVisualizer(LeafSystem):
         self._times: list[float] = []
         self._slots: list[np.ndarray] = []
         self._line_width = 0.02  # outline thickness [m], set by frame()
+        self.reduced = n > FULL_REPLAY_MAX_ROBOTS
+        self.frame_step = replay_frame_step(n, period)
+        self._period = period
+        self.oblique = False
+        self._box = (-6.0, 6.0, -6.0, 6.0)
+        self.has_obstacles = False
+        self.has_violation = False
         self._setup_scene()
 
     def _setup_scene(self) -> None:
@@ -193,6 +236,8 @@ class FormationVisualizer(LeafSystem):
         for i in range(n):
             color = robot_color(i, n)
             m.SetObject(f"{p}/robot_{i}/body", Box(length, width, height), color)
+            if self.reduced:
+                continue
             m.SetObject(f"{p}/robot_{i}/nose", Sphere(width / 4), Rgba(0.05, 0.05, 0.05, 1.0))
             m.SetTransform(f"{p}/robot_{i}/nose", RigidTransform([length / 2, 0, height / 2]))
         self.set_marker_radius(0.3)
@@ -204,14 +249,16 @@ class FormationVisualizer(LeafSystem):
     def set_marker_radius(self, radius: float) -> None:
         """Radius of the pale halo disc under each robot [m] (0 hides the halos).
 
-        The slot rings get 0.8 of it (at least the robot's half width), so a robot on
-        its slot sits inside its ring.
+        The slot squares get a half side of 0.7 of it (at least the robot's half width),
+        so a robot on its slot sits inside its square. A reduced replay has neither.
         """
         m, p, n = self._meshcat, self._prefix, self.num_robots
-        ring = max(0.8 * radius, 0.6 * ROBOT_BODY[1])
+        if self.reduced:
+            return
+        half = max(0.7 * radius, 0.6 * ROBOT_BODY[1])
         for i in range(n):
             color = robot_color(i, n)
-            m.SetLine(f"{p}/slot_{i}", circle_vertices(ring), 2.0, marker_color(color))
+            m.SetLine(f"{p}/slot_{i}", square_vertices(half), 2.0, marker_color(color))
             path = f"{p}/robot_{i}/halo"
             if radius <= 0:
                 m.Delete(path)
@@ -227,6 +274,10 @@ class FormationVisualizer(LeafSystem):
         shown whole in any wider one (extra room appears on the right).
         """
         m = self._meshcat
+        self._box = (xmin, xmax, ymin, ymax)
+        if self.oblique:
+            self._set_oblique_view()
+            return
         cx, cy = (xmin + xmax) / 2.0, (ymin + ymax) / 2.0
         half_h = max(ymax - ymin, (xmax - xmin) / VIEW_ASPECT) / 2.0
         half_w = VIEW_ASPECT * half_h
@@ -241,6 +292,21 @@ class FormationVisualizer(LeafSystem):
         # position-dependent highlights on the robots that wash their colours out.
         for light, intensity in FLAT_LIGHTS.items():
             m.SetProperty(f"/Lights/{light}/<object>", "intensity", intensity)
+
+    def use_oblique_camera(self) -> None:
+        """Look at the box from above at an angle, with a perspective camera that can be
+        orbited (for 3-D robots, the multibody plant); lights as Meshcat's default."""
+        self.oblique = True
+        self._meshcat.ResetRenderMode()
+        self._set_oblique_view()
+
+    def _set_oblique_view(self) -> None:
+        xmin, xmax, ymin, ymax = self._box
+        cx, cy = (xmin + xmax) / 2.0, (ymin + ymax) / 2.0
+        size = max(xmax - xmin, ymax - ymin)
+        # From the south-west, 35 degrees above the ground, far enough to see the box.
+        eye = [cx - 0.45 * size, cy - 0.75 * size, 0.65 * size]
+        self._meshcat.SetCameraPose(eye, [cx, cy, 0.0])
 
     def frame(self, points: np.ndarray, min_spacing: float | None = None) -> None:
         """Frame the (K, 2) `points` and size the halos so a robot stays visible.
@@ -266,21 +332,23 @@ class FormationVisualizer(LeafSystem):
     ) -> None:
         """Obstacles [x, y, influence radius] (Sec. 3.1, Eq. (2)) at their true size.
 
-        Each is a dark disc of its influence radius inside a red ring of radius
+        Each is a grey disc of its influence radius inside a dashed grey ring of radius
         influence radius + `margin`: how close a robot's centre may come (default
         FOOTPRINT_RADIUS, the robot's footprint; a planner margin can be added by the
         caller). The ring also finds a 4-cm obstacle in a wide view.
         """
         m, p = self._meshcat, self._prefix
         margin = FOOTPRINT_RADIUS if margin is None else float(margin)
+        self.has_obstacles = len(obstacles) > 0
+        self._margin = margin
         m.Delete(f"{p}/obstacles")
         for k, (x, y, r) in enumerate(obstacles):
             path = f"{p}/obstacles/obstacle_{k}"
             m.SetObject(f"{path}/disc", Cylinder(float(r), 0.02), OBSTACLE_COLOR)
             m.SetTransform(f"{path}/disc", RigidTransform([0.0, 0.0, 0.01]))
             if margin > 0:
-                ring = circle_vertices(float(r) + margin, 0.02, 96)
-                m.SetLine(f"{path}/margin", ring, 2.0, OBSTACLE_RING_COLOR)
+                start, end = dashed_circle(float(r) + margin, 0.02)
+                m.SetLineSegments(f"{path}/margin", start, end, 2.0, OBSTACLE_RING_COLOR)
             m.SetTransform(path, RigidTransform([float(x), float(y), 0.0]))
 
     def mark_violation(self, index: int, x: float, y: float) -> None:
@@ -289,7 +357,8 @@ class FormationVisualizer(LeafSystem):
         Static for the whole replay, drawn at ``<prefix>/safety/violation_<index>``.
         """
         path = f"{self._prefix}/safety/violation_{index}"
-        self._meshcat.SetObject(path, Cylinder(0.25, 0.03), Rgba(0.9, 0.0, 0.9, 0.6))
+        self.has_violation = True
+        self._meshcat.SetObject(path, Cylinder(0.25, 0.03), WORST_CASE_COLOR)
         self._meshcat.SetTransform(path, RigidTransform([float(x), float(y), 0.2]))
 
     def draw_state(self, state: np.ndarray) -> None:
@@ -302,9 +371,14 @@ class FormationVisualizer(LeafSystem):
         for i in range(self.num_robots):
             pose = RigidTransform(RollPitchYaw(0, 0, x[i, 2]), [x[i, 0], x[i, 1], 0.05])
             m.SetTransform(f"{p}/robot_{i}", pose)
-            m.SetTransform(f"{p}/slot_{i}", RigidTransform([x[i, 0], x[i, 1], Z_SLOT]))
+            if not self.reduced:
+                m.SetTransform(f"{p}/slot_{i}", RigidTransform([x[i, 0], x[i, 1], Z_SLOT]))
 
     def _publish(self, context: Context) -> None:
+        keep = self._count % self.frame_step == 0
+        self._count += 1
+        if not keep:
+            return
         t = context.get_time()
         x = self._state_port.Eval(context).reshape(-1, 5)
         r = self._ref_port.Eval(context).reshape(-1, 5)
@@ -313,7 +387,8 @@ class FormationVisualizer(LeafSystem):
         for i in range(self.num_robots):
             pose = RigidTransform(RollPitchYaw(0, 0, x[i, 2]), [x[i, 0], x[i, 1], 0.05])
             m.SetTransform(f"{p}/robot_{i}", pose, t)
-            m.SetTransform(f"{p}/slot_{i}", RigidTransform([r[i, 0], r[i, 1], Z_SLOT]), t)
+            if not self.reduced:
+                m.SetTransform(f"{p}/slot_{i}", RigidTransform([r[i, 0], r[i, 1], Z_SLOT]), t)
             self._trails[i].append(x[i, :2].copy())
         self._times.append(t)
         self._slots.append(r[:, :2].copy())
@@ -322,15 +397,14 @@ class FormationVisualizer(LeafSystem):
             RigidTransform(RollPitchYaw(0, 0, leader[2]), [leader[0], leader[1], 0.03]),
             t,
         )
-        self._count += 1
-        if self._count % self._trail_every == 0:
+        if len(self._times) % self._trail_every == 0:
             self.draw_trails()
         m.SetSimulationTime(t)
 
     def draw_trails(self) -> None:
         """(Re)draw each robot's path so far as a pale line of its hue."""
         m, p, n = self._meshcat, self._prefix, self.num_robots
-        for i in range(n):
+        for i in self.trail_robots():
             pts = self._trails[i]
             if len(pts) < 2:
                 continue
@@ -356,9 +430,14 @@ class FormationVisualizer(LeafSystem):
             m.Delete(f"{p}/trail_{i}")
         m.Delete(f"{p}/trails")
         xy = np.stack([np.asarray(tr) for tr in self._trails], axis=1)  # (T, N, 2)
-        for i in range(n):
+        for i in self.trail_robots():
             color = pale(robot_color(i, n), 1.0, 0.35)
-            for k, (a, b) in enumerate(trail_pieces(len(times), n)):
+            pieces = trail_pieces(len(times), n)
+            if self.reduced and len(pieces) > REDUCED_TRAIL_PIECES:
+                step = -(-(len(times) - 1) // REDUCED_TRAIL_PIECES)
+                ends = list(range(0, len(times) - 1, step))
+                pieces = [(a, min(a + step, len(times) - 1)) for a in ends]
+            for k, (a, b) in enumerate(pieces):
                 path = f"{p}/trails/robot_{i}/piece_{k}"
                 seg = xy[a : b + 1, i, :].T
                 m.SetLine(path, np.vstack([seg, np.full((1, seg.shape[1]), Z_TRAIL)]), 2.0, color)
@@ -387,24 +466,120 @@ class FormationVisualizer(LeafSystem):
                     f"{path}/bar", "scale", [max(float(np.hypot(*d)), 1e-6), 1.0, 1.0], t
                 )
 
+    def trail_robots(self) -> list[int]:
+        """Indices of the robots whose trails the replay draws (all unless reduced)."""
+        n = self.num_robots
+        if not self.reduced or n <= REDUCED_TRAIL_ROBOTS:
+            return list(range(n))
+        return sorted(set(np.linspace(0, n - 1, REDUCED_TRAIL_ROBOTS).round().astype(int)))
 
-# The replay's time readout: an overlay in the corner of `replay.html` that shows the
-# animation's time (= the simulation time, transforms are recorded at it) whether or not
-# the controls are open. Plain DOM and requestAnimationFrame, nothing fetched.
+    def reduction_note(self) -> str | None:
+        """What a reduced replay leaves out (None when it is complete)."""
+        if not self.reduced:
+            return None
+        return (
+            f"replay.html is reduced for {self.num_robots} robots (more than "
+            f"{FULL_REPLAY_MAX_ROBOTS}): one frame every {self.frame_step * self._period:g} s "
+            f"(of {self._period:g} s published; the animation interpolates between them), "
+            "robots drawn as their bodies only (no nose, halo or slot marker), the trails of "
+            f"{len(self.trail_robots())} robots in {REDUCED_TRAIL_PIECES} pieces each; "
+            "log.npz and the figures have every sample and every robot."
+        )
+
+    def legend_html(self) -> str:
+        """The replay's legend (HTML, inline style): what each mark is, in its colours."""
+        n = self.num_robots
+
+        def swatch(css: str) -> str:
+            return f'<span style="display:inline-block;width:14px;height:14px;{css}"></span>'
+
+        if colours.uses_colormap(n):
+            ends = (0, n // 2, n - 1)
+            stops = ", ".join(colours.hex_colour(colours.robot_colour(i, n)) for i in ends)
+            robots = (
+                f'<span style="display:inline-block;width:60px;height:10px;'
+                f'background:linear-gradient(90deg, {stops})"></span> robots f1 .. f{n}'
+            )
+        else:
+            robots = (
+                "".join(
+                    swatch(f"background:{colours.hex_colour(colours.robot_colour(i, n))}")
+                    for i in range(min(n, colours.QUALITATIVE_ROBOTS))
+                )
+                + " robots "
+                + (f"f1 .. f{n}" if n > 1 else "f1")
+            )
+        rows = [robots]
+        if not self.reduced:
+            dark = colours.hex_colour(colours.dark(colours.robot_colour(0, n)))
+            rows.append(swatch(f"border:2px solid {dark};box-sizing:border-box") + " its slot")
+        rows.append(swatch("background:#404040;border-radius:50%") + " virtual leader")
+        if self.has_obstacles:
+            grey = colours.hex_colour(colours.OBSTACLE)
+            rows.append(swatch(f"background:{grey};border-radius:50%") + " obstacle")
+            rows.append(
+                swatch(f"border:2px dashed {grey};border-radius:50%;box-sizing:border-box")
+                + f" margin (+{self._margin:g} m)"
+            )
+        if self.has_violation:
+            mag = colours.hex_colour(colours.WORST_CASE)
+            rows.append(swatch(f"background:{mag};border-radius:50%;opacity:0.6") + " worst case")
+        body = "".join(f"<div>{r}</div>" for r in rows)
+        return (
+            '<div id="formation-legend" style="position:fixed;left:10px;bottom:10px;z-index:10;'
+            "font:13px/1.5 system-ui,sans-serif;color:#1d1d1f;background:rgba(255,255,255,0.85);"
+            f'padding:4px 9px;border-radius:4px;pointer-events:none">{body}</div>'
+        )
+
+
+# The replay's overlay: the time readout in the corner of `replay.html` (the time of the
+# frame shown: while playing, after the animation ended, after a seek or a scrub), and,
+# in the 2-D view, a scale bar sized from the orthographic camera. Plain DOM and
+# requestAnimationFrame, nothing fetched.
 TIME_READOUT = """
 <div id="formation-time" style="position:fixed;left:10px;top:10px;z-index:10;
  font:600 16px/1.3 system-ui,sans-serif;color:#1d1d1f;background:rgba(255,255,255,0.85);
  padding:3px 9px;border-radius:4px;pointer-events:none">t = 0.00 s</div>
+<div id="formation-scale" style="position:fixed;right:14px;bottom:14px;z-index:10;
+ font:13px/1.3 system-ui,sans-serif;color:#1d1d1f;background:rgba(255,255,255,0.85);
+ padding:3px 8px;border-radius:4px;pointer-events:none;display:none">
+ <div id="formation-scale-bar" style="height:6px;border:2px solid #1d1d1f;border-top:none">
+ </div><div id="formation-scale-text" style="text-align:center"></div></div>
 <script>
 (function () {
   var el = document.getElementById("formation-time");
+  var box = document.getElementById("formation-scale");
+  var bar = document.getElementById("formation-scale-bar");
+  var label = document.getElementById("formation-scale-text");
+  var shown = 0, last = null, hooked = null;
+  function hook(an) {
+    // A seek shows the frame at its time without moving the animator's own clock.
+    var seek = an.seek.bind(an);
+    an.seek = function (t) { shown = Math.max(0, Math.min(an.duration || 0, t)); seek(t); };
+    hooked = an;
+  }
+  function scale() {
+    var cam = viewer.camera, canvas = viewer.renderer && viewer.renderer.domElement;
+    if (!cam || !cam.isOrthographicCamera || !canvas || !canvas.clientHeight) {
+      box.style.display = "none"; return; }
+    var mpp = (cam.top - cam.bottom) / cam.zoom / canvas.clientHeight;
+    var want = 120 * mpp, p = Math.pow(10, Math.floor(Math.log10(want))), len = p;
+    [1, 2, 5, 10].forEach(function (k) { if (k * p <= want) len = k * p; });
+    bar.style.width = (len / mpp).toFixed(0) + "px";
+    label.textContent = len + " m";
+    box.style.display = "block";
+  }
   function tick() {
-    var a = window.viewer && viewer.animator && viewer.animator.actions;
-    if (a && a.length) {
-      var t = 0;
-      for (var k = 0; k < a.length; k++) { t = Math.max(t, a[k].time); }
-      el.textContent = "t = " + t.toFixed(2) + " s";
+    var an = window.viewer && viewer.animator;
+    if (an && an.actions && an.actions.length) {
+      if (hooked !== an) hook(an);
+      // The animator's clock while it plays, when it ends and when the scrubber moves;
+      // a direct seek sets `shown` itself.
+      if (an.playing || an.time !== last) shown = an.time;
+      last = an.time;
+      el.textContent = "t = " + shown.toFixed(2) + " s";
     }
+    if (window.viewer) scale();
     requestAnimationFrame(tick);
   }
   requestAnimationFrame(tick);
@@ -413,9 +588,11 @@ TIME_READOUT = """
 """
 
 
-def add_time_readout(static_html: str) -> str:
-    """`Meshcat.StaticHtml()` with TIME_READOUT before its closing body tag."""
+def add_time_readout(static_html: str, overlay: str = "") -> str:
+    """`Meshcat.StaticHtml()` with TIME_READOUT (and `overlay`, e.g. the legend of
+    `FormationVisualizer.legend_html`) before its closing body tag."""
+    extra = overlay + TIME_READOUT
     k = static_html.rfind("</body>")
     if k < 0:
-        return static_html + TIME_READOUT
-    return static_html[:k] + TIME_READOUT + static_html[k:]
+        return static_html + extra
+    return static_html[:k] + extra + static_html[k:]
