@@ -393,19 +393,23 @@ def write_outputs(
     )
     comp.table_rows, comp.markdown = files.rows, files.markdown
     if not prefix:
+        from formation_drake.report import comparison as rc
         from formation_drake.report.page import write_comparison_page
 
         write_comparison_page(
             comp.out_dir,
             title,
             files.markdown,
-            figures=[
-                "velocity_errors.png",
-                "position_indices.png",
-                "velocity_indices.png",
-                "chattering.png",
-            ],
+            figures=list(rc.PAGE_FIGURES),
+            captions=rc.FIGURE_CAPTIONS,
             links=["comparison.md", "comparison.csv", "comparison.json", "runs.csv"],
+            verdict=rc.comparison_verdict(
+                files.rows, comp.controllers, len(comp.rows), failures(comp.rows)
+            ),
+            runs=rc.name_run_folders(
+                comp.out_dir / "runs",
+                [(s.run_id, s.controller, s.seed) for s in comp.specs],
+            ),
         )
     return comp
 

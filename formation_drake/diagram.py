@@ -32,13 +32,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("scenario", nargs="+", help="shipped scenario name(s) or YAML path(s)")
     who = p.add_mutually_exclusive_group()
-    who.add_argument("--controller", metavar="BLOCK", help=CONTROLLER_HELP)
+    who.add_argument(
+        "--controller",
+        metavar="BLOCK",
+        help=CONTROLLER_HELP.format(names=", ".join(builtin_names("controller"))),
+    )
     who.add_argument(
         "--every-controller",
         action="store_true",
         help="one diagram per built-in controller (fsmc, smc, smc_sat, fagntsmc)",
     )
-    p.add_argument("--plant", metavar="BLOCK", help=PLANT_HELP)
+    p.add_argument(
+        "--plant", metavar="BLOCK", help=PLANT_HELP.format(names=", ".join(builtin_names("plant")))
+    )
     p.add_argument(
         "--style",
         choices=STYLES,

@@ -322,19 +322,24 @@ def _from_file(group: str, spec: str, path: Path, attr: str | None) -> Entry:
 
 
 CONTROLLER_HELP = (
-    "controller block: fsmc | smc | smc_sat | fagntsmc, an entry point name, "
+    "controller block: a built-in ({names}), an entry point name, "
     "package.module:factory or path/to/file.py[:factory] (default: scenario's)"
 )
 PLANT_HELP = (
-    "plant block: wheeled (the paper's robots) or a name/path as for --controller "
-    "(default: scenario's)"
+    "plant block: a built-in ({names}; wheeled is the paper's robots) or a name/path as "
+    "for --controller (default: scenario's)"
 )
 
 
 def add_block_arguments(parser: argparse.ArgumentParser) -> None:
-    """The verbs' `--controller BLOCK` and `--plant BLOCK` options (docs/extending.md)."""
-    parser.add_argument("--controller", metavar="BLOCK", help=CONTROLLER_HELP)
-    parser.add_argument("--plant", metavar="BLOCK", help=PLANT_HELP)
+    """The verbs' `--controller BLOCK` and `--plant BLOCK` options (docs/extending.md);
+    their help lists the built-in blocks (`builtin_names`)."""
+    controllers = ", ".join(builtin_names("controller"))
+    plants = ", ".join(builtin_names("plant"))
+    parser.add_argument(
+        "--controller", metavar="BLOCK", help=CONTROLLER_HELP.format(names=controllers)
+    )
+    parser.add_argument("--plant", metavar="BLOCK", help=PLANT_HELP.format(names=plants))
 
 
 def resolve_option(option: str, group: str, spec: str) -> Entry:

@@ -2,7 +2,8 @@
 
 Writes into the output folder: metrics.json, log.npz, trajectory.png (Fig. 7),
 velocity_errors.png (Fig. 8), fuzzy_gain.png, diagram.dot (+ .svg with Graphviz),
-replay.html (Meshcat recording, unless --no-meshcat) and index.html. Then, with Meshcat
+replay.html (Meshcat recording, unless --no-meshcat), movie.mp4 and movie.gif (with
+--movie) and index.html. Then, with Meshcat
 on and a terminal on stdin, it keeps the live Meshcat showing the recording until Enter
 (formation_drake.meshcat_wait; --no-wait or simulation.meshcat_wait: 0 skip this).
 """
@@ -60,6 +61,12 @@ def build_parser() -> argparse.ArgumentParser:
         "Meshcat keeps showing the recording until Enter, Ctrl-C or simulation.meshcat_wait s",
     )
     p.add_argument("--realtime", action="store_true", help="pace the simulation at real time")
+    p.add_argument(
+        "--movie",
+        action="store_true",
+        help="also write movie.mp4 and movie.gif of the top-down view from log.npz "
+        "(python -m formation_drake.movie; needs imageio-ffmpeg or an ffmpeg)",
+    )
     p.add_argument(
         "--interactive",
         action="store_true",
@@ -157,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         realtime=args.realtime or args.interactive,
         interactive=args.interactive,
         keep_serving=not args.no_wait,
+        movie=args.movie,
     )
     return 0
 

@@ -336,7 +336,7 @@ def safety_text(safety: dict) -> str:
     if safety.get("num_obstacles", 0) and c is not None and math.isfinite(c):
         robot = int(safety["obstacle_worst_robot"]) + 1
         parts.append(
-            f"min obstacle clearance: {_num(c)} m (robot f{robot}"
+            f"min obstacle clearance, whole run: {_num(c)} m (robot f{robot}"
             f", allocation.obstacles[{int(safety['obstacle_worst_obstacle'])}], t = "
             f"{safety['obstacle_worst_time']:.2f} s; footprint radius "
             f"{safety['footprint_radius']:g} m)"
@@ -346,7 +346,7 @@ def safety_text(safety: dict) -> str:
     d = safety.get("min_robot_distance")
     if d is not None and math.isfinite(d):
         parts.append(
-            f"min robot distance over the whole run: {_num(d)} m (f"
+            f"min robot distance, whole run: {_num(d)} m (f"
             f"{int(safety['robot_worst_i']) + 1}, f{int(safety['robot_worst_j']) + 1}, t = "
             f"{safety['robot_worst_time']:.2f} s; safety distance "
             f"{safety['safety_distance']:g} m)"

@@ -68,7 +68,7 @@ def test_metrics_table_in_paper_units_per_robot_and_si() -> None:
         "f in SI units",
     ]
     assert _cells(html, "Ave_x") == ["10^-3 m", "1", "2", "3", "2", "0.002 m"]
-    assert _cells(html, "Torque energy &gt; 5 Hz")[-1] == "0.25"  # a fraction: unit 1
+    assert _cells(html, "Torque energy &gt; 5 Hz")[-1] == "0.25 (fraction)"  # unit 1
     assert _cells(html, "Ave_theta") == ["10^-4 rad", "2", "2", "2", "2", "0.0002 rad"]
     assert _cells(html, "Torque energy &gt; 5 Hz")[:2] == ["%", "25"]
     assert "Ave_y" not in html  # only the indices the run has

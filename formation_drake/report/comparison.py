@@ -400,3 +400,118 @@ def write_comparison(
         rows, controllers, curves, paths["chattering"], f"{title}: chattering", seed=seed
     )
     return ComparisonFiles(rows=rows, markdown=md, paths=paths)
+
+
+# ------------------------------------------------------------------------------- the page
+
+# What each figure of a comparison shows and how to read it, by file name (no prefix).
+FIGURE_CAPTIONS = {
+    "velocity_indices.png": "Which controller tracks better: bars of Ave_v, Ave_w and the "
+    "combined indices per detection point f1..fN and their mean f (lower is better), one "
+    "colour per controller (not the robots' colours); a bar is the mean over seeds, its "
+    "grey error bar ± one standard deviation over seeds; a * above a bar at f marks a "
+    "Holm-corrected p < 0.05 against the first controller (paper Fig. 10, 11).",
+    "position_indices.png": "Position side: bars of Ave_x, Ave_y, Ave_theta and Ave_c "
+    "(position) per detection point, mean ± std over seeds, * as above (Table 2, Fig. 11).",
+    "velocity_errors.png": "The robot-averaged |v_d - v| and |w_d - w| of the first seed, "
+    "one curve per controller on a log axis, against the time since tracking started; a "
+    "dashed vertical line in the controller's colour marks when its error settled "
+    "(paper Fig. 8, 9).",
+    "chattering.png": "Chattering: the wheel torques' total variation and their energy "
+    "share above 5 Hz (f: mean over robots; bars mean ± std over seeds, lower is "
+    "smoother), and the last 0.25 s of robot f1's right-wheel torque in the first seed.",
+}
+# The figures of a comparison page, the one that answers "which is better" first.
+PAGE_FIGURES = (
+    "velocity_indices.png",
+    "position_indices.png",
+    "velocity_errors.png",
+    "chattering.png",
+)
+# The index the verdict line names (the paper's combined index).
+VERDICT_METRIC = "ave_c"
+
+
+def comparison_verdict(
+    rows: Sequence[Mapping[str, Any]],
+    controllers: Sequence[str],
+    num_runs: int,
+    failed: Sequence[str] = (),
+) -> str:
+    """One line: how many runs were ok, each controller's combined index at f (mean ±
+    std over seeds, paper units) and whether it differs from the first controller.
+
+    Args:
+        rows: the comparison table rows (`comparison_rows`).
+        controllers: the controllers, the first the reference.
+        num_runs: how many runs the comparison asked for.
+        failed: lines naming the failed runs.
+    """
+    ok = num_runs - len(failed)
+    parts = [f"{ok} of {num_runs} runs ok" + (f", {len(failed)} failed" if failed else "")]
+    row = row_of(rows, VERDICT_METRIC)
+    if row is not None:
+        d = _DISPLAY[VERDICT_METRIC]
+
+        def num(v: object) -> str:
+            v = float("nan") if v is None else float(v)
+            return f"{v * d.scale:.3g}" if math.isfinite(v) else "n/a"
+
+        values = ", ".join(
+            f"{c} {num(row.get(f'{c}.mean'))} ± {num(row.get(f'{c}.std'))}" for c in controllers
+        )
+        parts.append(f"{d.label} at f [{d.paper_unit}], lower is better: {values}")
+        ref = controllers[0]
+        for c in controllers[1:]:
+            p = row.get(f"{c}.p_holm")
+            if p is None or not math.isfinite(float(p)):
+                parts.append(f"{c} vs {ref}: no test")
+                continue
+            sig = "differs" if float(p) < SIGNIFICANCE else "no significant difference"
+            parts.append(f"{c} vs {ref}: {sig} (p Holm = {float(p):.2g})")
+    return "; ".join(parts) + "."
+
+
+def run_folder_name(controller: str, seed: int) -> str:
+    """The readable name of one run's folder in a comparison: ``<label>-seed<k>``."""
+    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in Path(controller).stem)
+    return f"{safe}-seed{int(seed)}"
+
+
+def name_run_folders(
+    log_dir: str | Path, runs: Sequence[tuple[str, str, int]]
+) -> list[tuple[str, str]]:
+    """Give each run's folder under `log_dir` its readable name (`run_folder_name`).
+
+    The folder a batch writes is named by the run's id (a hash, which lets a rerun skip
+    finished runs); beside it goes a symbolic link ``<label>-seed<k>`` to it (a copy of
+    its log.npz where links are not allowed).
+
+    Args:
+        log_dir: the comparison's runs folder.
+        runs: (run_id, controller label, seed) of every run.
+
+    Returns:
+        (name, path relative to the comparison folder) of each run that has a folder.
+    """
+    import shutil
+
+    log_dir = Path(log_dir)
+    out = []
+    for run_id, label, seed in runs:
+        target = log_dir / run_id
+        if not target.is_dir():
+            continue
+        name = run_folder_name(label, seed)
+        link = log_dir / name
+        if link.is_symlink() or link.is_file():
+            link.unlink()
+        if not link.exists():
+            try:
+                link.symlink_to(run_id, target_is_directory=True)
+            except OSError:
+                link.mkdir()
+                for f in target.iterdir():
+                    shutil.copy2(f, link / f.name)
+        out.append((name, f"{log_dir.name}/{name}"))
+    return out

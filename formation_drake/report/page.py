@@ -59,6 +59,7 @@ figure { margin: 1em 0 2em; }
 figure img { max-width: 100%; border: 1px solid #eee; }
 figcaption { color: #555; font-size: 0.9em; }
 figcaption code { font-size: 0.95em; }
+div.first img { max-height: 620px; width: auto; }
 p.verdict { font-size: 1.05em; background: #f4f6f8; border-left: 4px solid #888;
             padding: 0.5em 0.8em; }
 iframe.replay { width: 100%; aspect-ratio: 4 / 3; border: 1px solid #ccc; }
@@ -221,6 +222,22 @@ def replay_html(out_dir: str | Path, name: str = "replay.html") -> str:
     )
 
 
+def movie_html(out_dir: str | Path) -> str:
+    """The run's movie (`run --movie`, report/movie.py) as a video, or "" without one."""
+    if not (Path(out_dir) / "movie.mp4").is_file():
+        return ""
+    gif = (
+        ' and <a href="movie.gif">movie.gif</a> (for slides)'
+        if (Path(out_dir) / "movie.gif").is_file()
+        else ""
+    )
+    return (
+        "<p>The top-down view from log.npz with trails, the time and a scale bar: "
+        f'<a href="movie.mp4">movie.mp4</a>{gif}.</p>'
+        '<video src="movie.mp4" controls muted style="max-width:100%"></video>'
+    )
+
+
 def links_html(out_dir: str | Path, names: Sequence[str]) -> str:
     """A list of links to those of `names` that exist in `out_dir`."""
     items = [
@@ -266,7 +283,7 @@ def metrics_table_html(metrics: dict) -> str:
         m = float("nan") if m is None else float(m)
         cells = [esc(d.label), esc(d.paper_unit)]
         cells += [_fmt(v * d.scale) for v in shown]
-        si = _fmt(m) if d.unit == "1" else f"{_fmt(m)} {esc(d.unit)}"
+        si = f"{_fmt(m)} (fraction)" if d.unit == "1" else f"{_fmt(m)} {esc(d.unit)}"
         cells += [f"<strong>{_fmt(m * d.scale)}</strong>", si]
         row = "<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>"
         groups[d.name in OF_MEAN_ERROR].append(row)
@@ -309,7 +326,7 @@ def metrics_table_html(metrics: dict) -> str:
         )
     if form:
         labels = {
-            "min_distance": ("Minimum distance between robots", "m"),
+            "min_distance": ("Minimum distance between robots, tracking phase", "m"),
             "max_abs_torque": ("Largest wheel torque", "N m"),
             "tracking_start": ("Tracking starts (end of initialization)", "s"),
             "averaged_from": ("Averages from", "s"),
@@ -490,6 +507,8 @@ def write_run_page(
         "diagram.dot",
         "diagram.svg",
         "replay.html",
+        "movie.mp4",
+        "movie.gif",
     ),
 ) -> Path:
     """Write the run's index.html into `out_dir` (after every other file of the run).
@@ -531,7 +550,10 @@ def write_run_page(
     # Figures first: the trajectory answers "did it work", then the verdict, then tables.
     first, rest = list(figures[:1]), list(figures[1:])
     verdict = run_verdict(r.metrics, r.tracking_start, notes)
-    result_body = figures_html(out_dir, first) + f'<p class="verdict">{esc(verdict)}</p>'
+    result_body = (
+        f'<div class="first">{figures_html(out_dir, first)}</div>'
+        f'<p class="verdict">{esc(verdict)}</p>'
+    )
     if notes:
         result_body += "".join(f'<p class="note">{esc(n)}</p>' for n in notes)
     sections = [
@@ -540,6 +562,7 @@ def write_run_page(
         Section("Safety", safety_html(r.metrics.get("safety", {}), r.tracking_start), "safety"),
         Section("More figures", figures_html(out_dir, rest), "figures"),
         Section("Meshcat replay", replay_html(out_dir), "replay"),
+        *([Section("Movie", movie_html(out_dir), "movie")] if movie_html(out_dir) else []),
         Section("Diagram", diagram_html(out_dir), "diagram"),
         Section("Run", overview, "run"),
         Section("Allocation (Sec. 3.1)", f"<pre>{esc(allocation_text)}</pre>", "allocation"),
@@ -587,7 +610,7 @@ def write_comparison_page(
     body = (markdown_to_html(intro) + "\n" if intro else "") + markdown_to_html(table)
     captions = captions or {}
     if figures:
-        head = figures_html(out_dir, figures[:1], captions)
+        head = f'<div class="first">{figures_html(out_dir, figures[:1], captions)}</div>'
         if verdict:
             head += f'<p class="verdict">{esc(verdict)}</p>'
         sections.append(Section("Result", head, "result"))

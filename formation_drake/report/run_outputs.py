@@ -113,6 +113,15 @@ def _min_slot_spacing(slots: np.ndarray) -> float:
     return float(d.min())
 
 
+def _viewer_lifetime(s: Scenario, keep_serving: bool) -> str:
+    """What the Meshcat URL line adds when the viewer will not outlive the run."""
+    from formation_drake.meshcat_wait import can_wait
+
+    if keep_serving and s.simulation.meshcat_wait > 0 and can_wait(sys.stdin):
+        return ""
+    return " (the viewer closes when the run exits; replay.html keeps the recording)"
+
+
 def _wait_for_browser(mc, timeout: float) -> None:
     if timeout <= 0 or mc.GetNumActiveConnections() > 0:
         return
@@ -132,6 +141,7 @@ def execute_run(
     browser_wait: float = BROWSER_WAIT,
     tuner_hook=None,
     keep_serving: bool = False,
+    movie: bool = False,
 ) -> RunResult:
     """Simulate `s` and write all outputs into `out_dir`; returns the result.
 
@@ -153,6 +163,7 @@ def execute_run(
             recording until Enter, Ctrl-C or `simulation.meshcat_wait` seconds
             (`formation_drake.meshcat_wait`); only when stdin is a terminal, and not
             after an interactive run that Ctrl-C stopped (the user asked to quit).
+        movie: also write movie.mp4 and movie.gif from log.npz (report/movie.py).
     """
     out_dir = Path(out_dir)
     if interactive and not meshcat:
@@ -164,7 +175,7 @@ def execute_run(
 
         mc = start_meshcat()
         if not quiet:
-            print(f"Meshcat (localhost only): {mc.web_url()}")
+            print(f"Meshcat (localhost only): {mc.web_url()}{_viewer_lifetime(s, keep_serving)}")
     built = build_diagram(s, meshcat=mc)
     viz = built.systems.get("meshcat_visualizer")
     if viz is not None:
@@ -225,7 +236,11 @@ def execute_run(
     # Printed even when quiet: a run that hit something must say so (docs/safety.md).
     for line in violation_lines(result.metrics.get("safety", {}), result.tracking_start):
         print(f"warning: {line}", file=sys.stderr)
-    write_outputs(s, built, result, out_dir, mc, tuner=tuner, quiet=quiet)
+    if movie:  # before the page, which links the movie; a missing ffmpeg fails here
+        from formation_drake.report.movie import ffmpeg_exe
+
+        ffmpeg_exe()
+    write_outputs(s, built, result, out_dir, mc, tuner=tuner, quiet=quiet, movie=movie)
     if not quiet:
         print(f"results written to {out_dir}/ (open {out_dir / 'index.html'})")
     if keep_serving and mc is not None and not ctrl_c:
@@ -376,7 +391,14 @@ def _write_replay(s: Scenario, built, result: RunResult, out_dir: Path, mc, tune
 
 
 def write_outputs(
-    s, built, result: RunResult, out_dir: Path, mc, tuner=None, quiet: bool = False
+    s,
+    built,
+    result: RunResult,
+    out_dir: Path,
+    mc,
+    tuner=None,
+    quiet: bool = False,
+    movie: bool = False,
 ) -> None:
     """metrics.json, log.npz, figures, diagram, replay.html, index.html; each atomically."""
     from formation_drake.run import save_logs
@@ -441,6 +463,12 @@ def write_outputs(
             **extra,
         },
     )
+    if movie:
+        from formation_drake.report.movie import write_movie
+
+        for path in write_movie(out_dir):
+            if not quiet:
+                print(f"wrote {path.name}")
     for n in notes:
         if not quiet:
             print("note:", n)

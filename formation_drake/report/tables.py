@@ -25,8 +25,8 @@ def _fmt(x: float) -> str:
 
 
 def si_text(value: float, unit: str) -> str:
-    """A value in SI with its unit; a unit of 1 (a fraction) is not written."""
-    return _fmt(value) if unit == "1" else f"{_fmt(value)} {unit}"
+    """A value in SI with its unit; a unit of 1 is written as "(fraction)"."""
+    return f"{_fmt(value)} (fraction)" if unit == "1" else f"{_fmt(value)} {unit}"
 
 
 def _block(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -81,7 +81,7 @@ def metrics_table(metrics: dict, title: str = "") -> str:
             )
         )
     out.append(
-        f"min distance between robots: {_fmt(form.get('min_distance', float('nan')))} m; "
+        f"min robot distance, tracking: {_fmt(form.get('min_distance', float('nan')))} m; "
         f"tracking from t = {_fmt(form.get('tracking_start', 0.0))} s for "
         f"{_fmt(form.get('duration', float('nan')))} s"
     )
