@@ -40,7 +40,7 @@ def _scenario():
     return s
 
 
-def test_fsmc_reads_like_fig4_and_fig6_left_to_right() -> None:
+def test_fsmc_reads_like_fig4_and_fig6_stage_by_stage() -> None:
     built = build_diagram(_scenario(), "fsmc", with_loggers=True)
     dot = diagram_dot(built.diagram)
     clusters, edges = parse(dot)
@@ -79,7 +79,10 @@ def test_fsmc_reads_like_fig4_and_fig6_left_to_right() -> None:
     # Port names and sizes in multiples of N on the edges; short block names.
     assert 'label="reference\\nq_d, u_d per slot · 5N"' in dot
     assert 'label="torque_sum\\nu_S · N"' in dot
-    assert 'headlabel="sliding_variable\\ns_v, s_v\' · 2N"' in dot
+    # Inside a row (the speed loops and their scheduler) the paper's symbol only, at the
+    # edge's middle: no label sits on an arrowhead anywhere.
+    assert 'label="s_v, s_v\' · 2N"' in dot
+    assert "headlabel" not in dot and "taillabel" not in dot
     assert "<B>Position loop</B>" in dot and "formation_drake.systems" not in dot
 
 
@@ -111,9 +114,15 @@ def test_noise_delay_and_torque_limit_land_on_the_plant_side() -> None:
     srcs = {g.dst: g.src for g in flow.feedback}
     assert srcs["position_loop"] == srcs["linear_speed_loop"] == "measured_state"
     assert srcs["target_allocator"] == "wheeled_robot_plant"
-    # Two feedback buses, tied so that both run along the bottom.
+    # Two feedback buses up the right-hand side, each ending at its source's bottom:
+    # the plant's true state to the allocator, the measured state to the loops.
     dot = diagram_dot(build_diagram(s, "fsmc").diagram)
-    assert re.search(r"  fb0_\d+ -> fb1_\d+ \[style=invis, weight=6\];", dot)
+    ids = dict(re.findall(r'^\s+(b\d+) \[label=.*tooltip="([^"]+)"', dot, re.M))
+    ends = re.findall(r"  fb(\d)_\d+ -> (b\d+):s \[dir=back", dot)
+    assert sorted((k, ids[b]) for k, b in ends) == [
+        ("0", "wheeled_robot_plant"),
+        ("1", "measured_state"),
+    ]
 
 
 class _Block(LeafSystem):

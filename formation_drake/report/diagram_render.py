@@ -4,10 +4,12 @@ Two styles:
 
 * ``paper`` (default): the closed loop as the paper draws it (Fig. 4 three closed loops,
   Fig. 6 fuzzy sliding-mode structure), computed from the built Diagram by
-  `report.signal_flow`: four clusters left to right (allocation and virtual leader;
-  outer position loop; speed loops with the gain scheduler; torque mix, plant and
-  disturbance), short block names, port names and signal sizes (`5N`) on the edges,
-  the measured state fed back along the bottom, logging sinks and visualizers hidden.
+  `report.signal_flow`: four clusters, one row each from top to bottom, so that the
+  picture fits a page's width (allocation and virtual leader; outer position loop;
+  speed loops with the gain scheduler; torque mix, plant and disturbance), signals left
+  to right inside a row, short block names, port names and signal sizes (`5N`) on the
+  edges (inside a row the paper's symbol only), the measured state fed back up the
+  right-hand side, no label at an arrowhead, logging sinks and visualizers hidden.
 * ``drake``: Drake's own `Diagram.GetGraphvizString` (every port of every system).
 """
 
@@ -102,8 +104,10 @@ def block_label(flow: SignalFlow, name: str) -> tuple[str, str]:
     return title, sub
 
 
-def _edge_label(flow: SignalFlow, g) -> str:
+def _edge_label(flow: SignalFlow, g, short: bool = False) -> str:
     port = edge_port_name(g)
+    if short and (PORT_SYMBOLS.get(g.src_port) or PORT_SYMBOLS.get(g.dst_port)):
+        port = ""
     sym = PORT_SYMBOLS.get(g.src_port) or PORT_SYMBOLS.get(g.dst_port, "")
     size = flow.size_text(g.size)
     lines = [port] if port else []
@@ -126,9 +130,10 @@ def paper_dot(diagram: Diagram, num_robots: int | None = None) -> str:
     ids = {b: f"b{k}" for k, b in enumerate(flow.order)}
     out = [
         f"digraph {_q(diagram.get_name() or 'diagram')} {{",
-        "  graph [rankdir=LR, newrank=true, splines=spline, forcelabels=true, nodesep=0.45, "
-        'ranksep=0.45, fontname="Helvetica", fontsize=12, labeljust=l, pad=0.25, '
-        f"label={_q(_caption(flow))}, labelloc=b];",
+        "  graph [rankdir=TB, newrank=true, splines=spline, forcelabels=true, nodesep=0.35, "
+        'ranksep=0.5, fontname="Helvetica", fontsize=12, labeljust=l, pad=0.25, '
+        # "\\l" ends a left-justified line of the caption (not escaped by _q).
+        f"label={_q(_caption(flow)).replace(chr(92) * 2 + 'l', chr(92) + 'l')}, labelloc=b];",
         '  node [shape=box, style="rounded,filled", fillcolor=white, color="#444444", '
         'fontname="Helvetica", fontsize=11, margin="0.12,0.05"];',
         '  edge [fontname="Helvetica", fontsize=8, arrowsize=0.6, color="#333333"];',
@@ -151,37 +156,46 @@ def paper_dot(diagram: Diagram, num_robots: int | None = None) -> str:
             out.append(f"    {ids[b]} [label={label}, tooltip={_q(b)}{extra}];")
         out.append("  }")
     rank_of = _ranks(flow)
-    # The columns: rank=same per column, and an invisible edge from each column to the
-    # next so that they keep their order (rank=same alone does not order them).
+    # One row per stage, top to bottom (so the picture fits a page's width), the last
+    # stage in two: torque mix, actuation and plant, then under them what only the
+    # plant's side has (exogenous sources such as the disturbance, and sensing). Inside
+    # a row the blocks run left to right in the order of their columns (`_ranks`).
     top_down = _column_order(flow)
-    columns = [[b for b in top_down if rank_of[b] == c] for c in sorted(set(rank_of.values()))]
-    for k, col in enumerate(columns):
-        out.append(f"  {{rank=same; {'; '.join(ids[b] for b in col)};}}")
-        if k:
-            out.append(f"  {ids[columns[k - 1][0]]} -> {ids[col[0]]} [style=invis, weight=0];")
-        # Top to bottom inside a column (with rankdir=LR a flat edge puts its tail
-        # below its head).
-        for a, b in zip(col, col[1:], strict=False):
-            if flow.stage[a] == flow.stage[b] == 3:
-                out.append(f"  {ids[b]} -> {ids[a]} [style=invis];")
+
+    def row_key(b: str) -> int:
+        under = flow.stage[b] == 4 and flow.role[b] in ("environment", "sensing")
+        return 2 * flow.stage[b] + under
+
+    rows = [
+        sorted(
+            (b for b in top_down if row_key(b) == k),
+            key=lambda b: (rank_of[b], top_down.index(b)),
+        )
+        for k in sorted({row_key(b) for b in top_down})
+    ]
+    for k, row in enumerate(rows):
+        out.append(f"  {{rank=same; {'; '.join(ids[b] for b in row)};}}")
+        for a, b in zip(row, row[1:], strict=False):
+            out.append(f"  {ids[a]} -> {ids[b]} [style=invis, weight=4];")
+        if k:  # rows start at the same left edge
+            out.append(f"  {ids[rows[k - 1][0]]} -> {ids[row[0]]} [style=invis, weight=8];")
+    columns = rows
     for g in flow.signals:
         if g in flow.feedback:
             continue
         attrs = [f"tooltip={_q(_edge_tip(g))}"]
-        if rank_of[g.src] == rank_of[g.dst]:
-            # s -> q(t) -> s inside the speed column: a flat edge, labelled at its head
-            # (two opposite edges share the gap; a mid-edge label would be ambiguous).
-            attrs = [
-                f'headlabel="{_edge_label(flow, g)}"',
-                "labeldistance=2.4, labelangle=35, labelfontsize=8, constraint=false",
-                *attrs,
-            ]
+        if flow.stage[g.src] == flow.stage[g.dst]:
+            # Inside a row: a flat edge, labelled at its middle (never at its arrowhead);
+            # the row's order is set above, so the edge does not constrain it.
+            # Its label is the paper's symbol and size only (the port name is in the
+            # tooltip), so that a row stays narrow.
+            attrs = [f'label="{_edge_label(flow, g, short=True)}"', "constraint=false", *attrs]
         else:
             attrs.insert(0, f'label="{_edge_label(flow, g)}"')
             if flow.role[g.src] != "environment":
                 attrs.append("weight=6")  # the main line straight: reference -> plant
         out.append(f"  {ids[g.src]} -> {ids[g.dst]} [{', '.join(attrs)}];")
-    out += _feedback_buses(flow, ids, rank_of, [b for col in columns for b in col])
+    out += _feedback_buses(flow, ids, rank_of, columns)
     out.append("}")
     return "\n".join(out) + "\n"
 
@@ -249,67 +263,63 @@ def _column_order(flow: SignalFlow) -> list[str]:
 
 
 def _feedback_buses(
-    flow: SignalFlow, ids: dict[str, str], rank: dict[str, int], top_down: list[str]
+    flow: SignalFlow, ids: dict[str, str], rank: dict[str, int], rows: list[list[str]]
 ) -> list[str]:
-    """The measured state fed back along the bottom: one bus per feedback source.
+    """The measured state fed back up the right-hand side: one bus per feedback source.
 
-    Each bus is a chain of junction points, one in the column of each consumer, that
-    runs right to left under the diagram; every consumer takes a branch from its
-    junction: into its bottom side if it is the lowest block of its column, else into
-    its left side (so the branch does not cross the blocks below it). The bus itself is
-    written as left-to-right edges drawn backwards (`dir=back`), so that it keeps the
-    columns of the forward layout.
+    Each bus is a chain of junction points, one at the right end of each row (stage)
+    that reads the signal, running from the source's row up to the top; each consumer
+    takes a branch from its row's junction into its right side if it ends its row, else
+    into its top side, above its row (so no branch crosses a block). The chain is
+    written as top-to-bottom edges drawn backwards (`dir=back`), so that it keeps the
+    rows of the forward layout.
     """
-    below = {b: k for k, b in enumerate(top_down)}
+    row_of = {b: k for k, row in enumerate(rows) for b in row}
     out: list[str] = []
     sources: dict[tuple[str, str], list] = {}
-    bus_cols: dict[int, list[tuple[int, str]]] = {}
     for g in flow.signals:
         if g in flow.feedback:
             sources.setdefault((g.src, g.src_port), []).append(g)
+    previous: list[str] = []
     for k, ((src, _port), sigs) in enumerate(sources.items()):
-        columns: dict[int, list] = {}
+        by_row: dict[int, list] = {}
         for g in sigs:
-            columns.setdefault(rank[g.dst], []).append(g)
+            by_row.setdefault(row_of[g.dst], []).append(g)
         junctions = []
-        for col in sorted(columns):
-            j = f"fb{k}_{col}"
+        for r in sorted(by_row):
+            j = f"fb{k}_{r}"
             junctions.append(j)
-            bus_cols.setdefault(k, []).append((col, j))
             out.append(f'  {j} [shape=point, width=0.06, color="{FEEDBACK_COLOR}"];')
-            members = "; ".join([j, *(ids[g.dst] for g in columns[col])])
-            out.append(f"  {{rank=same; {members};}}")
-            lowest = max((g.dst for g in columns[col]), key=below.__getitem__)
-            for g in columns[col]:
-                side = "s" if g.dst == lowest else "w"
+            out.append(f"  {{rank=same; {j}; {ids[rows[r][0]]};}}")
+            # At the row's right end, right of any earlier bus.
+            left = previous[r] if r < len(previous) and previous[r] else ids[rows[r][-1]]
+            out.append(f"  {left} -> {j} [style=invis, weight=0];")
+            last = max((g.dst for g in by_row[r]), key=rows[r].index)
+            for g in by_row[r]:
+                # Into the right side of the row's last consumer when nothing sits to
+                # its right, else from above.
+                side = "e" if g.dst == last and rows[r][-1] == last else "n"
                 out.append(
                     f'  {j} -> {ids[g.dst]}:{side} [color="{FEEDBACK_COLOR}", '
-                    f"tooltip={_q(_edge_tip(g))}];"
+                    f"constraint=false, tooltip={_q(_edge_tip(g))}];"
                 )
+        previous = [f"fb{k}_{r}" if r in by_row else "" for r in range(len(rows))]
         label = _edge_label(flow, sigs[0])
         chain = [*junctions, f"{ids[src]}:s"]
         for a, b in zip(chain, chain[1:], strict=False):
-            lab = f', label="{label}", fontcolor="{FEEDBACK_COLOR}"' if b == chain[-1] else ""
+            lab = f', xlabel="{label}", fontcolor="{FEEDBACK_COLOR}"' if b == chain[-1] else ""
             out.append(
                 f'  {a} -> {b} [dir=back, arrowtail=none, color="{FEEDBACK_COLOR}", '
-                f"penwidth=1.4, weight=6{lab}];"
+                f"penwidth=1.4, weight=0{lab}];"
             )
-    # Several buses (the true state to the allocator, the measured state to the loops):
-    # tie each to the previous one so that both run along the bottom, not one on top.
-    for k in range(1, len(bus_cols)):
-        pairs = [(b - a, ja, jb) for a, ja in bus_cols[k - 1] for b, jb in bus_cols[k] if a != b]
-        if pairs:
-            gap, ja, jb = min(pairs, key=lambda p: abs(p[0]))
-            tail, head = (ja, jb) if gap > 0 else (jb, ja)
-            out.append(f"  {tail} -> {head} [style=invis, weight=6];")
     return out
 
 
 def _caption(flow: SignalFlow) -> str:
     n = f"N = {flow.num_robots} robots; " if flow.num_robots else ""
     return (
-        f"{n}signal sizes in multiples of N; red: the measured state fed back "
-        "(Fig. 4: outer position, middle linear-speed and inner angular-speed loops)"
+        f"{n}signal sizes in multiples of N; red: the measured state fed back\\l"
+        "(Fig. 4: outer position, middle linear-speed and inner angular-speed loops)\\l"
     )
 
 

@@ -184,8 +184,9 @@ def diagram_html(out_dir: str | Path, stem: str = "diagram") -> str:
             "<p>The closed loop as built (Fig. 4 three loops, Fig. 6 fuzzy sliding-mode "
             "structure), read from the Drake Diagram: allocation and virtual leader, outer "
             "position loop, speed loops with the gain scheduler, torque mix, plant and "
-            "disturbance, left to right; the measured state is fed back along the bottom "
-            "(red); edges carry port names and sizes in multiples of N; log sinks and the "
+            "disturbance, one row each from top to bottom, signals left to right inside a "
+            "row; the measured state (red) is fed back up the right-hand side; edges carry "
+            "port names (or the paper's symbols) and sizes in multiples of N; log sinks and the "
             f'visualizer are left out: <a href="{svg}">{svg}</a>{dot_link}.</p>'
             f'<div class="diagram"><a href="{svg}">'
             f'<img class="diagram" src="{svg}" alt="block diagram of the closed loop"></a></div>'
