@@ -1,7 +1,8 @@
 """The Meshcat replay and the run page in a real browser (headless Chromium via Playwright).
 
 Skips, with the reason, only when Debian's Chromium is missing (.ci/run installs it). Set
-FORMATION_DRAKE_UPDATE_SCREENSHOT=1 to refresh docs/img/replay_screenshot.png.
+FORMATION_DRAKE_UPDATE_SCREENSHOT=1 to refresh the screenshots in docs/img (the replay,
+the run and compare pages, the diagram, the grid_300 replay).
 """
 
 from __future__ import annotations
@@ -68,20 +69,26 @@ def _next_frames(page) -> None:
     page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
 
 
-def _robot_pixels(png: bytes, n: int) -> list[np.ndarray]:
-    """(K, 2) pixel coordinates of each robot's body colour (hue i/n, saturated)."""
+def _robot_pixels(png: bytes, n: int, legend: dict | None = None) -> list[np.ndarray]:
+    """(K, 2) pixel coordinates of each robot's body colour (its palette hue, saturated),
+    outside the `legend` box (whose swatches have the robots' colours)."""
     import io
 
     from matplotlib.colors import rgb_to_hsv
     from PIL import Image
 
+    from formation_drake.report.colours import ROBOT_HUES
+
     rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float) / 255.0
     hsv = rgb_to_hsv(rgb)
     # Trails, halos and slots are pale (saturation < 0.7); the bodies are ~1.
     vivid = (hsv[..., 1] > 0.8) & (hsv[..., 2] > 0.3)
+    if legend is not None:
+        x0, y0 = int(legend["x"]), int(legend["y"])
+        vivid[y0 : y0 + int(legend["height"]) + 2, x0 : x0 + int(legend["width"]) + 2] = False
     out = []
     for i in range(n):
-        dh = np.abs((hsv[..., 0] - i / n + 0.5) % 1.0 - 0.5)
+        dh = np.abs((hsv[..., 0] - ROBOT_HUES[i] + 0.5) % 1.0 - 0.5)
         ys, xs = np.nonzero(vivid & (dh < 0.06))
         out.append(np.stack([xs, ys], axis=1))
     return out
@@ -111,6 +118,7 @@ def test_replay_draws_moving_robots(run_dir: Path, browser) -> None:
         page.evaluate(f"() => {{ viewer.animator.pause(); viewer.animator.seek({t}); }}")
         _next_frames(page)
         shots.append(page.screenshot())
+    legend = page.locator("#formation-legend").bounding_box()
     if os.environ.get("FORMATION_DRAKE_UPDATE_SCREENSHOT"):
         SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
         SCREENSHOT.write_bytes(shots[1])
@@ -120,7 +128,7 @@ def test_replay_draws_moving_robots(run_dir: Path, browser) -> None:
     assert not errors, errors
     assert all(u.startswith(("file:", "data:", "blob:")) for u in requests), requests
     n = 3
-    before, after = _robot_pixels(shots[0], n), _robot_pixels(shots[1], n)
+    before, after = _robot_pixels(shots[0], n, legend), _robot_pixels(shots[1], n, legend)
     for i in range(n):
         # A 0.36 m x 0.27 m body is a few hundred pixels at this framing.
         assert len(before[i]) > 50 and len(after[i]) > 50, (i, len(before[i]), len(after[i]))
@@ -392,6 +400,17 @@ MULTIBODY_PROBE = """(t) => {
 }"""
 
 
+# The camera of a replay: perspective or not, orbit controls on, and the elevation of
+# the line of sight (Meshcat's three.js world is y-up) [deg].
+CAMERA_PROBE = """() => {
+  const cam = viewer.camera; cam.updateMatrixWorld(true);
+  const p = new cam.position.constructor().setFromMatrixPosition(cam.matrixWorld);
+  const d = p.clone().sub(viewer.controls.target);
+  return { perspective: !!cam.isPerspectiveCamera, rotate: viewer.controls.enableRotate,
+           elevation: Math.asin(d.y / d.length()) * 180 / Math.PI };
+}"""
+
+
 def test_multibody_replay_shows_3d_robots_with_turning_wheels(tmp_path: Path, browser) -> None:
     """`--plant multibody` records Drake's MeshcatVisualizer (issue 15): three robot models
     in the replay, their chassis move and their wheels turn with the animation time."""
@@ -407,6 +426,11 @@ def test_multibody_replay_shows_3d_robots_with_turning_wheels(tmp_path: Path, br
     page.wait_for_function(
         "() => window.viewer && viewer.animator.actions.length > 0", timeout=20_000
     )
+    # It opens with an oblique perspective camera that can be orbited (3-D robots are
+    # seen as 3-D): the view looks down at the formation at 20-70 degrees.
+    camera = page.evaluate(CAMERA_PROBE)
+    assert camera["perspective"] and camera["rotate"], camera
+    assert 20 < camera["elevation"] < 70, camera
     early, late = page.evaluate(MULTIBODY_PROBE, 0.1), page.evaluate(MULTIBODY_PROBE, 1.4)
     assert early["models"] == ["robot_0", "robot_1", "robot_2"]
     for i in range(3):
@@ -415,3 +439,162 @@ def test_multibody_replay_shows_3d_robots_with_turning_wheels(tmp_path: Path, br
         turned = np.abs(np.subtract(early["wheels"][i][:12], late["wheels"][i][:12])).max()
         assert turned > 0.2, (i, turned)  # the wheel's orientation changed
     page.close()
+
+
+# ---------------------------------------------------------------------------------------
+# What a researcher sees: pages figures-first, a diagram that fits, a replay that tells
+# the time, a large formation's replay that loads.
+# ---------------------------------------------------------------------------------------
+
+PAGE_VIEWPORT = {"width": 1280, "height": 900}
+# The first figure of a page starts above this many pixels from the top.
+FIRST_FIGURE_MAX_TOP = 1000
+
+
+def _open_page(browser, path: Path):
+    page = browser.new_page(viewport=PAGE_VIEWPORT)
+    page.goto(path.as_uri())
+    page.wait_for_function("() => [...document.images].every(i => i.complete)", timeout=10_000)
+    return page
+
+
+def test_run_page_opens_with_the_trajectory_then_the_verdict(run_dir: Path, browser) -> None:
+    """The picture that answers "did it work" first, then the verdict, then the tables;
+    every figure captioned; the diagram shown whole at its size inside the page."""
+    page = _open_page(browser, run_dir / "index.html")
+    first = page.locator("figure img").first
+    assert first.get_attribute("src") == "trajectory.png"
+    top = first.bounding_box()["y"]
+    assert top < FIRST_FIGURE_MAX_TOP, top
+    verdict = page.locator("p.verdict")
+    assert verdict.count() == 1
+    text = verdict.inner_text()
+    assert "settled" in text and "safety: no violation" in text, text
+    table_top = page.locator("table").first.bounding_box()["y"]
+    assert top < verdict.bounding_box()["y"] < table_top
+    captions = page.locator("figcaption").all_inner_texts()
+    assert len(captions) == 3 and all(len(c) > 120 for c in captions), captions
+    assert "grey" in captions[0] and "dashed" in captions[0]  # how to read the marks
+    diagram = page.evaluate(
+        """() => { const i = document.querySelector("img.diagram");
+                   const r = i.getBoundingClientRect();
+                   return { natural: i.naturalWidth, shown: r.width, right: r.right,
+                            page: document.documentElement.clientWidth,
+                            scroll: document.documentElement.scrollWidth }; }"""
+    )
+    # Within the page, no sideways scrolling, and not shrunk: drawn at its own size.
+    assert diagram["right"] <= diagram["page"] and diagram["scroll"] <= diagram["page"]
+    assert diagram["shown"] >= diagram["natural"] - 1, diagram
+    assert diagram["natural"] <= 1200 - 64, diagram
+    page.close()
+
+
+# Pairs (edge label, arrowhead) whose boxes overlap in Graphviz's SVG.
+LABEL_ON_ARROWHEAD = """() => {
+  const heads = [...document.querySelectorAll("g.edge polygon")].map(p => p.getBBox());
+  const texts = [...document.querySelectorAll("g.edge text")]
+    .map(t => [t.textContent, t.getBBox()]);
+  const hit = (a, b) => a.x < b.x + b.width && b.x < a.x + a.width &&
+                        a.y < b.y + b.height && b.y < a.y + a.height;
+  const out = [];
+  for (const [s, t] of texts) for (const h of heads) if (hit(t, h)) out.push(s);
+  return { overlaps: out, heads: heads.length, texts: texts.length };
+}"""
+
+
+def test_diagram_has_no_label_on_an_arrowhead(run_dir: Path, browser) -> None:
+    page = browser.new_page(viewport=PAGE_VIEWPORT)
+    page.goto((run_dir / "diagram.svg").as_uri())
+    found = page.evaluate(LABEL_ON_ARROWHEAD)
+    page.close()
+    assert found["heads"] > 10 and found["texts"] > 10, found
+    assert found["overlaps"] == [], found
+
+
+def test_compare_page_opens_with_a_figure_then_the_verdict(compare_dir: Path, browser) -> None:
+    page = _open_page(browser, compare_dir / "index.html")
+    first = page.locator("figure img").first
+    assert first.get_attribute("src") == "velocity_indices.png"
+    assert first.bounding_box()["y"] < FIRST_FIGURE_MAX_TOP
+    verdict = page.locator("p.verdict").inner_text()
+    # The fixture has no combined index: the verdict names the first index it has.
+    assert verdict.startswith("8 of 8 runs ok; Ave_x at f [10^-3 m], lower is better: fsmc ")
+    assert "smc vs fsmc: " in verdict, verdict
+    # Every figure says how to read it: what the bars, the error bars and * mean.
+    captions = page.locator("figcaption").all_inner_texts()
+    assert len(captions) == 3, captions  # velocity_errors.png: no logs in this fixture
+    assert "standard deviation over seeds" in captions[0] and "*" in captions[0]
+    page.close()
+
+
+def test_replay_readout_is_the_shown_frames_time_after_autoplay(run_dir: Path, browser) -> None:
+    """After the animation played to its end the readout shows its last time (not 0),
+    with the robots where that time puts them; moving the scrubber shows its time; the
+    legend and the scale bar are on screen."""
+    page = browser.new_page(viewport=VIEWPORT)
+    page.goto((run_dir / "replay.html").as_uri())
+    page.wait_for_function(
+        "() => window.viewer && viewer.animator.actions.length > 0", timeout=20_000
+    )
+    page.wait_for_function("() => !viewer.animator.playing", timeout=120_000)
+    _next_frames(page)
+    probe = """() => { const r = viewer.scene_tree.find(["drake", "formation", "robot_0"]);
+        return { time: document.getElementById("formation-time").textContent,
+                 x: r.object.position.x, z: r.object.position.z,
+                 duration: viewer.animator.duration }; }"""
+    ended = page.evaluate(probe)
+    assert ended["duration"] == pytest.approx(DURATION, abs=0.05)
+    assert ended["time"] == f"t = {ended['duration']:.2f} s", ended
+    page.evaluate("(t) => { viewer.animator.seek(t); }", ended["duration"])
+    at_end = page.evaluate(probe)
+    assert (at_end["x"], at_end["z"]) == pytest.approx((ended["x"], ended["z"]), abs=1e-6)
+    # The scrubber of the Animations panel (dat.gui): the readout follows it.
+    page.evaluate("() => viewer.animator.time_scrubber.setValue(3.2)")
+    _next_frames(page)
+    scrubbed = page.evaluate(probe)
+    assert scrubbed["time"] == "t = 3.20 s", scrubbed
+    assert abs(scrubbed["x"] - ended["x"]) > 1.0  # the robots moved back to 3.2 s
+    legend = page.locator("#formation-legend").inner_text()
+    for mark in ("robots f1 .. f3", "its slot", "virtual leader", "obstacle", "margin"):
+        assert mark in legend, legend
+    scale = page.locator("#formation-scale")
+    assert scale.is_visible() and scale.inner_text().strip().endswith(" m")
+    page.close()
+
+
+# grid_300: the replay is reduced above FULL_REPLAY_MAX_ROBOTS robots (docs/visualization.md).
+GRID_MAX_BYTES = 5_000_000
+GRID_MAX_READY_S = 20.0
+
+
+@pytest.fixture(scope="module")
+def grid_dir(tmp_path_factory) -> Path:
+    """grid_300 as shipped (30 s, 300 robots) with Meshcat on."""
+    from formation_drake.report.run_outputs import execute_run
+    from formation_drake.scenario import load_scenario
+
+    out = tmp_path_factory.mktemp("grid_300")
+    execute_run(load_scenario("grid_300"), out, meshcat=True, quiet=True)
+    return out
+
+
+def test_grid_300_replay_is_small_and_ready_quickly(grid_dir: Path, browser) -> None:
+    import time
+
+    size = (grid_dir / "replay.html").stat().st_size
+    assert size < GRID_MAX_BYTES, size
+    page = browser.new_page(viewport=VIEWPORT)
+    t0 = time.monotonic()
+    page.goto((grid_dir / "replay.html").as_uri())
+    page.wait_for_function(
+        "() => window.viewer && viewer.animator.actions.length > 0",
+        timeout=1000 * GRID_MAX_READY_S,
+    )
+    ready = time.monotonic() - t0
+    duration = page.evaluate("() => viewer.animator.duration")
+    page.close()
+    assert ready < GRID_MAX_READY_S, ready
+    assert duration > 29.0  # the whole run, in fewer frames
+    # The page says what the replay leaves out.
+    html = (grid_dir / "index.html").read_text()
+    assert "replay.html is reduced for 300 robots" in html

@@ -428,8 +428,9 @@ PAGE_FIGURES = (
     "velocity_errors.png",
     "chattering.png",
 )
-# The index the verdict line names (the paper's combined index).
-VERDICT_METRIC = "ave_c"
+# The index the verdict line names: the first of these in the table (the paper's
+# combined index first).
+VERDICT_METRICS = ("ave_c", "ave_c_pos", "ave_c_vel", "ave_x", "ave_v")
 
 
 def comparison_verdict(
@@ -439,7 +440,8 @@ def comparison_verdict(
     failed: Sequence[str] = (),
 ) -> str:
     """One line: how many runs were ok, each controller's combined index at f (mean ±
-    std over seeds, paper units) and whether it differs from the first controller.
+    std over seeds, paper units; the first of VERDICT_METRICS in the table) and whether
+    it differs from the first controller.
 
     Args:
         rows: the comparison table rows (`comparison_rows`).
@@ -449,9 +451,10 @@ def comparison_verdict(
     """
     ok = num_runs - len(failed)
     parts = [f"{ok} of {num_runs} runs ok" + (f", {len(failed)} failed" if failed else "")]
-    row = row_of(rows, VERDICT_METRIC)
+    name = next((m for m in VERDICT_METRICS if row_of(rows, m) is not None), None)
+    row = row_of(rows, name) if name else None
     if row is not None:
-        d = _DISPLAY[VERDICT_METRIC]
+        d = _DISPLAY[name]
 
         def num(v: object) -> str:
             v = float("nan") if v is None else float(v)
