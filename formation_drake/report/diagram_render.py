@@ -130,7 +130,7 @@ def paper_dot(diagram: Diagram, num_robots: int | None = None) -> str:
     ids = {b: f"b{k}" for k, b in enumerate(flow.order)}
     out = [
         f"digraph {_q(diagram.get_name() or 'diagram')} {{",
-        "  graph [rankdir=TB, newrank=true, splines=spline, forcelabels=true, nodesep=0.35, "
+        "  graph [rankdir=TB, newrank=true, splines=spline, forcelabels=true, nodesep=0.2, "
         'ranksep=0.5, fontname="Helvetica", fontsize=12, labeljust=l, pad=0.25, '
         # "\\l" ends a left-justified line of the caption (not escaped by _q).
         f"label={_q(_caption(flow)).replace(chr(92) * 2 + 'l', chr(92) + 'l')}, labelloc=b];",
