@@ -26,7 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
         "(fuzzy sliding-mode structure): allocation and virtual leader, outer position "
         "loop, speed loops with the gain scheduler, torque mix, plant and disturbance, "
         "one row each from top to bottom, with the measured state fed back up the "
-        "right-hand side and the log sinks left out. `--style drake` writes Drake's own GetGraphvizString output.",
+        "right-hand side and the log sinks left out. `--style drake` writes Drake's own "
+        "GetGraphvizString output.",
         epilog="example: python -m formation_drake.diagram triangle_curve triangle_line "
         "--every-controller --out diagrams/  (regenerates the committed diagrams)",
     )
