@@ -223,6 +223,13 @@ def test_without_a_terminal_run_does_not_wait(tracking_run) -> None:
     assert "Meshcat (localhost only): http://localhost:" in proc.stdout
     assert "press Enter" not in proc.stdout
     assert (out / "replay.html").is_file()
+    # The URL line says the viewer does not outlive the run; the console names the
+    # phase of each minimum distance and gives every SI cell a unit.
+    url_line = next(x for x in proc.stdout.splitlines() if x.startswith("Meshcat (localhost"))
+    assert url_line.endswith("(the viewer closes when the run exits; replay.html keeps it)")
+    assert "min robot distance, tracking: " in proc.stdout
+    assert "min robot distance, whole run: " in proc.stdout
+    assert re.search(r"Torque energy > 5 Hz .*\| [0-9.]+ \(fraction\)", proc.stdout)
 
 
 def test_on_a_terminal_run_serves_the_recording_until_enter(tmp_path: Path) -> None:
@@ -347,3 +354,13 @@ def test_run_seed_is_the_study_seed_and_no_seed_is_nominal() -> None:
     assert seeded == study_scenario(RunSpec("triangle_curve", (), 3, "fsmc"))
     nominal = prepare_scenario(build_parser().parse_args(["triangle_curve"]))
     assert not nominal.randomization.enabled and nominal.simulation.seed == 0
+
+
+def test_help_lists_the_built_in_plants_and_controllers() -> None:
+    from formation_drake.registry import builtin_names
+    from formation_drake.run import build_parser
+
+    text = " ".join(build_parser().format_help().split())  # unwrapped
+    assert f"a built-in ({', '.join(builtin_names('controller'))})" in text
+    assert f"a built-in ({', '.join(builtin_names('plant'))};" in text
+    assert "multibody" in builtin_names("plant") and "--movie" in text

@@ -119,7 +119,7 @@ def _viewer_lifetime(s: Scenario, keep_serving: bool) -> str:
 
     if keep_serving and s.simulation.meshcat_wait > 0 and can_wait(sys.stdin):
         return ""
-    return " (the viewer closes when the run exits; replay.html keeps the recording)"
+    return " (the viewer closes when the run exits; replay.html keeps it)"
 
 
 def _wait_for_browser(mc, timeout: float) -> None:
