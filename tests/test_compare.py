@@ -248,7 +248,13 @@ def test_cli_end_to_end_files_and_identical_numbers_on_rerun(tmp_path, capsys):
     assert "| p (paired t) | p (Wilcoxon) | p (Holm) | pairs |" in printed
     for name in OUTPUTS:
         assert (a / name).is_file(), name
-    assert len(list((a / "runs").glob("*/log.npz"))) == 4
+    logs = list((a / "runs").glob("*/log.npz"))
+    assert len([p for p in logs if not p.parent.is_symlink()]) == 4  # runs/<run id>/
+    # Beside each, its readable name, which the page links.
+    named = sorted(p.parent.name for p in logs if p.parent.is_symlink())
+    assert named == ["fagntsmc-seed0", "fagntsmc-seed1", "fsmc-seed0", "fsmc-seed1"]
+    page = (a / "index.html").read_text()
+    assert all(f'href="runs/{name}/"' in page for name in named)
     # The comparison's page links only files that exist in its folder.
     page = (a / "index.html").read_text()
     refs = re.findall(r'(?:src|href)="([^"#]+)"', page)
