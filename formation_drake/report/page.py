@@ -439,11 +439,8 @@ def run_verdict(metrics: dict, tracking_start: float, notes: Sequence[str] = ())
             )
             + ")"
         )
-    missing = [n for n in notes if "not drawn" in n or "not written" in n]
-    outputs = (
-        f"{len(missing)} output(s) missing (see notes)" if missing else "every output written"
-    )
-    return f"{settled}; {safe}; {outputs}."
+    more = f"; {len(notes)} note(s) below" if notes else ""
+    return f"{settled}; {safe}{more}."
 
 
 def markdown_to_html(text: str) -> str:

@@ -304,8 +304,9 @@ class FormationVisualizer(LeafSystem):
         xmin, xmax, ymin, ymax = self._box
         cx, cy = (xmin + xmax) / 2.0, (ymin + ymax) / 2.0
         size = max(xmax - xmin, ymax - ymin)
-        # From the south-west, 35 degrees above the ground, far enough to see the box.
-        eye = [cx - 0.45 * size, cy - 0.75 * size, 0.65 * size]
+        # From the south-south-west, about 35 degrees above the ground, close enough that
+        # the 0.36-m robots are seen as 3-D bodies and the box is mostly in view.
+        eye = [cx - 0.25 * size, cy - 0.45 * size, 0.36 * size]
         self._meshcat.SetCameraPose(eye, [cx, cy, 0.0])
 
     def frame(self, points: np.ndarray, min_spacing: float | None = None) -> None:
