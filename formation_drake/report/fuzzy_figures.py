@@ -89,7 +89,11 @@ def _gain_curve(ax, rb: FuzzyRuleBase, ch: FuzzyChannel, key: str, bound: float 
     if bound is not None:
         ax.axhline(bound, color="k", ls=":", lw=1, label=f"disturbance bound {bound:.3g}")
     ax.axvline(
-        hi * ch.s_scale, color=colours.BAND, ls="-.", lw=1, label=f"s_scale = {ch.s_scale:g}"
+        hi * ch.s_scale,
+        color=colours.BAND,
+        ls=(0, (1, 1.5)),
+        lw=1.2,
+        label=f"s_scale = {ch.s_scale:g}",
     )
     ax.set_xlabel(f"$|s_{sym}|$ [{s_unit}]")
     ax.set_ylabel(f"$q_{sym}$ [{q_unit}]")
