@@ -81,3 +81,18 @@ def test_movie_verb_on_a_folder_without_a_log_is_one_line_error(tmp_path: Path, 
     assert main([str(tmp_path)]) != 0
     err = capsys.readouterr().err
     assert "no log.npz" in err and "Traceback" not in err
+
+
+def test_run_movie_without_ffmpeg_fails_before_simulating(tmp_path: Path, monkeypatch) -> None:
+    from formation_drake.report.run_outputs import execute_run
+    from formation_drake.scenario import load_scenario
+
+    def missing() -> str:
+        raise UserError(f"movie: no ffmpeg found; {movie.INSTALL_HINT}")
+
+    monkeypatch.setattr(movie, "ffmpeg_exe", missing)
+    with pytest.raises(UserError, match="imageio-ffmpeg"):
+        execute_run(
+            load_scenario("triangle_line"), tmp_path, meshcat=False, quiet=True, movie=True
+        )
+    assert not (tmp_path / "log.npz").exists()  # nothing was simulated

@@ -168,6 +168,10 @@ def execute_run(
     out_dir = Path(out_dir)
     if interactive and not meshcat:
         raise UserError("--interactive: live tuning needs Meshcat; drop --no-meshcat")
+    if movie:  # a missing ffmpeg is one line before anything is simulated
+        from formation_drake.report.movie import ffmpeg_exe
+
+        ffmpeg_exe()
     out_dir.mkdir(parents=True, exist_ok=True)
     mc = None
     if meshcat:
@@ -236,10 +240,6 @@ def execute_run(
     # Printed even when quiet: a run that hit something must say so (docs/safety.md).
     for line in violation_lines(result.metrics.get("safety", {}), result.tracking_start):
         print(f"warning: {line}", file=sys.stderr)
-    if movie:  # before the page, which links the movie; a missing ffmpeg fails here
-        from formation_drake.report.movie import ffmpeg_exe
-
-        ffmpeg_exe()
     write_outputs(s, built, result, out_dir, mc, tuner=tuner, quiet=quiet, movie=movie)
     if not quiet:
         print(f"results written to {out_dir}/ (open {out_dir / 'index.html'})")
