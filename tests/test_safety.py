@@ -261,7 +261,7 @@ def test_paper_literal_mode_reports_the_violation(tmp_path) -> None:
         "overlapped allocation.obstacles[0] by 0.4"
     )
     assert "during initialization" in warnings[0]
-    assert "min obstacle clearance: -0.4" in proc.stdout
+    assert "min obstacle clearance, whole run: -0.4" in proc.stdout
     m = json.loads((out / "metrics.json").read_text())["safety"]
     # The centre came within 0.4 + 0.225 - 0.41 = 0.215 m of the obstacle's centre.
     assert m["violation"] == 1 and m["obstacle_worst_robot"] == 4
