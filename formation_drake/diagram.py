@@ -25,20 +25,27 @@ def build_parser() -> argparse.ArgumentParser:
         "built Diagram and reads like the paper's Fig. 4 (three closed loops) and Fig. 6 "
         "(fuzzy sliding-mode structure): allocation and virtual leader, outer position "
         "loop, speed loops with the gain scheduler, torque mix, plant and disturbance, "
-        "left to right, with the measured state fed back along the bottom and the log "
-        "sinks left out. `--style drake` writes Drake's own GetGraphvizString output.",
+        "one row each from top to bottom, with the measured state fed back up the "
+        "right-hand side and the log sinks left out. `--style drake` writes Drake's own "
+        "GetGraphvizString output.",
         epilog="example: python -m formation_drake.diagram triangle_curve triangle_line "
         "--every-controller --out diagrams/  (regenerates the committed diagrams)",
     )
     p.add_argument("scenario", nargs="+", help="shipped scenario name(s) or YAML path(s)")
     who = p.add_mutually_exclusive_group()
-    who.add_argument("--controller", metavar="BLOCK", help=CONTROLLER_HELP)
+    who.add_argument(
+        "--controller",
+        metavar="BLOCK",
+        help=CONTROLLER_HELP.format(names=", ".join(builtin_names("controller"))),
+    )
     who.add_argument(
         "--every-controller",
         action="store_true",
         help="one diagram per built-in controller (fsmc, smc, smc_sat, fagntsmc)",
     )
-    p.add_argument("--plant", metavar="BLOCK", help=PLANT_HELP)
+    p.add_argument(
+        "--plant", metavar="BLOCK", help=PLANT_HELP.format(names=", ".join(builtin_names("plant")))
+    )
     p.add_argument(
         "--style",
         choices=STYLES,

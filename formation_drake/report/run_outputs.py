@@ -42,6 +42,8 @@ RUN_FILES = (
     "diagram.dot",
     "diagram.svg",
     "replay.html",
+    "movie.mp4",
+    "movie.gif",
     "index.html",
 )
 # The fuzzy-gain figure draws at most this many robots (evenly spread over the indices).
@@ -123,6 +125,15 @@ def _min_slot_spacing(slots: np.ndarray) -> float:
     return float(d.min())
 
 
+def _viewer_lifetime(s: Scenario, keep_serving: bool) -> str:
+    """What the Meshcat URL line adds when the viewer will not outlive the run."""
+    from formation_drake.meshcat_wait import can_wait
+
+    if keep_serving and s.simulation.meshcat_wait > 0 and can_wait(sys.stdin):
+        return ""
+    return " (the viewer closes when the run exits; replay.html keeps it)"
+
+
 def _wait_for_browser(mc, timeout: float) -> None:
     if timeout <= 0 or mc.GetNumActiveConnections() > 0:
         return
@@ -142,6 +153,7 @@ def execute_run(
     browser_wait: float = BROWSER_WAIT,
     tuner_hook=None,
     keep_serving: bool = False,
+    movie: bool = False,
 ) -> RunResult:
     """Simulate `s` and write all outputs into `out_dir`; returns the result.
 
@@ -163,10 +175,15 @@ def execute_run(
             recording until Enter, Ctrl-C or `simulation.meshcat_wait` seconds
             (`formation_drake.meshcat_wait`); only when stdin is a terminal, and not
             after an interactive run that Ctrl-C stopped (the user asked to quit).
+        movie: also write movie.mp4 and movie.gif from log.npz (report/movie.py).
     """
     out_dir = Path(out_dir)
     if interactive and not meshcat:
         raise UserError("--interactive: live tuning needs Meshcat; drop --no-meshcat")
+    if movie:  # a missing ffmpeg is one line before anything is simulated
+        from formation_drake.report.movie import ffmpeg_exe
+
+        ffmpeg_exe()
     out_dir.mkdir(parents=True, exist_ok=True)
     mc = None
     if meshcat:
@@ -174,7 +191,7 @@ def execute_run(
 
         mc = start_meshcat()
         if not quiet:
-            say(f"Meshcat (localhost only): {mc.web_url()}")
+            say(f"Meshcat (localhost only): {mc.web_url()}{_viewer_lifetime(s, keep_serving)}")
     built = build_diagram(s, meshcat=mc)
     viz = built.systems.get("meshcat_visualizer")
     if viz is not None:
@@ -235,7 +252,7 @@ def execute_run(
     # Printed even when quiet: a run that hit something must say so (docs/safety.md).
     for line in violation_lines(result.metrics.get("safety", {}), result.tracking_start):
         print(f"warning: {line}", file=sys.stderr)
-    write_outputs(s, built, result, out_dir, mc, tuner=tuner, quiet=quiet)
+    write_outputs(s, built, result, out_dir, mc, tuner=tuner, quiet=quiet, movie=movie)
     if not quiet:
         say(f"results written to {out_dir}/ (open {out_dir / 'index.html'})")
     if keep_serving and mc is not None and not ctrl_c:
@@ -333,7 +350,7 @@ def _trajectory_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[st
         result.allocation,
         s.allocation.obstacles,
         out_dir / "trajectory.png",
-        title=f"{s.name}: formation trajectories ({result.controller})",
+        title=f"{s.name}: formation trajectories ({result.controller}, {result.plant} plant)",
         obstacle_margin=obstacle_ring_margin(s),
         violations=worst_cases(result.metrics.get("safety", {})),
     )
@@ -355,7 +372,7 @@ def _velocity_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[str]
             result.tracking_start,
             out_dir / "velocity_errors.png",
             settle=settle,
-            title=f"{s.name}: average velocity tracking errors",
+            title=f"{s.name}: average velocity tracking errors ({result.plant} plant)",
             bands=(s.metrics.settle_band[0], s.metrics.settle_band[1]),
         )
         return []
@@ -382,7 +399,7 @@ def _write_replay(s: Scenario, built, result: RunResult, out_dir: Path, mc, tune
     mc.PublishRecording()
     from formation_drake.systems.formation_visualizer import add_time_readout
 
-    write_text(out_dir / "replay.html", add_time_readout(mc.StaticHtml()))
+    write_text(out_dir / "replay.html", add_time_readout(mc.StaticHtml(), viz.legend_html()))
 
 
 def _optional(stage: str, work, warnings: list[str]):
@@ -435,14 +452,22 @@ def _run_metrics_json(s, result: RunResult, torque: dict, verdict: list[str], ex
 
 
 def write_outputs(
-    s, built, result: RunResult, out_dir: Path, mc, tuner=None, quiet: bool = False
+    s,
+    built,
+    result: RunResult,
+    out_dir: Path,
+    mc,
+    tuner=None,
+    quiet: bool = False,
+    movie: bool = False,
 ) -> list[str]:
     """Write a run's files; returns the warning lines of the optional stages that failed.
 
     First the results, each atomically: log.npz, then metrics.json. A failure there is an
     error (the run's numbers would be lost). Then the optional stages: the figures, the
-    diagram, replay.html and index.html last. Each that fails becomes one warning line
-    (printed on stderr here) and the page lists what is missing (docs/failures.md).
+    diagram, replay.html, the movie (with `movie`) and index.html last. Each that fails
+    becomes one warning line (printed on stderr here) and the page lists what is missing
+    (docs/failures.md).
     """
     from formation_drake.run import save_logs
     from formation_drake.verdict import applied_torque, run_verdict, torque_limits
@@ -453,6 +478,9 @@ def write_outputs(
     verdict = run_verdict(result.metrics, torque, tuple(s.metrics.settle_band))
     extra: dict = {}
     notes: list[str] = []
+    viz = built.systems.get("meshcat_visualizer")
+    if mc is not None and viz is not None and viz.reduction_note():
+        notes.append(viz.reduction_note())
     if tuner is not None:
         extra["live_tuning"] = {
             "final_gains": tuner.values(),
@@ -526,6 +554,13 @@ def write_outputs(
     notes = [*figure_notes, *notes]
     warnings += [w for _, failed in drawn.values() for w in failed]
     warnings += parent_warnings
+    if movie:
+        from formation_drake.report.movie import write_movie
+
+        written = _optional("movie", lambda: write_movie(out_dir), warnings) or []
+        for path in written:
+            if not quiet:
+                say(f"wrote {path.name}")
     for n in notes:
         if not quiet:
             say("note:", n)
