@@ -39,6 +39,34 @@ def _set(**changes):
     return apply
 
 
+def _with_params(name: str | None = None, **params):
+    """A function giving the scenario's controller (`name`, default the scenario's) params.
+
+    Keys use "__" for "." (``position__law``); a callable value is called (a fresh value).
+    """
+
+    def apply(s):
+        from formation_drake.blocks import BlockSpec
+        from formation_drake.configs import set_path, to_raw
+        from formation_drake.scenario import apply_block_spec
+
+        raw: dict = {}
+        for dotted, value in params.items():
+            value = value() if callable(value) else value
+            set_path(raw, dotted.split("__"), to_raw(value))
+        apply_block_spec(s, "controller", BlockSpec(name or s.controller.name, raw))
+
+    return apply
+
+
+def _both(*modifiers):
+    def apply(s):
+        for modify in modifiers:
+            modify(s)
+
+    return apply
+
+
 def _runs() -> dict[str, tuple[str, float, object]]:
     """name -> (scenario, duration, modifier) of the reference runs."""
     from formation_drake.laws.fuzzy import two_input_rule_base
@@ -48,34 +76,34 @@ def _runs() -> dict[str, tuple[str, float, object]]:
         "grid_300_fsmc_30s": ("grid_300", 30.0, None),
     }
     for ctrl in ("smc", "smc_sat", "fagntsmc"):
-        runs[f"triangle_curve_{ctrl}_5s"] = ("triangle_curve", 5.0, _set(controller__name=ctrl))
+        runs[f"triangle_curve_{ctrl}_5s"] = ("triangle_curve", 5.0, _with_params(ctrl))
     runs["triangle_curve_kanayama_5s"] = (
         "triangle_curve",
         5.0,
-        _set(controller__position__law="kanayama"),
+        _with_params(position__law="kanayama"),
     )
     runs["triangle_curve_fsmc_two_input_5s"] = (
         "triangle_curve",
         5.0,
-        _set(controller__fuzzy__rule_base=two_input_rule_base),
+        _with_params(fuzzy__rule_base=two_input_rule_base),
     )
     runs["triangle_curve_fagntsmc_limit_filter_com_5s"] = (
         "triangle_curve",
         5.0,
-        _set(
-            controller__name="fagntsmc",
-            controller__command_filter_hz=20.0,
-            environment__torque_limit=3.0,
-            robot__com_offset=0.05,
+        _both(
+            _with_params("fagntsmc", command_filter_hz=20.0),
+            _set(environment__torque_limit=3.0, robot__com_offset=0.05),
         ),
     )
     runs["triangle_line_smc_sat_noise_delay_5s"] = (
         "triangle_line",
         5.0,
-        _set(
-            controller__name="smc_sat",
-            environment__sensor_noise=[0.001, 0.001, 0.001, 0.01, 0.01],
-            environment__actuation_delay=True,
+        _both(
+            _with_params("smc_sat"),
+            _set(
+                environment__sensor_noise=[0.001, 0.001, 0.001, 0.01, 0.01],
+                environment__actuation_delay=True,
+            ),
         ),
     )
     runs["wedge_30_fsmc_3s"] = ("wedge_30", 3.0, None)

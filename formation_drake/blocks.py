@@ -35,18 +35,31 @@ names (q_v, q_w, s_v, s_w, v_c, w_c). A block names further output ports in
 own name.
 
 A factory makes a block: ``factory(ctx: BlockContext) -> Block``. Mark it with
-`block` so that a file or module can be named on the command line::
+`block` so that a file or module can be named on the command line. A block owns its
+configuration: a dataclass of its parameters (numbers, lists, strings, enums, nested
+dataclasses, each with its default and a comment), which the scenario's
+``controller.params`` (``plant.params``) updates, checked field by field
+(`formation_drake.configs`)::
 
-    @block("speed_loops", params={"kp": 2.0, "ki": 5.0})
+    @dataclass
+    class PiConfig:
+        # Proportional gains [kp_v, kp_w].
+        kp: list[float] = field(default_factory=lambda: [2.0, 2.0])
+
+    @block("speed_loops", config=PiConfig)
     def pi_speed_loops(ctx: BlockContext) -> Block:
-        p = ctx.params            # the scenario's controller.params over these defaults
+        cfg = ctx.config          # a PiConfig: its defaults updated by controller.params
         ...
-        return Block(system=MyPiLoops(ctx.num_robots, ctx.period, p["kp"], p["ki"]))
+
+The short form ``@block("speed_loops", params={"kp": 2.0, "ki": 5.0})`` declares numeric
+parameters only; it is a config dataclass of float fields made for them, and
+``ctx.params["kp"]`` reads one.
 """
 
 from __future__ import annotations
 
-import difflib
+import dataclasses
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -130,17 +143,20 @@ class BlockContext:
         scenario: the validated `formation_drake.scenario.Scenario` of the run.
         num_robots: N.
         period: the control period 1/controller.rate_hz [s]; discrete blocks sample at it.
-        params: the block's parameters: its declared defaults updated by the scenario's
+        params: the block's parameters as a plain mapping (nested mappings for nested
+            configs): its declared defaults updated by the scenario's
             ``controller.params`` (``plant.params`` for a plant).
         field: where the parameters come from in the scenario (``controller.params``).
+        config: the same parameters as an instance of the block's config dataclass.
     """
 
     name: str
     scenario: Any
     num_robots: int
     period: float
-    params: Mapping[str, float]
+    params: Mapping[str, Any]
     field: str = "controller.params"
+    config: Any = None
 
     def error(self, message: str, param: str | None = None) -> UserError:
         """A one-line UserError naming this block (and parameter), for a factory to raise."""
@@ -169,8 +185,9 @@ class Block:
         set_initial_state: plants only: writes the (5N,) start state into the block's
             context (the root context for a dict `system`); default: SetContinuousState,
             when the system has exactly 5N continuous states.
-        gain_scheduler: speed_loops only: the block name of the switching-gain scheduler
-            that feeds the linear/angular_switching_gain inputs (e.g. "fuzzy").
+        gain_scheduler: speed_loops only: the switching-gain scheduler that feeds the
+            linear/angular_switching_gain inputs: a block name ("fuzzy") or a
+            `BlockSpec` with its parameters.
         name: the name a block declares for itself (tables, folders, figures).
     """
 
@@ -183,18 +200,46 @@ class Block:
         default_factory=dict
     )
     set_initial_state: Callable[[Context, Any], None] | None = None
-    gain_scheduler: str | None = None
+    gain_scheduler: str | BlockSpec | None = None
     name: str | None = None
 
 
 @dataclass(frozen=True)
+class BlockSpec:
+    """One block of a study: its name, its parameters and the label it is shown under.
+
+    Written on the command line as a name (``fsmc``, ``./my_ctrl.py``) or a YAML flow
+    mapping ``{name: fsmc, params: {loop_gains: [5, 5, 5]}, label: fsmc_c5}``
+    (`formation_drake.registry.parse_block_spec`).
+
+    Args:
+        name: the block, as `formation_drake.registry.resolve` takes it.
+        params: its parameters as YAML gives them (a nested mapping), checked against
+            the block's config dataclass when applied.
+        label: the name of its rows, folders, figures and legends (default: the
+            block's name, made unique within a study).
+    """
+
+    name: str
+    params: dict = field(default_factory=dict, hash=False)
+    label: str | None = None
+
+
+@dataclass(frozen=True)
 class BlockInfo:
-    """What `block` attaches to a factory: its kind, declared name and parameter defaults."""
+    """What `block` attaches to a factory: its kind, declared name and configuration.
+
+    Args:
+        kind, name, description: as given to `block`.
+        params: the numeric defaults of the short form ``params={...}`` ({} otherwise).
+        config: the block's config dataclass (for the short form, the one made for it).
+    """
 
     kind: str
     name: str | None
     params: Mapping[str, float]
     description: str = ""
+    config: type | None = None
 
 
 @dataclass(frozen=True)
@@ -259,26 +304,54 @@ Factory = Callable[[BlockContext], Block]
 BLOCK_ATTRIBUTE = "__formation_block__"
 
 
+@dataclass
+class NoParams:
+    """The configuration of a block that declares no parameters."""
+
+
+def params_config(name: str, params: Mapping[str, float]) -> type:
+    """A config dataclass of float fields with the defaults `params` (the short form)."""
+    for key in params:
+        if not isinstance(key, str) or not key.isidentifier():
+            raise ValueError(f"block parameter name {key!r} is not an identifier")
+    class_name = re.sub(r"\W", "_", f"{name}_params") or "Params"
+    return dataclasses.make_dataclass(
+        class_name,
+        [(key, float, field(default=float(value))) for key, value in params.items()],
+    )
+
+
 def block(
     kind: str,
     name: str | None = None,
     params: Mapping[str, float] | None = None,
     description: str = "",
+    config: type | None = None,
 ) -> Callable[[Factory], Factory]:
     """Mark `factory(ctx) -> Block` as a block factory of `kind`.
 
     Args:
         kind: one of KINDS ("controller", "speed_loops", "gain_scheduler", "plant").
         name: the block's name in tables and folders (default: the file's or function's).
-        params: the numeric parameters and their defaults; the scenario's
-            ``controller.params`` (or ``plant.params``) may set these and no others.
+        params: the short form: numeric parameters and their defaults (a config
+            dataclass of float fields is made for them); not with `config`.
         description: one line for listings.
+        config: the block's config dataclass (every field with a default); the
+            scenario's ``controller.params`` (``plant.params``) updates it, checked
+            against its field types; the factory reads it as ``ctx.config``.
     """
     if kind not in KINDS:
         raise ValueError(f"block kind {kind!r} unknown (known: {', '.join(KINDS)})")
-    info = BlockInfo(kind, name, dict(params or {}), description)
+    if params and config is not None:
+        raise ValueError("block: give config= or params=, not both")
+    if config is not None and not dataclasses.is_dataclass(config):
+        raise ValueError(f"block: config must be a dataclass type, got {config!r}")
 
     def mark(factory: Factory) -> Factory:
+        made = config
+        if made is None:
+            made = params_config(name or getattr(factory, "__name__", "block"), params or {})
+        info = BlockInfo(kind, name, dict(params or {}), description, made)
         setattr(factory, BLOCK_ATTRIBUTE, info)
         return factory
 
@@ -289,23 +362,6 @@ def block_info(factory: object) -> BlockInfo | None:
     """The `BlockInfo` of a factory marked by `block`, else None."""
     info = getattr(factory, BLOCK_ATTRIBUTE, None)
     return info if isinstance(info, BlockInfo) else None
-
-
-def merge_params(
-    name: str, defaults: Mapping[str, float], given: Mapping[str, float], field_name: str
-) -> dict[str, float]:
-    """The block's defaults updated by the scenario's values; UserError on an unknown key."""
-    out = dict(defaults)
-    for key, value in given.items():
-        if key not in defaults:
-            close = difflib.get_close_matches(key, list(defaults), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            known = ", ".join(sorted(defaults)) or "none"
-            raise UserError(
-                f"{field_name}.{key}: block {name!r} has no such parameter{hint} (known: {known})"
-            )
-        out[key] = float(value)
-    return out
 
 
 def check_ports(

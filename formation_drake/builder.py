@@ -40,10 +40,11 @@ from pydrake.systems.primitives import (
 )
 
 from formation_drake import randomization
-from formation_drake.blocks import LOG_KEYS, Block, check_ports
+from formation_drake.blocks import LOG_KEYS, Block, BlockSpec, check_ports
 from formation_drake.errors import UserError
 from formation_drake.formations import formation_slots
-from formation_drake.registry import Entry, make_block, resolve, resolve_option
+from formation_drake.laws.position_loop import PositionLoopConfig
+from formation_drake.registry import Entry, block_config, make_block, resolve, resolve_option
 from formation_drake.scenario import Scenario
 from formation_drake.systems.disturbance_source import (
     disturbance_phases,
@@ -82,6 +83,7 @@ class BuiltDiagram:
     controller_name: str = ""  # the controller block's name (tables, folders)
     plant_name: str = ""
     gain_scheduler: str | None = None  # the speed loops' gain scheduler block, if any
+    gain_scheduler_config: object = None  # its config (its params over its defaults)
     # (log key, width) of the control-rate log's columns, in order.
     control_layout: tuple[tuple[str, int], ...] = ()
     plant_block: object = None  # the placed plant block (`set_initial_state`)
@@ -90,6 +92,11 @@ class BuiltDiagram:
     # Names of the blocks that are not built-ins (an exception they raise while the
     # simulation runs is reported as one line naming them).
     user_blocks: tuple[str, ...] = ()
+    # The controller and plant blocks' configs (their params over their defaults).
+    controller_config: object = None
+    plant_config: object = None
+    # The placed controller block (its kind, systems and contract outputs).
+    controller_block: object = None
 
 
 def scenario_slots(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -339,14 +346,23 @@ def build_diagram(
 
     systems: dict[str, object] = {}
     ctrl_block, ctrl_kind = make_block(ctrl_entry, s, n, period, c.params, "controller.params")
+    ctrl_config = block_config(ctrl_entry, c.params, "controller.params")
+    tunables: dict[str, tuple] = {}
+    sched_name, sched_config = None, None
     commands: dict[str, OutputPort] = {}  # v_c, w_c as logged
     if ctrl_kind == "speed_loops":
+        gain, pl_config = position_loop_settings(ctrl_config)
         position = builder.AddNamedSystem(
-            "position_loop", PositionLoop(n, period, c.loop_gains[0], c.position)
+            "position_loop", PositionLoop(n, period, gain, pl_config)
         )
         builder.Connect(reference, position.GetInputPort("reference"))
         builder.Connect(measured, position.GetInputPort("robot_state"))
         systems["position_loop"] = position
+        if pl_config.law == "smc":
+            tunables["C1"] = (
+                gain,
+                lambda root, v: position.set_gain(position.GetMyMutableContextFromRoot(root), v),
+            )
         loops = place_block(builder, ctrl_entry, ctrl_block, ctrl_kind, n)
         for port in ("linear_velocity_command", "angular_velocity_command"):
             commands[port] = position.GetOutputPort(port)
@@ -355,9 +371,16 @@ def build_diagram(
         gains = {k: loops.outputs[k] for k in SWITCHING_GAINS if k in loops.outputs}
         needs = [k for k in SWITCHING_GAINS if k in loops.inputs]
         if ctrl_block.gain_scheduler is not None:
-            entry = resolve("gain_scheduler", ctrl_block.gain_scheduler)
-            made, sched_kind = make_block(entry, s, n, period, {}, "controller.params")
+            sched = ctrl_block.gain_scheduler
+            sched = sched if isinstance(sched, BlockSpec) else BlockSpec(str(sched))
+            entry = resolve("gain_scheduler", sched.name)
+            made, sched_kind = make_block(
+                entry, s, n, period, dict(sched.params), f"{ctrl_entry.name}.gain_scheduler.params"
+            )
             scheduler = place_block(builder, entry, made, sched_kind, n)
+            tunables.update(made.tunables)
+            sched_name = entry.name
+            sched_config = block_config(entry, dict(sched.params), "gain_scheduler.params")
             systems.update(scheduler.systems)
             for port in SLIDING_VARIABLES:
                 if port in loops.outputs:
@@ -385,10 +408,6 @@ def build_diagram(
                 commands[port] = ctrl.outputs[port]
         gains = {k: ctrl.outputs[k] for k in SWITCHING_GAINS if k in ctrl.outputs}
     systems.update(ctrl.systems)
-    if ctrl_kind == "speed_loops":
-        # Keep the names live tuning and the report know for the paper's loops.
-        systems.setdefault("linear_speed_loop", ctrl.systems.get("linear_speed_loop"))
-        systems.setdefault("angular_speed_loop", ctrl.systems.get("angular_speed_loop"))
 
     if "wheel_torque" in ctrl.outputs:
         torque = ctrl.outputs["wheel_torque"]
@@ -482,12 +501,30 @@ def build_diagram(
         systems={k: v for k, v in systems.items() if v is not None},
         controller_name=ctrl_entry.name,
         plant_name=plant_entry.name,
-        gain_scheduler=ctrl_block.gain_scheduler,
+        gain_scheduler=sched_name,
+        gain_scheduler_config=sched_config,
         control_layout=control_layout,
         plant_block=robots,
-        tunables={**ctrl_block.tunables, **plant_block.tunables},
+        tunables={**tunables, **ctrl_block.tunables, **plant_block.tunables},
         user_blocks=tuple(e.name for e in (ctrl_entry, plant_entry) if not e.builtin),
+        controller_config=ctrl_config,
+        plant_config=block_config(plant_entry, s.plant.params, "plant.params"),
+        controller_block=ctrl,
     )
+
+
+def position_loop_settings(config: object) -> tuple[float, PositionLoopConfig]:
+    """C1 and the position-loop config ahead of a speed_loops block, from its config.
+
+    A config with ``loop_gains`` (C1 = loop_gains[0]) and ``position`` (a
+    `PositionLoopConfig`) sets them; without, the paper's C1 = 10 and the defaults.
+    """
+    gains = getattr(config, "loop_gains", None)
+    gain = float(gains[0]) if gains else 10.0
+    position = getattr(config, "position", None)
+    if not isinstance(position, PositionLoopConfig):
+        position = PositionLoopConfig()
+    return gain, position
 
 
 def check_blocks(scenario: Scenario) -> None:
@@ -526,10 +563,3 @@ def set_initial_state(built: BuiltDiagram, root_context: Context) -> None:
         f"block {placed.name!r}: no system with {x0.size} continuous states to start from; "
         "give the plant Block a set_initial_state(context, x0)"
     )
-
-
-def constant_gains(s: Scenario) -> tuple[float, float]:
-    """[q_v, q_w] of smc/smc_sat (see `formation_drake.gain_schedulers.constant`)."""
-    from formation_drake.gain_schedulers.constant import constant_gains as gains
-
-    return gains(s)

@@ -93,7 +93,7 @@ def load_fuzzy_config_file(path: str | Path) -> FuzzyGainConfig:
 
 
 def scenario_config(name_or_path: str) -> tuple[FuzzyGainConfig, tuple[float, float]]:
-    """A scenario's ``controller.fuzzy`` block and its robot's disturbance bounds."""
+    """A scenario's fuzzy gain config (fsmc's ``controller.params.fuzzy``) and its bounds."""
     try:
         from formation_drake.scenario import load_scenario
     except ImportError as e:  # pragma: no cover - only while scenario.py is being written
@@ -105,7 +105,16 @@ def scenario_config(name_or_path: str) -> tuple[FuzzyGainConfig, tuple[float, fl
     bounds = disturbance_bounds(
         p.mass, p.inertia, p.wheel_inertia, p.wheel_radius, p.half_wheelbase, peak, peak
     )
-    return scenario.controller.fuzzy, bounds
+    from formation_drake.laws.fuzzy import FuzzyGainConfig as _Config
+    from formation_drake.scenario import block_settings
+
+    config = getattr(block_settings(scenario, "controller"), "fuzzy", None)
+    if not isinstance(config, _Config):
+        raise UserError(
+            f"--scenario: its controller {scenario.controller.name!r} has no fuzzy gain "
+            "(controller.params.fuzzy of fsmc)"
+        )
+    return config, bounds
 
 
 def default_out_dir(args: argparse.Namespace) -> Path:
@@ -129,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=(
             "Without --scenario, --rule-base or --example the default rule base is "
             "drawn (docs/fuzzy_gain.md). A rule-base file is a FuzzyGainConfig in YAML "
-            "(keys rule_base, linear, angular; the 'controller.fuzzy' block of a "
+            "(keys rule_base, linear, angular; fsmc's 'controller.params.fuzzy' in a "
             "scenario); --dump-yaml prints one to start from."
         ),
     )
@@ -137,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument(
         "--scenario",
         metavar="S",
-        help="a shipped scenario name or a scenario YAML file: plot its controller.fuzzy",
+        help="a shipped scenario name or a scenario YAML file: plot fsmc's controller.params.fuzzy",
     )
     source.add_argument(
         "--rule-base",

@@ -30,7 +30,6 @@ from pydrake.geometry import Meshcat
 
 from formation_drake.builder import BuiltDiagram
 from formation_drake.laws.fuzzy import disturbance_bounds
-from formation_drake.systems.speed_loops import AngularSpeedLoop, LinearSpeedLoop
 
 STOP_BUTTON = "Stop"
 # Slider names as shown in Meshcat's control panel (and used by SetSliderValue); the
@@ -60,6 +59,18 @@ SLIDER_UNITS = {
 }
 # Sliders have this many steps over their range.
 SLIDER_STEPS = 1000
+# The smallest top of a slider's range, by tunable (default 1): [0, max(3 value, floor)].
+SLIDER_FLOORS = {
+    "C1": 30.0,
+    "C2": 30.0,
+    "C3": 30.0,
+    "q_min_v": 9.0,
+    "q_max_v": 9.0,
+    "q_min_w": 60.0,
+    "q_max_w": 60.0,
+    "q_v": 3.0,
+    "q_w": 20.0,
+}
 
 
 @dataclass
@@ -91,44 +102,14 @@ class LiveTuner:
     def __init__(self, meshcat: Meshcat, built: BuiltDiagram) -> None:
         self._meshcat = meshcat
         self._built = built
-        s = built.scenario
-        c = s.controller
-        self.controller = built.controller_name or c.name
-        systems = built.systems
-        self._position = systems["position_loop"]
-        linear, angular = systems.get("linear_speed_loop"), systems.get("angular_speed_loop")
-        self._linear = linear if isinstance(linear, LinearSpeedLoop) else None
-        self._angular = angular if isinstance(angular, AngularSpeedLoop) else None
-        self._fuzzy = systems.get("fuzzy_gain_scheduler")
-        self._const_v = self._const_w = None
-        if "constant_linear_switching_gain" in systems:
-            self._const_v = built.diagram.GetSubsystemByName("constant_linear_switching_gain")
-            self._const_w = built.diagram.GetSubsystemByName("constant_angular_switching_gain")
+        self.controller = built.controller_name or built.scenario.controller.name
         self._sliders: dict[str, _Slider] = {}
         self._setters = {}  # slider key -> a block's setter(root_context, value)
-        if c.position.law == "smc" and "position_loop" in systems:
-            self._add("C1", c.loop_gains[0], 30.0)
-        if self._linear is not None:
-            self._add("C2", c.loop_gains[1], 30.0)
-            self._add("C3", c.loop_gains[2], 30.0)
-        if self._fuzzy is not None:
-            lin, ang = c.fuzzy.linear, c.fuzzy.angular
-            for key, value, top in (
-                ("q_min_v", lin.q_min, lin.q_max),
-                ("q_max_v", lin.q_max, lin.q_max),
-                ("q_min_w", ang.q_min, ang.q_max),
-                ("q_max_w", ang.q_max, ang.q_max),
-            ):
-                self._add(key, value, 3.0 * top)
-        if self._const_v is not None:
-            from formation_drake.builder import constant_gains
-
-            q_v, q_w = constant_gains(s)
-            self._add("q_v", q_v, 3.0)
-            self._add("q_w", q_w, 20.0)
+        # Every slider is a tunable a block declares (`Block.tunables`): the built-ins'
+        # C1 (the position loop), C2, C3, q bounds or constant gains like a user's.
         for param, (value, setter) in built.tunables.items():
             self._setters[param] = setter
-            self._add(param, value, 1.0)
+            self._add(param, value, SLIDER_FLOORS.get(param, 1.0))
         meshcat.AddButton(STOP_BUTTON)
         self._clicks0 = meshcat.GetButtonClicks(STOP_BUTTON)
 
@@ -170,26 +151,6 @@ class LiveTuner:
         if not self._read():
             return False
         v = self.values()
-        if "C1" in v:
-            self._position.set_gain(
-                self._position.GetMyMutableContextFromRoot(root_context), v["C1"]
-            )
-        if "C2" in v:
-            self._linear.set_gain(self._linear.GetMyMutableContextFromRoot(root_context), v["C2"])
-            self._angular.set_gain(
-                self._angular.GetMyMutableContextFromRoot(root_context), v["C3"]
-            )
-        if self._fuzzy is not None:
-            lin = (v["q_min_v"], max(v["q_max_v"], v["q_min_v"]))
-            ang = (v["q_min_w"], max(v["q_max_w"], v["q_min_w"]))
-            self._fuzzy.set_gain_bounds(
-                self._fuzzy.GetMyMutableContextFromRoot(root_context), lin, ang
-            )
-        if self._const_v is not None:
-            n = self._built.num_robots
-            for src, key in ((self._const_v, "q_v"), (self._const_w, "q_w")):
-                ctx = src.GetMyMutableContextFromRoot(root_context)
-                src.get_mutable_source_value(ctx).SetFromVector(np.full(n, v[key]))
         for key, setter in self._setters.items():
             setter(root_context, v[key])
         return True
@@ -238,8 +199,8 @@ class LiveTuner:
             info = what.get(key, f"parameter of the block {self.controller}")
             unit = f" {unit}" if unit else ""
             lines.append(f"  {sl.name} = {sl.value:g}{unit}: {info}")
-        if self._linear is None and self.controller == "fagntsmc":
-            lines.append("  (fagntsmc adapts its switching gain itself: only C1 is tunable)")
+        if set(self._sliders) == {"C1"}:
+            lines.append(f"  ({self.controller} declares no tunables of its own: only C1)")
         lines.append(
             "A change acts at the next control step. Press the 'Stop' button (or Ctrl-C) "
             "to end the run early; all results are still written for the simulated time."

@@ -12,8 +12,13 @@ A block is named (``--controller``, ``controller.name``, ``plant.name``) by any 
 * ``path/to/file.py:factory``;
 * ``path/to/file.py`` alone, when the file defines exactly one factory marked `block`.
 
-The built-ins register themselves with `register`, the same call a user makes. A name not
-found gets the near matches in its message.
+The built-ins are registered the way a user registers a block, by `register`, as
+``"module:factory"`` strings that are imported on first use (as gymnasium's
+``register(id, entry_point="pkg.mod:Cls")``): importing this module imports no block, so
+no import loops back. A name not found gets the near matches in its message.
+
+A study names each of its blocks by a `formation_drake.blocks.BlockSpec`: a name, or a
+YAML flow mapping ``{name: BLOCK, params: {...}, label: TEXT}`` (`parse_block_spec`).
 """
 
 from __future__ import annotations
@@ -29,15 +34,20 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
+from typing import Any
+
+import yaml
 
 from formation_drake.blocks import (
     Block,
     BlockContext,
     BlockInfo,
+    BlockSpec,
     Factory,
+    NoParams,
     block_info,
-    merge_params,
 )
+from formation_drake.configs import build_config, to_raw
 from formation_drake.errors import UserError
 
 # A registry group and the block kinds it holds. The "controller" group is what
@@ -52,12 +62,23 @@ ENTRY_POINT_GROUPS = {
     "plant": "formation_drake.plants",
     "gain_scheduler": "formation_drake.gain_schedulers",
 }
-# The packages whose import registers the built-ins.
-BUILTIN_PACKAGES = (
-    "formation_drake.controllers",
-    "formation_drake.plants",
-    "formation_drake.gain_schedulers",
-)
+# The built-in blocks: group -> name -> "module:factory", imported on first use.
+BUILTINS: dict[str, dict[str, str]] = {
+    "controller": {
+        "fsmc": "formation_drake.controllers.fsmc:fsmc",
+        "smc": "formation_drake.controllers.smc:smc",
+        "smc_sat": "formation_drake.controllers.smc_sat:smc_sat",
+        "fagntsmc": "formation_drake.controllers.fagntsmc:fagntsmc",
+    },
+    "plant": {
+        "wheeled": "formation_drake.plants.wheeled:wheeled",
+        "multibody": "formation_drake.plants.multibody:multibody",
+    },
+    "gain_scheduler": {
+        "fuzzy": "formation_drake.gain_schedulers.fuzzy:fuzzy",
+        "constant": "formation_drake.gain_schedulers.constant:constant",
+    },
+}
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
@@ -84,10 +105,25 @@ class Entry:
     builtin: bool = False
     file: str | None = None  # the absolute path of a block defined in a file
 
+    @property
+    def config(self) -> type:
+        """The block's config dataclass (`NoParams` for an unmarked factory)."""
+        if self.info is not None and self.info.config is not None:
+            return self.info.config
+        return NoParams
 
-_registry: dict[str, dict[str, Entry]] = {g: {} for g in GROUPS}
-_builtins_loaded = False
-_loading_builtins = False
+
+@dataclass(frozen=True)
+class _Lazy:
+    """A block registered as "module:factory", imported when first resolved."""
+
+    target: str
+    builtin: bool
+
+
+_registry: dict[str, dict[str, Entry | _Lazy]] = {
+    g: {name: _Lazy(target, True) for name, target in BUILTINS[g].items()} for g in GROUPS
+}
 _file_modules: dict[tuple[str, str], ModuleType] = {}
 # Block files shipped to this process (a Dask worker): absolute path -> text. A shipped
 # text is used where the path is missing or holds other text (a remote worker).
@@ -113,25 +149,51 @@ def _group_label(group: str) -> str:
     return group.replace("_", " ")
 
 
-def register(name: str, factory: Factory) -> None:
-    """Register `factory` (marked with `formation_drake.blocks.block`) under `name`.
+def register(name: str, factory: Factory | str, kind: str | None = None) -> None:
+    """Register a block factory under `name`.
+
+    Args:
+        name: the block's registered name.
+        factory: a factory marked with `formation_drake.blocks.block`, or the string
+            ``"package.module:factory"``, imported when the name is first resolved.
+        kind: for a string `factory`: the block's kind (its group is known without
+            importing it); ignored for a marked factory.
 
     Raises:
-        UserError: `name` is taken (a built-in or an earlier registration) or the
-            factory is not marked.
+        UserError: `name` is taken (a built-in or an earlier registration), the factory
+            is not marked, or a string is given without `kind`.
     """
-    _load_builtins()
-    info = block_info(factory)
-    if info is None:
-        raise UserError(
-            f"block {name!r}: register() needs a factory marked with @formation_drake.blocks.block"
-        )
-    group = group_of_kind(info.kind)
+    if isinstance(factory, str):
+        if kind is None or ":" not in factory:
+            raise UserError(
+                f"block {name!r}: register(name, 'package.module:factory', kind=...) needs "
+                "the module:factory string and the block's kind"
+            )
+        group = group_of_kind(kind)
+        item: Entry | _Lazy = _Lazy(factory, False)
+    else:
+        info = block_info(factory)
+        if info is None:
+            raise UserError(
+                f"block {name!r}: register() needs a factory marked with "
+                "@formation_drake.blocks.block"
+            )
+        group = group_of_kind(info.kind)
+        item = Entry(name, group, factory, info, name)
     taken = _registry[group].get(name)
     if taken is not None:
         what = "a built-in" if taken.builtin else "an already registered"
         raise UserError(f"block {name!r}: the name clashes with {what} {_group_label(group)}")
-    _registry[group][name] = Entry(name, group, factory, info, name, builtin=_loading_builtins)
+    _registry[group][name] = item
+
+
+def _load_lazy(group: str, name: str, lazy: _Lazy) -> Entry:
+    """Import a block registered as "module:factory" and keep its Entry."""
+    module_name, _, attr = lazy.target.partition(":")
+    entry = _from_module(group, name, module_name, attr)
+    entry = Entry(name, group, entry.factory, entry.info, name, builtin=lazy.builtin)
+    _registry[group][name] = entry
+    return entry
 
 
 def group_of_kind(kind: str) -> str:
@@ -144,27 +206,12 @@ def group_of_kind(kind: str) -> str:
 
 def registered(group: str) -> list[str]:
     """The registered names of `group` (built-ins first, in registration order)."""
-    _load_builtins()
     return list(_registry[group])
 
 
 def builtin_names(group: str) -> list[str]:
     """The names formation_drake itself registers in `group`, in registration order."""
-    _load_builtins()
     return [name for name, entry in _registry[group].items() if entry.builtin]
-
-
-def _load_builtins() -> None:
-    global _builtins_loaded, _loading_builtins
-    if _builtins_loaded or _loading_builtins:
-        return
-    _loading_builtins = True
-    try:
-        for package in BUILTIN_PACKAGES:
-            importlib.import_module(package)
-    finally:
-        _loading_builtins = False
-    _builtins_loaded = True
 
 
 def _entry_points(group: str) -> dict[str, importlib.metadata.EntryPoint]:
@@ -179,7 +226,6 @@ def resolve(group: str, spec: str) -> Entry:
         spec: a registered name, an entry point name, ``package.module:factory``,
             ``path/to/file.py:factory`` or ``path/to/file.py``.
     """
-    _load_builtins()
     label = _group_label(group)
     spec = str(spec).strip()
     if not spec:
@@ -193,7 +239,8 @@ def resolve(group: str, spec: str) -> Entry:
         module_name, _, attr = spec.partition(":")
         entry = _from_module(group, spec, module_name, attr)
     elif spec in _registry[group]:
-        return _registry[group][spec]
+        found = _registry[group][spec]
+        return _load_lazy(group, spec, found) if isinstance(found, _Lazy) else found
     else:
         eps = _entry_points(group)
         if spec not in eps:
@@ -355,13 +402,99 @@ def block_name(group: str, spec: str) -> str:
     return resolve(group, spec).name
 
 
+def config_type(group: str, spec: str) -> type:
+    """The config dataclass of the block `spec` names (for ``params={...}``: the one made)."""
+    return resolve(group, spec).config
+
+
+def block_config(entry: Entry, params: dict | None, field: str) -> Any:
+    """The entry's config: its defaults updated by raw `params`; UserError naming the field.
+
+    Args:
+        entry: the block.
+        params: its parameters as YAML gives them.
+        field: their place in the scenario (``controller.params``).
+    """
+    return build_config(entry.config, params or {}, field, owner=entry.name)
+
+
+SPEC_KEYS = ("name", "params", "label")
+_LABEL = re.compile(r"^[A-Za-z0-9_.+-]+$")
+
+
+def parse_block_spec(text: str, option: str) -> BlockSpec:
+    """A study's block: a name or path, or a YAML flow mapping {name, params, label}.
+
+    Args:
+        text: ``fsmc``, ``./my_ctrl.py``, or ``{name: fsmc, params: {loop_gains: [5, 5,
+            5]}, label: fsmc_c5}``.
+        option: the option that gave it (``--controllers``), named by errors.
+
+    Raises:
+        UserError: one line naming `option`: a mapping that is not valid YAML, lacks
+            ``name``, has another key, params that are not a mapping, a bad label.
+    """
+    text = str(text).strip()
+    if not text.startswith("{"):
+        if not text:
+            raise UserError(f"{option}: empty block name")
+        return BlockSpec(text)
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        first = " ".join(str(e).split())
+        raise UserError(
+            f"{option}: {text!r} is not a YAML flow mapping {{name: BLOCK, params: {{...}}, "
+            f"label: TEXT}} ({first})"
+        ) from None
+    if not isinstance(raw, dict):
+        raise UserError(
+            f"{option}: {text!r}: expected {{name: BLOCK, params: {{...}}, label: TEXT}}"
+        )
+    for key in raw:
+        if key not in SPEC_KEYS:
+            close = difflib.get_close_matches(str(key), SPEC_KEYS, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise UserError(
+                f"{option}: {text!r}: unknown key {key!r}{hint}; known keys: "
+                + ", ".join(SPEC_KEYS)
+            )
+    name = raw.get("name")
+    if not isinstance(name, str) or not name.strip():
+        raise UserError(f"{option}: {text!r}: needs name: BLOCK (a block name or path)")
+    params = raw.get("params") or {}
+    if not isinstance(params, dict):
+        raise UserError(f"{option}: {text!r}: params must be a mapping, got {params!r}")
+    label = raw.get("label")
+    if label is not None:
+        if not isinstance(label, str) or not _LABEL.match(label):
+            raise UserError(
+                f"{option}: {text!r}: label must be letters, digits and _ . + - "
+                f"(it names folders), got {label!r}"
+            )
+    return BlockSpec(name.strip(), params, label)
+
+
+def spec_text(spec: BlockSpec) -> str:
+    """`spec` as text `parse_block_spec` reads back (a name alone when it has no more)."""
+    if not spec.params and spec.label is None:
+        return spec.name
+    raw: dict = {"name": spec.name}
+    if spec.params:
+        raw["params"] = spec.params
+    if spec.label is not None:
+        raw["label"] = spec.label
+    return yaml.safe_dump(raw, default_flow_style=True, sort_keys=False, width=10**6).strip()
+
+
 def make_block(
     entry: Entry, scenario: object, num_robots: int, period: float, params: dict, field: str
 ) -> tuple[Block, str]:
     """Call the entry's factory; returns the Block and its kind. UserError in one line."""
-    defaults = entry.info.params if entry.info is not None else {}
-    merged = merge_params(entry.name, defaults, params, field)
-    ctx = BlockContext(entry.name, scenario, num_robots, period, merged, field)
+    config = block_config(entry, params, field)
+    ctx = BlockContext(
+        entry.name, scenario, num_robots, period, to_raw(config), field, config=config
+    )
     try:
         made = entry.factory(ctx)
     except UserError:

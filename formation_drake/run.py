@@ -27,6 +27,8 @@ examples:
   python -m formation_drake.run my_scenario.yaml --set controller.rate_hz=500 --out runs/a
   python -m formation_drake.run triangle_curve --controller ./my_ctrl.py \\
       --set controller.params.kp=2
+  python -m formation_drake.run triangle_curve --no-meshcat \\
+      --controller '{name: fsmc, params: {loop_gains: [5, 5, 5]}, label: fsmc_c5}'
 """
 
 
@@ -80,7 +82,22 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
     from formation_drake.preflight import check_scenario
     from formation_drake.scenario import validate_scenario
 
+    from formation_drake.registry import parse_block_spec, resolve_option
+    from formation_drake.scenario import apply_block_spec
+
     s = load_scenario(args.scenario)
+    # The blocks first, so that --set controller.params.* sets the chosen block's params.
+    for option, group, text in (
+        ("--controller", "controller", args.controller),
+        ("--plant", "plant", args.plant),
+    ):
+        if text:
+            spec = parse_block_spec(text, option)
+            resolve_option(option, group, spec.name)
+            try:
+                apply_block_spec(s, group, spec)
+            except UserError as e:
+                raise UserError(f"{option}: {e}") from None
     for item in args.set:
         if "=" not in item:
             raise UserError(f"--set: expected KEY=VALUE, got {item!r}")
@@ -88,14 +105,6 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
         if key.strip() == "simulation.seed":
             raise UserError("--set: simulation.seed: give the seed with --seed K")
         apply_override(s, key.strip(), value.strip())
-    from formation_drake.registry import resolve_option
-
-    if args.controller:
-        resolve_option("--controller", "controller", args.controller)
-        s.controller.name = args.controller
-    if args.plant:
-        resolve_option("--plant", "plant", args.plant)
-        s.plant.name = args.plant
     if args.duration is not None:
         if not np.isfinite(args.duration) or args.duration <= 0:
             raise UserError(
@@ -111,11 +120,13 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
     return s
 
 
-def default_out_dir(s: Scenario) -> Path:
-    """runs/<scenario>-<controller block's name>-<UTC time>/"""
+def default_out_dir(s: Scenario, label: str | None = None) -> Path:
+    """runs/<scenario>-<controller's label or name>-<plant block's name>-<UTC time>/"""
     from formation_drake.registry import block_name
 
-    return atomic_io.default_out_dir(s.name, block_name("controller", s.controller.name))
+    controller = label or block_name("controller", s.controller.name)
+    plant = block_name("plant", s.plant.name)
+    return atomic_io.default_out_dir(s.name, f"{controller}-{plant}")
 
 
 def save_logs(path: Path, logs: dict[str, np.ndarray]) -> None:
@@ -142,6 +153,12 @@ def allocation_summary(allocation: object, enabled: bool) -> str:
     )
 
 
+def _label(args: argparse.Namespace) -> str | None:
+    from formation_drake.registry import parse_block_spec
+
+    return parse_block_spec(args.controller, "--controller").label if args.controller else None
+
+
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.run`."""
@@ -152,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
 
     execute_run(
         s,
-        out_dir=check_out_dir(args.out) if args.out else default_out_dir(s),
+        out_dir=check_out_dir(args.out) if args.out else default_out_dir(s, _label(args)),
         meshcat=not args.no_meshcat,
         realtime=args.realtime or args.interactive,
         interactive=args.interactive,

@@ -6,9 +6,8 @@ YAML is checked against the dataclass schema so an unknown or misspelled key, or
 of the wrong type, is reported with its dotted path (``controller.rate_hz``).
 """
 
+import copy
 import dataclasses
-import difflib
-import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,13 +15,15 @@ from pathlib import Path
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
+from formation_drake.blocks import BlockSpec
+from formation_drake.configs import check_mapping, check_value, merge, set_path
 from formation_drake.errors import UserError
-from formation_drake.laws.fagntsmc import FagntsmcConfig
-from formation_drake.laws.fuzzy import FuzzyGainConfig
 from formation_drake.laws.plant import RobotParams
+from formation_drake.laws.position_loop import POSITION_LAWS, PositionLoopConfig
+
+__all__ = ["POSITION_LAWS", "PositionLoopConfig"]  # re-exported: the position loop's config
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
-POSITION_LAWS = ("smc", "kanayama")
 DETOURS = ("padded", "paper")
 
 
@@ -92,66 +93,31 @@ class AllocationConfig:
 
 
 @dataclass
-class PositionLoopConfig:
-    """Outer loop (Fig. 4): kinematic sliding mode or Kanayama law (SPEC section 5)."""
-
-    # smc: s1 = e_x, s2 = e_th + atan(k_y v_d e_y), s' = -C1 s - eps sat(s/phi); kanayama.
-    law: str = "smc"
-    # k_y of s2: the lateral error decays at about k_y v_d^2 per second on s2 = 0 [1/m]
-    # (Yang & Kim's original form is k_y = 1).
-    lateral_gain: float = 4.0
-    # eps1 of the reaching law for [s1, s2].
-    eps: list[float] = field(default_factory=lambda: [0.05, 0.05])
-    # phi1, the boundary layer of sat(s/phi) for [s1, s2].
-    phi: list[float] = field(default_factory=lambda: [0.05, 0.05])
-    # Kanayama gains [K_x, K_y, K_theta] [1/s, 1/m^2, 1/m].
-    kanayama_gains: list[float] = field(default_factory=lambda: [3.0, 25.0, 10.0])
-    # Commands are clipped to |v_c| <= max_speed and |w_c| <= max_yaw_rate.
-    max_speed: float = 3.0
-    max_yaw_rate: float = 6.0
-    # Guard of the w_c denominator 1 + e_x v_d / (1 + (v_d e_y)^2).
-    min_denominator: float = 0.2
-
-
-@dataclass
 class ControllerConfig:
-    """The three closed loops and the switching gain (Fig. 4, 6; Eq. (13)-(16))."""
+    """The controller block: which one, its parameters and its rate (docs/extending.md)."""
 
     # The controller block (formation_drake.registry): a built-in, fsmc (fuzzy SMC, the
     # paper) | smc (constant gain) | smc_sat (boundary layer) | fagntsmc (the paper's
     # comparison "F algorithm"); or an entry point name, package.module:factory,
     # path/to/file.py[:factory] (docs/extending.md).
     name: str = "fsmc"
-    # Numeric parameters passed to the block's factory (the built-ins take none: they
-    # read the fields below).
-    params: dict[str, float] = field(default_factory=dict)
+    # The block's parameters, checked against its config dataclass (fsmc's loop_gains,
+    # position, command_filter_hz, fuzzy; docs/controllers.md); unset fields keep the
+    # block's defaults.
+    params: dict = field(default_factory=dict)
     # Sample rate of every controller block [Hz].
     rate_hz: float = 1000.0
-    # C = [C1, C2, C3]: outer, middle (linear speed) and inner (angular speed) loop gains
-    # (paper: C = [10, 10, 10]).
-    loop_gains: list[float] = field(default_factory=lambda: [10.0, 10.0, 10.0])
-    position: PositionLoopConfig = field(default_factory=PositionLoopConfig)
-    # Constant switching gains [q_v, q_w] of smc and smc_sat; empty: the fuzzy q_max of
-    # each channel (the worst-case gain the fuzzy rules may reach; docs/controllers.md).
-    constant_gain: list[float] = field(default_factory=list)
-    # Boundary layers [phi_v, phi_w] of smc_sat [m/s, rad/s].
-    boundary_layer: list[float] = field(default_factory=lambda: [0.02, 0.05])
-    # Cut-off of the first-order filter on the backward-differenced command rate
-    # v_c', w_c' [Hz]; 0 = plain backward difference.
-    command_filter_hz: float = 0.0
-    fuzzy: FuzzyGainConfig = field(default_factory=FuzzyGainConfig)
-    fagntsmc: FagntsmcConfig = field(default_factory=FagntsmcConfig)
 
 
 @dataclass
 class PlantConfig:
     """The plant block: the robots the controller drives (docs/extending.md)."""
 
-    # "wheeled" (the paper's robots, parameters in the robot section) or any plant block
-    # name (entry point, package.module:factory, path/to/file.py[:factory]).
+    # "wheeled" (the paper's robots, parameters in the top-level robot section) or any
+    # plant block name (entry point, package.module:factory, path/to/file.py[:factory]).
     name: str = "wheeled"
-    # Numeric parameters passed to the plant block's factory.
-    params: dict[str, float] = field(default_factory=dict)
+    # The plant block's parameters, checked against its config dataclass.
+    params: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -264,20 +230,34 @@ class Scenario:
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
 
 
-# Fields that moved into the `randomization` section: a scenario or --set naming the old
-# key gets an error that says where it went.
+# Fields that moved: a scenario or --set naming the old key (or a key inside it) gets an
+# error that says where it went.
 MOVED_FIELDS = {
     "initial.jitter": "randomization.start_jitter",
     "disturbance.random_phase": "randomization.disturbance_phase",
+    # The built-in controllers' settings are their own config types now.
+    "controller.loop_gains": "controller.params.loop_gains",
+    "controller.position": "controller.params.position",
+    "controller.constant_gain": "controller.params.constant_gain",
+    "controller.boundary_layer": "controller.params.boundary_layer",
+    "controller.command_filter_hz": "controller.params.command_filter_hz",
+    "controller.fuzzy": "controller.params.fuzzy",
+    "controller.fagntsmc": "controller.params.fagntsmc",
+}
+_MOVED_WHY = {
+    "randomization": "applied to seeded runs; docs/comparison.md",
+    "controller": "a setting of the block controller.name; docs/extending.md",
 }
 
 
 def moved_field_message(dotted: str) -> str | None:
-    """ "<old>: moved to <new> ..." for a field of `MOVED_FIELDS`, else None."""
-    new = MOVED_FIELDS.get(dotted)
-    if new is None:
-        return None
-    return f"{dotted}: moved to {new} (applied to seeded runs; docs/comparison.md)"
+    """ "<old>: moved to <new> ..." for a field of `MOVED_FIELDS` or one inside it, else None."""
+    for old, new in MOVED_FIELDS.items():
+        if dotted == old or dotted.startswith(old + "."):
+            where = new + dotted[len(old) :]
+            why = _MOVED_WHY[new.split(".")[0]]
+            return f"{dotted}: moved to {where} ({why})"
+    return None
 
 
 def shipped_scenarios() -> list[str]:
@@ -285,59 +265,13 @@ def shipped_scenarios() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
 
 
-def _type_name(tp: object) -> str:
-    return getattr(tp, "__name__", str(tp))
-
-
 def _check_value(value: object, tp: object, path: str) -> None:
     """Check raw YAML `value` against type `tp`; raise UserError naming `path`."""
-    origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
-        if not isinstance(value, dict):
-            raise UserError(f"{path}: expected a mapping of {_type_name(tp)} fields")
-        _check_mapping(value, tp, path)
-    elif origin is list:
-        if not isinstance(value, list):
-            raise UserError(f"{path}: expected a list, got {value!r}")
-        (item_tp,) = typing.get_args(tp)
-        for i, item in enumerate(value):
-            _check_value(item, item_tp, f"{path}[{i}]")
-    elif origin is dict:
-        if not isinstance(value, dict):
-            raise UserError(f"{path}: expected a mapping of names to values, got {value!r}")
-        _, item_tp = typing.get_args(tp)
-        for key, item in value.items():
-            if not isinstance(key, str):
-                raise UserError(f"{path}: keys must be names, got {key!r}")
-            _check_value(item, item_tp, f"{path}.{key}")
-    elif tp is bool:
-        if not isinstance(value, bool):
-            raise UserError(f"{path}: expected true or false, got {value!r}")
-    elif tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise UserError(f"{path}: expected an integer, got {value!r}")
-    elif tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise UserError(f"{path}: expected a number, got {value!r}")
-        if not math.isfinite(float(value)):
-            raise UserError(f"{path}: must be a finite number, got {value!r}")
-    elif tp is str:
-        if not isinstance(value, str):
-            raise UserError(f"{path}: expected a string, got {value!r}")
+    check_value(value, tp, path, moved_field_message)
 
 
 def _check_mapping(data: dict, schema: type, path: str) -> None:
-    hints = typing.get_type_hints(schema)
-    for key, value in data.items():
-        where = f"{path}.{key}" if path else str(key)
-        if key not in hints:
-            moved = moved_field_message(where)
-            if moved:
-                raise UserError(moved)
-            close = difflib.get_close_matches(str(key), list(hints), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise UserError(f"{where}: unknown key{hint}; known keys: {', '.join(sorted(hints))}")
-        _check_value(value, hints[key], where)
+    check_mapping(data, schema, path, moved_field_message)
 
 
 def resolve_scenario_path(name_or_path: str) -> Path:
@@ -367,10 +301,22 @@ def load_scenario_text(text: str, source: str = "<string>") -> Scenario:
     if not isinstance(raw, dict):
         raise UserError(f"{source}: a scenario must be a YAML mapping of fields")
     _check_mapping(raw, Scenario, "")
+    # A block's params are checked against the block's own config type (validate_scenario),
+    # not the scenario's schema: they are kept as YAML gives them.
+    params = {}
+    for group in ("controller", "plant"):
+        section = raw.get(group)
+        if isinstance(section, dict) and "params" in section:
+            section = dict(section)
+            params[group] = section.pop("params") or {}
+            raw[group] = section
     try:
-        scenario = yaml_load_typed(schema=Scenario, data=text, defaults=Scenario())
+        data = text if not params else yaml.safe_dump(raw, sort_keys=False)
+        scenario = yaml_load_typed(schema=Scenario, data=data, defaults=Scenario())
     except (RuntimeError, ValueError, TypeError) as e:  # schema check should prevent these
         raise UserError(f"{source}: {e}") from None
+    for group, value in params.items():
+        getattr(scenario, group).params = value
     validate_scenario(scenario)
     return scenario
 
@@ -394,9 +340,7 @@ def _require_len(values: list, n: int, path: str) -> None:
 
 
 def validate_scenario(s: Scenario) -> None:
-    """Semantic checks beyond types: positivity, lengths, names (SPEC section 10)."""
-    from formation_drake.laws.fagntsmc import validate_gains
-    from formation_drake.laws.fuzzy import validate_config
+    """Semantic checks beyond types: positivity, lengths, names, the blocks' params."""
     from formation_drake.laws.plant import validate_robot_params
 
     validate_robot_params(s.robot, "robot")
@@ -430,37 +374,11 @@ def validate_scenario(s: Scenario) -> None:
     for i, tg in enumerate(a.extra_targets):
         _require_len(tg, 2, f"allocation.extra_targets[{i}]")
     c = s.controller
-    # Resolving a name finds (imports) the block; its params and ports are checked by the
-    # builder, which calls its factory.
-    from formation_drake.registry import resolve_option
-
-    resolve_option("controller.name", "controller", c.name)
-    resolve_option("plant.name", "plant", s.plant.name)
+    # Resolving a name finds (imports) the block and checks its params against its config
+    # type; its ports are checked by the builder, which calls its factory.
+    block_settings(s, "controller")
+    block_settings(s, "plant")
     _require(c.rate_hz > 0, f"controller.rate_hz: must be positive, got {c.rate_hz}")
-    _require_len(c.loop_gains, 3, "controller.loop_gains")
-    _require(min(c.loop_gains) > 0, "controller.loop_gains: gains must be positive")
-    pl = c.position
-    _require(
-        pl.law in POSITION_LAWS,
-        f"controller.position.law: unknown {pl.law!r} (known: {', '.join(POSITION_LAWS)})",
-    )
-    _require_len(pl.eps, 2, "controller.position.eps")
-    _require_len(pl.phi, 2, "controller.position.phi")
-    _require(min(pl.phi) > 0, "controller.position.phi: boundary layers must be positive")
-    _require_len(pl.kanayama_gains, 3, "controller.position.kanayama_gains")
-    _require(pl.lateral_gain > 0, "controller.position.lateral_gain: must be positive")
-    _require(pl.max_speed > 0, "controller.position.max_speed: must be positive")
-    _require(pl.max_yaw_rate > 0, "controller.position.max_yaw_rate: must be positive")
-    _require(pl.min_denominator > 0, "controller.position.min_denominator: must be positive")
-    if c.constant_gain:
-        _require_len(c.constant_gain, 2, "controller.constant_gain")
-        _require(min(c.constant_gain) >= 0, "controller.constant_gain: must be >= 0")
-    _require_len(c.boundary_layer, 2, "controller.boundary_layer")
-    _require(min(c.boundary_layer) > 0, "controller.boundary_layer: must be positive")
-    _require(c.command_filter_hz >= 0, "controller.command_filter_hz: must be >= 0")
-    validate_config(c.fuzzy, prefix="controller.fuzzy")
-    validate_gains(c.fagntsmc.linear, prefix="controller.fagntsmc.linear")
-    validate_gains(c.fagntsmc.angular, prefix="controller.fagntsmc.angular")
     _require(s.disturbance.scale >= 0, "disturbance.scale: must be >= 0")
     e = s.environment
     _require_len(e.sensor_noise, 5, "environment.sensor_noise")
@@ -489,6 +407,57 @@ def validate_scenario(s: Scenario) -> None:
     _require(s.metrics.steady_after >= 0, "metrics.steady_after: must be >= 0")
 
 
+def block_settings(s: Scenario, group: str) -> object:
+    """The config of the scenario's controller (or plant) block: its params, checked.
+
+    Args:
+        s: the scenario.
+        group: "controller" or "plant".
+
+    Raises:
+        UserError: naming ``controller.name`` or ``controller.params.<field>``.
+    """
+    from formation_drake.registry import block_config, resolve_option
+
+    section = getattr(s, group)
+    entry = resolve_option(f"{group}.name", group, section.name)
+    return block_config(entry, section.params, f"{group}.params")
+
+
+def same_block(group: str, a: str, b: str) -> bool:
+    """Whether the names `a` and `b` resolve to the same block (a file by its path)."""
+    from formation_drake.registry import resolve
+
+    if a == b:
+        return True
+    try:
+        return resolve(group, a).spec == resolve(group, b).spec
+    except UserError:
+        return False
+
+
+def apply_block_spec(scenario: Scenario, group: str, spec: BlockSpec) -> None:
+    """Make `spec` the scenario's controller (or plant): its name and its params.
+
+    The params a scenario gives belong to its block: when `spec` names the same block
+    they are updated by ``spec.params``, otherwise the block starts from its defaults
+    and ``spec.params``. The result is checked against the block's config type.
+
+    Args:
+        scenario: changed in place.
+        group: "controller" or "plant".
+        spec: the block, its params (as YAML gives them) and label (not used here).
+
+    Raises:
+        UserError: naming ``controller.name`` or ``controller.params.<field>``.
+    """
+    section = getattr(scenario, group)
+    base = section.params if same_block(group, section.name, spec.name) else {}
+    section.name = spec.name
+    section.params = merge(copy.deepcopy(base), copy.deepcopy(dict(spec.params)))
+    block_settings(scenario, group)
+
+
 def apply_override(s: Scenario, dotted: str, value: str) -> None:
     """Set a scenario field by dotted path from a string (``controller.rate_hz=500``).
 
@@ -500,14 +469,17 @@ def apply_override(s: Scenario, dotted: str, value: str) -> None:
         raise UserError(moved)
     parts = dotted.split(".")
     obj: object = s
-    if len(parts) == 3 and parts[0] in ("controller", "plant") and parts[1] == "params":
-        # A block's parameters are a free mapping; the block's factory checks the names.
+    if len(parts) >= 3 and parts[0] in ("controller", "plant") and parts[1] == "params":
+        # A block's parameters are kept as YAML gives them, at any depth
+        # (controller.params.fuzzy.linear.q_max); validate_scenario checks them against
+        # the block's config type.
         try:
             parsed = yaml.safe_load(value)
         except yaml.YAMLError:
             raise UserError(f"{dotted}: cannot parse value {value!r}") from None
-        _check_value(parsed, float, dotted)
-        getattr(s, parts[0]).params[parts[2]] = float(parsed)
+        section = getattr(s, parts[0])
+        section.params = copy.deepcopy(section.params)
+        set_path(section.params, parts[2:], parsed)
         return
     for i, part in enumerate(parts[:-1]):
         if not dataclasses.is_dataclass(obj) or not hasattr(obj, part):

@@ -39,6 +39,9 @@ class RunResult:
     metrics: dict = field(default_factory=dict)
     plant: str = "wheeled"  # the plant block's name
     gain_scheduler: str | None = None  # the speed loops' gain scheduler block, if any
+    gain_scheduler_config: object = None  # its config dataclass instance
+    controller_config: object = None  # the controller block's config (params over defaults)
+    plant_config: object = None  # the plant block's config
 
     @property
     def realtime_factor(self) -> float:
@@ -157,6 +160,9 @@ def simulate(
         wall_time=wall,
         plant=built.plant_name,
         gain_scheduler=built.gain_scheduler,
+        gain_scheduler_config=built.gain_scheduler_config,
+        controller_config=built.controller_config,
+        plant_config=built.plant_config,
     )
     result.metrics = compute_run_metrics(built, result)
     result.metrics["safety"] = safety_metrics(s, logs, result.tracking_start)

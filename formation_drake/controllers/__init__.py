@@ -1,17 +1,8 @@
-"""The built-in controllers, one file each, registered through the public `register`.
+"""The built-in controllers, one file each, each with its own config dataclass.
 
 fsmc (the paper's fuzzy sliding-mode speed loops), smc (constant switching gain),
 smc_sat (constant gain, boundary layer) and fagntsmc (the paper's comparison "F
 algorithm") are all ``speed_loops`` blocks behind the builder's position loop (Fig. 4).
+`formation_drake.registry.BUILTINS` registers them as "module:factory" strings, imported
+when first named; importing this package registers nothing.
 """
-
-from formation_drake.controllers.fagntsmc import fagntsmc
-from formation_drake.controllers.fsmc import fsmc
-from formation_drake.controllers.smc import smc
-from formation_drake.controllers.smc_sat import smc_sat
-from formation_drake.registry import register
-
-register("fsmc", fsmc)
-register("smc", smc)
-register("smc_sat", smc_sat)
-register("fagntsmc", fagntsmc)

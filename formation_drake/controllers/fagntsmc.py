@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 from formation_drake.blocks import Block, BlockContext, block
+from formation_drake.controllers.smc import SlidingModeConfig
+from formation_drake.laws.fagntsmc import FagntsmcConfig
 from formation_drake.laws.plant import plant_coefficients
 from formation_drake.systems.fagntsmc_speed_loops import (
     FagntsmcAngularSpeedLoop,
@@ -10,11 +14,27 @@ from formation_drake.systems.fagntsmc_speed_loops import (
 )
 
 
-@block("speed_loops", description="adaptive fast nonsingular terminal SMC speed loops")
+@dataclass
+class FagntsmcBlockConfig(SlidingModeConfig):
+    """fagntsmc: the position loop (C1 = loop_gains[0]; C2, C3 unused) and its gains."""
+
+    # FAGNTSMC gains of both speed channels (docs/controllers.md).
+    fagntsmc: FagntsmcConfig = field(default_factory=FagntsmcConfig)
+
+    def validate(self, prefix: str) -> None:
+        """UserError naming ``prefix.<field>`` for a value out of range."""
+        super().validate(prefix)
+        self.fagntsmc.validate(f"{prefix}.fagntsmc")
+
+
+@block(
+    "speed_loops",
+    config=FagntsmcBlockConfig,
+    description="adaptive fast nonsingular terminal SMC speed loops",
+)
 def fagntsmc(ctx: BlockContext) -> Block:
     """Both speed loops of FAGNTSMC; each adapts its own switching gain (logged as q)."""
-    s, n, period = ctx.scenario, ctx.num_robots, ctx.period
-    c = s.controller
+    s, n, period, c = ctx.scenario, ctx.num_robots, ctx.period, ctx.config
     k = plant_coefficients(s.robot)
     lim = s.environment.torque_limit
     lin = FagntsmcLinearSpeedLoop(

@@ -1,8 +1,5 @@
-"""The built-in switching-gain schedulers (Fig. 6), registered through `register`."""
+"""The built-in switching-gain schedulers (Fig. 6): fuzzy and constant.
 
-from formation_drake.gain_schedulers.constant import constant
-from formation_drake.gain_schedulers.fuzzy import fuzzy
-from formation_drake.registry import register
-
-register("fuzzy", fuzzy)
-register("constant", constant)
+Registered in `formation_drake.registry.BUILTINS` as "module:factory" strings, imported
+when first named; a speed-loops block names its scheduler in `Block.gain_scheduler`.
+"""

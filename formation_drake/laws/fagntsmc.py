@@ -44,6 +44,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from formation_drake.blocks import searchable
 from formation_drake.errors import UserError
 
 FloatArray = NDArray[np.float64]
@@ -108,24 +109,24 @@ class FagntsmcGains:
     # Exponent of the fast term; > 1 keeps |E|^(g1-1) finite at E = 0 (Yang & Yang: g1 > g2).
     g1: float = 2.0
     # Weight of the terminal term k2 |e|^g2 sgn(e) (> 0); rule: k2 = 1/(C g2) = 0.06.
-    k2: float = _LINEAR["k2"]
+    k2: float = field(default=_LINEAR["k2"], metadata=searchable(0.005, 1.0, log=True))
     # Numerator of g2 = p/q; odd positive integer.
     p: int = 5
     # Denominator of g2 = p/q; odd positive integer with 1 < p/q < 2.
     q: int = 3
     # Linear reaching term lam s (>= 0); rule: lam = C/(k2 g2) = C^2 = 100.
-    lam: float = _LINEAR["lam"]
+    lam: float = field(default=_LINEAR["lam"], metadata=searchable(1.0, 1000.0, log=True))
     # Adaptation rate of K' = gamma |s| sgn(|s| - eps) (>= 0); rule: (K_max - K_min) / (0.5 s
     # * 0.01), i.e. K crosses its band in 0.5 s while |s| = 0.01.
-    gamma: float = _LINEAR["gamma"]
+    gamma: float = field(default=_LINEAR["gamma"], metadata=searchable(10.0, 100000.0, log=True))
     # Half-width of the band |s| < eps in which gamma |s| turns negative (Plestan et al. 2010).
     eps: float = 0.002
     # Leakage rate pulling K back to K_min (>= 0) [1/s]; rule: 1/(0.5 s) = 2.
-    leak: float = 1.0 / ADAPT_TIME
+    leak: float = field(default=1.0 / ADAPT_TIME, metadata=searchable(0.1, 20.0, log=True))
     # Lower bound of the projected switching gain (= fuzzy q_min, > the bound 0.5 m/s^2).
-    K_min: float = _LINEAR["K_min"]
+    K_min: float = field(default=_LINEAR["K_min"], metadata=searchable(0.1, 50.0, log=True))
     # Upper bound of the projected switching gain (= fuzzy q_max).
-    K_max: float = _LINEAR["K_max"]
+    K_max: float = field(default=_LINEAR["K_max"], metadata=searchable(0.5, 100.0, log=True))
     # Initial switching gain K(0), in [K_min, K_max]; rule: K0 = K_min.
     K0: float = _LINEAR["K0"]
 
@@ -153,6 +154,11 @@ class FagntsmcConfig:
     linear: FagntsmcGains = field(default_factory=linear_default_gains)
     # Gains of the angular-speed (inner) loop, x = w, u = u_D.
     angular: FagntsmcGains = field(default_factory=angular_default_gains)
+
+    def validate(self, prefix: str) -> None:
+        """UserError naming ``prefix.<field>`` (`validate_gains` of each channel)."""
+        validate_gains(self.linear, f"{prefix}.linear")
+        validate_gains(self.angular, f"{prefix}.angular")
 
 
 def matched_config(
@@ -184,7 +190,7 @@ def validate_gains(gains: FagntsmcGains, prefix: str) -> None:
 
     Args:
         gains: the gains to check.
-        prefix: dotted path of ``gains`` in the scenario, e.g. "controller.fagntsmc.linear".
+        prefix: dotted path of ``gains`` in the scenario, e.g. "controller.params.fagntsmc.linear".
     """
     for fld in fields(gains):
         value = getattr(gains, fld.name)

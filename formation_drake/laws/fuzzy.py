@@ -20,7 +20,7 @@ inference is tabulated once (`build_gain_table`) and read by linear (1 input) or
 (2 inputs) interpolation (`FuzzyGainSchedule`).
 
 Pure numpy: no Drake here. The dataclasses are YAML-loadable with
-``pydrake.common.yaml.yaml_load_typed`` (scenario key ``controller.fuzzy``).
+``pydrake.common.yaml.yaml_load_typed`` (scenario key ``controller.params.fuzzy`` of fsmc).
 """
 
 # No "from __future__ import annotations": Drake's YAML loader reads the dataclass field
@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from formation_drake.blocks import searchable
 from formation_drake.errors import UserError
 
 SHAPES = {"tri": 3, "trap": 4, "gauss": 2}
@@ -158,9 +159,9 @@ class FuzzyChannel:
     # by a 2-input rule base.
     sdot_scale: float = 5.0
     # Gain at output 0; must exceed the channel's disturbance bound [m/s^2 or rad/s^2].
-    q_min: float = 0.6
+    q_min: float = field(default=0.6, metadata=searchable(0.1, 50.0, log=True))
     # Gain at output 1; bounds the chattering amplitude [m/s^2 or rad/s^2].
-    q_max: float = 3.0
+    q_max: float = field(default=3.0, metadata=searchable(0.5, 100.0, log=True))
 
 
 def _angular_channel() -> FuzzyChannel:
@@ -192,6 +193,10 @@ class FuzzyGainConfig:
     linear: FuzzyChannel = field(default_factory=FuzzyChannel)
     # Inner loop, s_w = w_c - w [rad/s]; q_w in rad/s^2.
     angular: FuzzyChannel = field(default_factory=_angular_channel)
+
+    def validate(self, prefix: str) -> None:
+        """UserError naming ``prefix.<field>`` (`validate_config`)."""
+        validate_config(self, prefix)
 
 
 def default_rule_base() -> FuzzyRuleBase:
@@ -325,7 +330,9 @@ def _validate_variable(var: FuzzyVariable, path: str) -> None:
         seen.add(mf.name)
 
 
-def validate_rule_base(rb: FuzzyRuleBase, prefix: str = "controller.fuzzy.rule_base") -> None:
+def validate_rule_base(
+    rb: FuzzyRuleBase, prefix: str = "controller.params.fuzzy.rule_base"
+) -> None:
     """Check a rule base; raise UserError naming the field (SPEC section 10).
 
     Checks universes, membership parameters, rule antecedent counts and term names, the
@@ -410,7 +417,7 @@ def validate_channel(
 
     Args:
         ch: the channel.
-        prefix: its field path, e.g. "controller.fuzzy.linear".
+        prefix: its field path, e.g. "controller.params.fuzzy.linear".
         disturbance_bound: if given, q_min must exceed it (so that sliding is kept).
     """
     for name in ("s_scale", "sdot_scale", "q_min", "q_max"):
@@ -435,14 +442,14 @@ def validate_channel(
 
 def validate_config(
     config: FuzzyGainConfig,
-    prefix: str = "controller.fuzzy",
+    prefix: str = "controller.params.fuzzy",
     disturbance_bounds: tuple[float, float] | None = None,
 ) -> None:
     """Check a FuzzyGainConfig; raise UserError whose message names the field.
 
     Args:
         config: the configuration.
-        prefix: its field path ("controller.fuzzy" in a scenario; "" for a bare file).
+        prefix: its field path ("controller.params.fuzzy" in a scenario; "" for a bare file).
         disturbance_bounds: optional (linear, angular) bounds that q_min must exceed,
             e.g. from `disturbance_bounds`.
     """

@@ -1,8 +1,5 @@
-"""The built-in plants, registered through the public `register`."""
+"""The built-in plants: wheeled (the paper's robots) and multibody (Drake physics).
 
-from formation_drake.plants.multibody import multibody
-from formation_drake.plants.wheeled import wheeled
-from formation_drake.registry import register
-
-register("wheeled", wheeled)
-register("multibody", multibody)
+Registered in `formation_drake.registry.BUILTINS` as "module:factory" strings, imported
+when first named.
+"""

@@ -1,4 +1,10 @@
-"""wheeled: the paper's differential-drive robots with wheel inertia (SPEC section 3)."""
+"""wheeled: the paper's differential-drive robots with wheel inertia (docs/extending.md).
+
+Its physical parameters are the scenario's top-level ``robot`` section (`RobotParams`),
+not ``plant.params``: the same values size the allocation's footprint, the model-based
+speed loops' plant coefficients and the multibody plant, so they belong to the
+scenario, not to one block.
+"""
 
 from __future__ import annotations
 

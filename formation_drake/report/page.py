@@ -16,6 +16,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from formation_drake.configs import describe_params
 from formation_drake import randomization
 from formation_drake.atomic_io import write_text
 from formation_drake.metrics import DISPLAY, F_OF_MEAN_ERROR, F_ROBOT_MEAN, OF_MEAN_ERROR
@@ -446,16 +447,21 @@ def write_run_page(
     s, r = scenario, result
     c = s.controller
     title = f"{s.name}: {r.controller}"
-    params = ", ".join(f"{k} = {v:g}" for k, v in c.params.items())
+    params = describe_params(c.params)
+    plant_params = describe_params(s.plant.params)
     facts = [
         ("Scenario", s.name),
         ("Description", s.description or "(none)"),
         (
             "Controller",
-            f"{r.controller} at {c.rate_hz:g} Hz, loop gains C = {list(c.loop_gains)}"
-            + (f"; params {params}" if params else ""),
+            f"{r.controller} at {c.rate_hz:g} Hz"
+            + (f"; params {params}" if params else "; its default params"),
         ),
-        ("Plant", getattr(r, "plant", s.plant.name)),
+        (
+            "Plant",
+            getattr(r, "plant", s.plant.name)
+            + (f"; params {plant_params}" if plant_params else ""),
+        ),
         ("Robots", r.num_robots),
         ("Seed", r.seed),
         ("Seed changes", randomization.describe(s)),

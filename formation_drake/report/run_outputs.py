@@ -281,7 +281,7 @@ def write_gain_figure(
     from formation_drake.report.fuzzy_figures import plot_gain_history
 
     idx = _gain_subset(result.num_robots)
-    config = s.controller.fuzzy
+    config = result.gain_scheduler_config
     if tuned and "q_min_v" in tuned:
         config = dataclasses.replace(
             config,

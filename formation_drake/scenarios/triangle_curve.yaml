@@ -30,6 +30,7 @@ allocation:
 controller:
   name: fsmc
   rate_hz: 1000.0
-  loop_gains: [10.0, 10.0, 10.0]
+  params:
+    loop_gains: [10.0, 10.0, 10.0]
 simulation:
   duration: 30.0

@@ -34,7 +34,8 @@ allocation:
 controller:
   name: fsmc
   rate_hz: 1000.0
-  loop_gains: [10.0, 10.0, 10.0]
+  params:
+    loop_gains: [10.0, 10.0, 10.0]
 simulation:
   duration: 30.0
   # Logs at 50 Hz (state) and 100 Hz (torque, gains, sliding variables) keep a 30 s run
