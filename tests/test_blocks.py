@@ -123,7 +123,7 @@ def test_params_reach_the_factory_and_are_checked(capsys) -> None:
     )
     assert (rc, err) == (2, "error: controller.params.ki_w: block 'pi': must be >= 0, got -1.0\n")
     rc, err = run_main(capsys, "triangle_curve", "--set", "controller.params.kp=2")
-    assert rc == 2 and "block 'fsmc' has no such parameter (known: none)" in err
+    assert rc == 2 and "block 'fsmc' has no such parameter (known: command_filter_hz, fuzzy" in err
 
 
 BAD = {

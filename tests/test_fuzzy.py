@@ -251,7 +251,7 @@ def test_defaults_exceed_disturbance_bounds():
     validate_config(cfg, disturbance_bounds=(lin, ang))
     validate_config(FuzzyGainConfig(rule_base=two_input_rule_base()))
     cfg.angular.q_min = 5.0
-    with pytest.raises(UserError, match=r"^controller\.fuzzy\.angular\.q_min: 5 does not exceed"):
+    with pytest.raises(UserError, match=r"^controller\.params\.fuzzy\.angular\.q_min: 5 does not exceed"):
         validate_config(cfg, disturbance_bounds=(lin, ang))
 
 
@@ -269,7 +269,7 @@ def _mutated(path: str, value):
     return cfg
 
 
-P = "controller.fuzzy."
+P = "controller.params.fuzzy."
 RB = P + "rule_base."
 
 
@@ -359,7 +359,7 @@ def test_validation_uncovered_input():
     with pytest.raises(UserError) as info:
         validate_config(cfg)
     assert str(info.value) == (
-        "controller.fuzzy.rule_base.rules: no rule fires at abs_s = 0.75 "
+        "controller.params.fuzzy.rule_base.rules: no rule fires at abs_s = 0.75 "
         "(the rules must cover the inputs' universes)"
     )
 

@@ -12,6 +12,7 @@ from pydrake.systems.analysis import InitializeParams, Simulator
 
 from formation_drake.builder import build_diagram
 from formation_drake.laws.plant import plant_coefficients
+from formation_drake.laws.fuzzy import FuzzyGainConfig
 from formation_drake.live_tuning import STOP_BUTTON, LiveTuner, interrupt_flag
 from formation_drake.scenario import load_scenario
 from formation_drake.simulate import simulate
@@ -63,7 +64,7 @@ def test_sliders_start_at_the_scenario_gains(fsmc, meshcat) -> None:
     s, _, tuner = fsmc
     names = tuner.slider_names
     assert set(names) == {"C1", "C2", "C3", "q_min_v", "q_max_v", "q_min_w", "q_max_w"}
-    fz = s.controller.fuzzy
+    fz = FuzzyGainConfig()
     expected = {
         "C1": 10.0,
         "C2": 10.0,
@@ -90,7 +91,7 @@ def test_q_min_slider_changes_the_fuzzy_gain_at_the_next_step(fsmc, meshcat) -> 
     fctx = fuzzy.GetMyContextFromRoot(ctx)
     s_v = fuzzy.GetInputPort("linear_sliding_variable").Eval(fctx)[:n].copy()
     assert np.all(np.abs(s_v) < 0.01)  # at rest on the surface: the ZE rule, y = 1/12
-    q_min, q_max = s.controller.fuzzy.linear.q_min, s.controller.fuzzy.linear.q_max
+    q_min, q_max = FuzzyGainConfig().linear.q_min, FuzzyGainConfig().linear.q_max
     q_before = fuzzy.GetOutputPort("linear_switching_gain").Eval(fctx).copy()
     np.testing.assert_allclose(q_before, q_min + (q_max - q_min) / 12, rtol=1e-6)
 
@@ -104,7 +105,7 @@ def test_q_min_slider_changes_the_fuzzy_gain_at_the_next_step(fsmc, meshcat) -> 
     np.testing.assert_allclose(q_after, 1.2 + (q_max - 1.2) * fuzzy.linear_schedule(s_v))
     # Only q_min of the linear channel moved.
     params = fuzzy.GetMyContextFromRoot(ctx).get_numeric_parameter(0).get_value()
-    ang = s.controller.fuzzy.angular
+    ang = FuzzyGainConfig().angular
     np.testing.assert_allclose(params, [1.2, q_max, ang.q_min, ang.q_max])
 
 

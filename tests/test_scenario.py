@@ -22,7 +22,7 @@ def test_shipped_scenarios_load_and_validate():
         validate_scenario(s)
     curve = load_scenario("triangle_curve")
     assert curve.leader.angular_speed == 0.6 and curve.leader.linear_speed == 1.0
-    assert curve.controller.loop_gains == [10.0, 10.0, 10.0]
+    assert curve.controller.params == {}
     assert load_scenario("triangle_line").leader.angular_speed == 0.0
 
 
@@ -48,7 +48,33 @@ def test_scenario_by_path(tmp_path):
             "controller: {name: pid}",
             "controller.name: controller block 'pid': unknown name",
         ),
-        ("controller: {loop_gains: [10, 10]}", "controller.loop_gains: expected 3 values, got 2"),
+        (
+            "controller: {params: {loop_gains: [10, 10]}}",
+            "controller.params.loop_gains: expected 3 values, got 2",
+        ),
+        (
+            "controller: {loop_gains: [10, 10, 10]}",
+            "controller.loop_gains: moved to controller.params.loop_gains (a setting of the "
+            "block controller.name; docs/extending.md)",
+        ),
+        (
+            "controller: {params: {loop_gains: [10, x, 10]}}",
+            "controller.params.loop_gains[1]: expected a number, got 'x'",
+        ),
+        (
+            "controller: {params: {loop_gainz: [10, 10, 10]}}",
+            "controller.params.loop_gainz: block 'fsmc' has no such parameter (did you mean "
+            "'loop_gains'?) (known: command_filter_hz, fuzzy, loop_gains, position)",
+        ),
+        (
+            "controller: {params: {fuzzy: {linear: {q_mx: 3}}}}",
+            "controller.params.fuzzy.linear.q_mx: block 'fsmc' has no such parameter (did you "
+            "mean 'q_max'?)",
+        ),
+        (
+            "controller: {params: {position: {law: pid}}}",
+            "controller.params.position.law: unknown 'pid' (known: smc, kanayama)",
+        ),
         (
             "allocation: {obstacles: [[0, 0, -1]]}",
             "allocation.obstacles[0]: influence radius must be positive",

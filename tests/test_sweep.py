@@ -33,7 +33,7 @@ OK_SPECS = [
 ]
 # Passes validation, fails at run time: C3 = 3000 at 1 kHz makes the inner loop unstable.
 FAILING = RunSpec(
-    "triangle_line", (*BASE, ("controller.loop_gains", "[10, 10, 3000]")), duration=DURATION
+    "triangle_line", (*BASE, ("controller.params.loop_gains", "[10, 10, 3000]")), duration=DURATION
 )
 RUN_COLUMNS = ("controller", "seed", "duration", "num_robots", "init_time", "total_path")
 
