@@ -50,6 +50,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from formation_drake.atomic_io import atomic_path
+from formation_drake.blocks import BlockSpec
 from formation_drake.errors import UserError
 
 STATUS_OK = "ok"
@@ -82,7 +83,10 @@ class RunSpec:
         seed: sets ``simulation.seed`` and applies the scenario's ``randomization``
             section: realisation `seed` of its start jitter, phases and sensor noise
             (`formation_drake.randomization.seeded`; ``run --seed`` gives the same run).
-        controller: sets ``controller.name``; None keeps the scenario's (after overrides).
+        controller: the controller block: a name (sets ``controller.name``) or a
+            `formation_drake.blocks.BlockSpec` (name, params, label;
+            `formation_drake.scenario.apply_block_spec`), applied before the overrides;
+            None keeps the scenario's.
         duration: sets ``simulation.duration`` [s]; None keeps the scenario's.
         block_files: (absolute path, text) of the block files the run names
             (`registry.file_texts`), so that a worker on another machine can load them.
@@ -91,7 +95,7 @@ class RunSpec:
     scenario: str
     overrides: tuple[tuple[str, str], ...] = ()
     seed: int = 0
-    controller: str | None = None
+    controller: str | BlockSpec | None = None
     duration: float | None = None
     block_files: tuple[tuple[str, str], ...] = ()
 
@@ -105,6 +109,17 @@ class RunSpec:
             object.__setattr__(self, "duration", float(self.duration))
         files = tuple((str(p), str(t)) for p, t in self.block_files)
         object.__setattr__(self, "block_files", files)
+        c = self.controller
+        if isinstance(c, BlockSpec) and not c.params and c.label is None:
+            object.__setattr__(self, "controller", c.name)  # the same run id as the name
+
+    @property
+    def label(self) -> str | None:
+        """The controller's label in tables and figures (None: the block's own name)."""
+        c = self.controller
+        if isinstance(c, BlockSpec):
+            return c.label
+        return None
 
     @property
     def run_id(self) -> str:
@@ -112,11 +127,14 @@ class RunSpec:
 
         A block file counts by its text: an edited file is a new run.
         """
+        c = self.controller
+        if isinstance(c, BlockSpec):
+            c = {"name": c.name, "params": c.params, "label": c.label}
         fields: dict = {
             "scenario": self.scenario,
             "overrides": [list(p) for p in self.overrides],
             "seed": self.seed,
-            "controller": self.controller,
+            "controller": c,
             "duration": self.duration,
         }
         if self.block_files:
@@ -166,13 +184,19 @@ def prepare_scenario(spec: RunSpec, base=None):
     Raises:
         UserError: naming the bad field or value.
     """
-    from formation_drake.scenario import apply_override, load_scenario, validate_scenario
+    from formation_drake.scenario import (
+        apply_block_spec,
+        apply_override,
+        load_scenario,
+        validate_scenario,
+    )
 
     s = copy.deepcopy(base) if base is not None else load_scenario(spec.scenario)
+    if spec.controller is not None:  # first, so that overrides set its params
+        c = spec.controller
+        apply_block_spec(s, "controller", c if isinstance(c, BlockSpec) else BlockSpec(c))
     for key, value in spec.overrides:
         apply_override(s, key, value)
-    if spec.controller is not None:
-        s.controller.name = spec.controller
     if spec.duration is not None:
         s.simulation.duration = spec.duration
     s.simulation.seed = spec.seed
@@ -248,10 +272,11 @@ def failed_row(spec: RunSpec, exc: BaseException, wall_time: float | None = None
 
 
 def _spec_row(spec: RunSpec) -> dict:
+    c = spec.controller
     row: dict = {
         "run_id": spec.run_id,
         "scenario": spec.scenario,
-        "controller": spec.controller or "",
+        "controller": spec.label or (c.name if isinstance(c, BlockSpec) else c) or "",
         "seed": spec.seed,
         "duration": spec.duration,
     }
@@ -298,7 +323,8 @@ def run_one(spec: RunSpec, log_dir: str | None = None) -> dict:
     a = result.allocation
     row = _spec_row(spec)
     row.update(
-        controller=result.controller,  # the block's own name (``my_ctrl``), not its path
+        # The label, or the block's own name (``my_ctrl``), not its path.
+        controller=spec.label or result.controller,
         duration=float(result.duration),
         status=STATUS_OK,
         error="",

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import json
 import math
 import sys
 from collections.abc import Sequence
@@ -33,9 +34,10 @@ from formation_drake.batch import (
     run_many,
     scenario_field_paths,
 )
+from formation_drake.blocks import BlockSpec
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
-from formation_drake.registry import block_name, file_texts, resolve_option, shippable
+from formation_drake.registry import config_type, file_texts, parse_block_spec, resolve_option
 from formation_drake.scenario import load_scenario, moved_field_message, resolve_scenario_path
 from formation_drake.stats import TESTS
 
@@ -48,8 +50,9 @@ ACTUAL_ENVIRONMENT: tuple[tuple[str, str], ...] = (
     # N m per wheel: twice the largest steady need (about 15 N m, smc with this noise),
     # far below the transients (about 400 N m); 20 N m kept robots saturated for seconds.
     ("environment.torque_limit", "30.0"),
-    # A backward difference of a noisy command would ask for 100-300 N m of pure noise.
-    ("controller.command_filter_hz", "10.0"),
+    # A backward difference of a noisy command would ask for 100-300 N m of pure noise;
+    # set for every controller whose config has the field (the built-ins).
+    ("controller.params.command_filter_hz", "10.0"),
 )
 
 EPILOG = """\
@@ -62,6 +65,11 @@ pairing:
   (run --seed k repeats seed k's run). Seeds that would all be the same run are refused
   unless --allow-identical-seeds.
 
+controllers: each item is a block name or path, or a YAML flow mapping
+  '{name: BLOCK, params: {...}, label: TEXT}' (quote it for the shell): the same block may
+  appear twice with different params; labels (default: the block's name, made unique)
+  name the rows, folders, figures and legends. Any item may be first (the reference).
+
 statistics (--test paired, the default): per index and controller against the first,
   the mean paired difference with its 95 % t interval, the ratio of the means, the
   paired t-test and Wilcoxon signed-rank p-values and Holm's correction over the table;
@@ -72,7 +80,7 @@ statistics (--test paired, the default): per index and controller against the fi
       environment.sensor_noise=[0.0005, 0.0005, 0.001, 0.005, 0.005]  (std of x, y, theta, v, w)
       environment.actuation_delay=true      (one control sample)
       environment.torque_limit=30           (N m per wheel)
-      controller.command_filter_hz=10       (filter of the command rate, every controller)
+      controller.params.command_filter_hz=10  (command-rate filter, each block that has it)
 
 outputs in --out (default runs/compare-<scenario>-<UTC>/):
   runs.csv (one row per run), runs/<run_id>/log.npz, comparison.md|csv|json,
@@ -86,6 +94,8 @@ examples:
       --actual-environment --duration 20 --out runs/line-actual
   python -m formation_drake.compare triangle_curve --controllers fsmc fagntsmc --seeds 2 \\
       --duration 3 --workers 0 --set disturbance.scale=2
+  python -m formation_drake.compare triangle_curve --seeds 3 --controllers \\
+      '{name: fsmc, params: {loop_gains: [5, 5, 5]}, label: c5}' '{name: fsmc, label: c10}'
 """
 
 
@@ -109,8 +119,8 @@ def build_parser() -> argparse.ArgumentParser:
         required=True,
         metavar="BLOCK",
         help="two or more controller blocks: fsmc, smc, smc_sat, fagntsmc, an entry point "
-        "name, package.module:factory or path/to/file.py[:factory]; the first is the "
-        "reference of the tests",
+        "name, package.module:factory or path/to/file.py[:factory], or a YAML flow mapping "
+        "'{name: BLOCK, params: {...}, label: TEXT}'; the first is the reference of the tests",
     )
     p.add_argument(
         "--plant",
@@ -209,8 +219,10 @@ def parse_sets(items: Sequence[str]) -> list[tuple[str, str]]:
             raise UserError(f"--set: {key}: unknown scenario field{hint}")
         if key == "simulation.seed":
             raise UserError("--set: simulation.seed: the seeds are set by --seeds/--first-seed")
-        if key == "controller.name":
-            raise UserError("--set: controller.name: the controllers are set by --controllers")
+        if key in ("controller.name", "controller.params"):
+            raise UserError(
+                f"--set: {key}: the controllers (and their params) are set by --controllers"
+            )
         if key == "randomization.enabled":
             raise UserError(
                 "--set: randomization.enabled: every seed of a study applies the "
@@ -235,7 +247,7 @@ def comparison_overrides(
 
 def comparison_specs(
     scenario: str,
-    controllers: Sequence[str],
+    controllers: Sequence[str | BlockSpec],
     seeds: Sequence[int],
     duration: float | None,
     overrides: tuple[tuple[str, str], ...],
@@ -243,43 +255,94 @@ def comparison_specs(
 ) -> list[RunSpec]:
     """The paired runs, seed-major, so an interrupted comparison holds whole pairs.
 
-    `block_files` (`registry.file_texts`) travel with every run, for remote workers.
+    Seed k is the same experiment for every item: the same overrides and realisation k,
+    except that an --actual-environment setting of ``controller.params`` goes only to
+    the blocks whose config has the field. `block_files` (`registry.file_texts`) travel
+    with every run, for remote workers.
     """
+    own = [_item_overrides(c, overrides) for c in controllers]
     return [
-        RunSpec(scenario, overrides, seed, controller, duration, block_files)
+        RunSpec(scenario, own[i], seed, controller, duration, block_files)
         for seed in seeds
-        for controller in controllers
+        for i, controller in enumerate(controllers)
     ]
 
 
-def check_controllers(controllers: Sequence[str]) -> list[str]:
-    """The controller blocks' names, or UserError naming an unknown or repeated one.
+def _item_overrides(
+    controller: str | BlockSpec, overrides: tuple[tuple[str, str], ...]
+) -> tuple[tuple[str, str], ...]:
+    import dataclasses
 
-    A block named by a file or module is shown under its own name (``my_ctrl`` for
-    ``./my_ctrl.py``); `shippable_controllers` gives what the runs resolve.
+    env = {k for k, _ in ACTUAL_ENVIRONMENT if k.startswith("controller.params.")}
+    if not any(k in env for k, _ in overrides):
+        return tuple(overrides)
+    name = controller.name if isinstance(controller, BlockSpec) else controller
+    fields = {f.name for f in dataclasses.fields(config_type("controller", name))}
+    return tuple((k, v) for k, v in overrides if k not in env or k.split(".")[2] in fields)
+
+
+@dataclass(frozen=True)
+class StudyItem:
+    """One controller of a study: its spec, as workers resolve it, and its label."""
+
+    spec: BlockSpec  # name resolvable in every process (a file by its absolute path)
+    label: str  # rows, folders, figures and legends
+    given: str  # as the user wrote it (for messages)
+
+
+def study_items(texts: Sequence[str], option: str = "--controllers") -> list[StudyItem]:
+    """The blocks of a study from their command-line items; UserError naming `option`.
+
+    Each item is a name or path, or ``{name: BLOCK, params: {...}, label: TEXT}``. The
+    params are checked against the block's config type; labels default to the block's
+    name, made unique with ``_2``, ``_3``; two items with the same given label, or the
+    same block with the same params, are an error.
     """
-    try:
-        names = [block_name("controller", c) for c in controllers]
-    except UserError as e:
-        raise UserError(f"--controllers: {e}") from None
-    seen: dict[str, str] = {}
-    for c, name in zip(controllers, names, strict=True):
-        if name in seen:
-            if seen[name] == c:
-                raise UserError(f"--controllers: {c!r} given twice")
+    from formation_drake.scenario import Scenario, apply_block_spec
+
+    items: list[StudyItem] = []
+    seen_spec: dict[str, str] = {}
+    explicit = [s.label for s in (parse_block_spec(t, option) for t in texts) if s.label]
+    taken: set[str] = set()
+    for text in texts:
+        spec = parse_block_spec(text, option)
+        entry = resolve_option(option, "controller", spec.name)
+        try:
+            probe = Scenario()
+            apply_block_spec(probe, "controller", BlockSpec(entry.spec, spec.params))
+        except UserError as e:
+            raise UserError(f"{option}: {text}: {e}") from None
+        key = json.dumps([entry.spec, spec.params], sort_keys=True)
+        if key in seen_spec and spec.label is None:
             raise UserError(
-                f"--controllers: {c!r} and {seen[name]!r} are both named {name!r}; give one "
-                "another name with @block(..., name=...)"
+                f"{option}: {text!r} given twice (same block and params as "
+                f"{seen_spec[key]!r}); give it other params or a label"
             )
-        seen[name] = c
-    if len(controllers) < 2:
-        raise UserError(f"--controllers: need at least two to compare, got {len(controllers)}")
-    return names
+        seen_spec.setdefault(key, text)
+        if spec.label is not None:
+            if spec.label in taken:
+                raise UserError(f"{option}: two items have the label {spec.label!r}")
+            label = spec.label
+        else:
+            label, k = entry.name, 2
+            while label in taken or label in explicit:
+                label, k = f"{entry.name}_{k}", k + 1
+        taken.add(label)
+        run_label = None if label == entry.name else label
+        items.append(StudyItem(BlockSpec(entry.spec, dict(spec.params), run_label), label, text))
+    if len(items) < 2:
+        raise UserError(f"{option}: need at least two to compare, got {len(items)}")
+    return items
 
 
-def shippable_controllers(controllers: Sequence[str]) -> list[str]:
-    """The controller names as every process resolves them (a file by its absolute path)."""
-    return [shippable("controller", c) for c in controllers]
+def check_controllers(controllers: Sequence[str]) -> list[str]:
+    """The labels of the study's controllers, or UserError naming a bad item (`study_items`)."""
+    return [item.label for item in study_items(controllers)]
+
+
+def shippable_controllers(controllers: Sequence[str]) -> list[str | BlockSpec]:
+    """The controllers as every process resolves them (a file by its absolute path)."""
+    return [item.spec for item in study_items(controllers)]
 
 
 def check_numbers(
@@ -307,7 +370,7 @@ def settings_lines(
     actual_environment: bool,
 ) -> list[str]:
     """The settings of a comparison as the list on top of comparison.md."""
-    s = prepare_scenario(RunSpec(scenario, tuple(overrides), seeds[0], controllers[0], duration))
+    s = prepare_scenario(RunSpec(scenario, tuple(overrides), seeds[0], None, duration))
     env = s.environment
     seeds_text = f"{seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
     lines = [
@@ -455,8 +518,9 @@ def default_out_dir(scenario: str) -> Path:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.compare`."""
     args = build_parser().parse_args(argv)
-    controllers = check_controllers(args.controllers)
-    blocks = shippable_controllers(args.controllers)
+    items = study_items(args.controllers)
+    controllers = [item.label for item in items]
+    blocks = [item.spec for item in items]
     check_numbers(args.seeds, args.first_seed, args.duration, args.workers, args.scheduler)
     load_scenario(args.scenario)  # an unknown scenario or bad YAML fails here, named
     sets = parse_sets(args.set)
@@ -467,18 +531,23 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     from formation_drake.builder import check_blocks
 
-    for c in blocks:  # every bad value or block fails before any run starts
-        spec = RunSpec(args.scenario, overrides, seeds[0], c, args.duration)
-        s = prepare_scenario(spec)
-        check_blocks(s)
+    for item in items:  # every bad value or block fails before any run starts
+        own = _item_overrides(item.spec, overrides)
+        try:
+            s = prepare_scenario(RunSpec(args.scenario, own, seeds[0], item.spec, args.duration))
+            check_blocks(s)
+        except UserError as e:
+            raise UserError(f"--controllers: {item.label}: {e}") from None
     warning = randomization.check_seeds_differ(s, len(seeds), args.allow_identical_seeds)
     if warning:
         print(warning, file=sys.stderr)
     base = load_scenario(args.scenario)
     for seed in seeds:  # unsafe start poses of any seed, before a cluster starts
-        spec = RunSpec(args.scenario, overrides, seed, blocks[0], args.duration)
+        spec = RunSpec(
+            args.scenario, _item_overrides(blocks[0], overrides), seed, blocks[0], args.duration
+        )
         check_scenario(prepare_scenario(spec, base))
-    files = file_texts("controller", args.controllers)
+    files = file_texts("controller", [b.name for b in blocks])
     if args.plant:
         files += file_texts("plant", [args.plant])
     specs = comparison_specs(args.scenario, blocks, seeds, args.duration, overrides, files)
@@ -513,7 +582,8 @@ def main(argv: list[str] | None = None) -> int:
             "test": args.test,
             "overrides": [list(o) for o in overrides],
             "runs": [
-                {"run_id": s.run_id, "controller": s.controller, "seed": s.seed} for s in specs
+                {"run_id": s.run_id, "controller": label, "seed": s.seed}
+                for s, label in zip(specs, len(seeds) * controllers, strict=True)
             ],
         },
     )

@@ -146,7 +146,8 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument(
         "--scenario",
         metavar="S",
-        help="a shipped scenario name or a scenario YAML file: plot fsmc's controller.params.fuzzy",
+        help="a shipped scenario name or a scenario YAML file: plot fsmc's "
+        "controller.params.fuzzy",
     )
     source.add_argument(
         "--rule-base",

@@ -370,7 +370,8 @@ def _from_file(group: str, spec: str, path: Path, attr: str | None) -> Entry:
 
 CONTROLLER_HELP = (
     "controller block: fsmc | smc | smc_sat | fagntsmc, an entry point name, "
-    "package.module:factory or path/to/file.py[:factory] (default: scenario's)"
+    "package.module:factory or path/to/file.py[:factory], or a YAML flow mapping "
+    "'{name: BLOCK, params: {...}, label: TEXT}' (default: scenario's)"
 )
 PLANT_HELP = (
     "plant block: wheeled (the paper's robots) or a name/path as for --controller "

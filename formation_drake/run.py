@@ -80,10 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
 def prepare_scenario(args: argparse.Namespace) -> Scenario:
     """Load the scenario and apply --controller/--duration/--seed/--set overrides."""
     from formation_drake.preflight import check_scenario
-    from formation_drake.scenario import validate_scenario
-
     from formation_drake.registry import parse_block_spec, resolve_option
-    from formation_drake.scenario import apply_block_spec
+    from formation_drake.scenario import apply_block_spec, validate_scenario
 
     s = load_scenario(args.scenario)
     # The blocks first, so that --set controller.params.* sets the chosen block's params.

@@ -32,10 +32,16 @@ from formation_drake.batch import (
     run_many,
     scenario_field_paths,
 )
+from formation_drake.blocks import BlockSpec
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.randomization import check_seeds_differ, describe
-from formation_drake.registry import add_block_arguments, file_texts, resolve_option
+from formation_drake.registry import (
+    add_block_arguments,
+    file_texts,
+    parse_block_spec,
+    resolve_option,
+)
 from formation_drake.safety import safety_counts
 from formation_drake.scenario import load_scenario, moved_field_message
 
@@ -48,6 +54,9 @@ compare's seed k and run --seed k. Grid the factors like any field, e.g.
 examples:
   # the controller rate at two values times 5 seeds, on one worker process per core
   python -m formation_drake.sweep triangle_curve --grid controller.rate_hz=500,1000 --seeds 5
+  # a block's typed params: each value is one YAML list (commas inside brackets stay)
+  python -m formation_drake.sweep triangle_curve --seeds 3 \\
+      --grid controller.params.loop_gains=[5,5,5],[10,10,10]
 
   # grids multiply: 2 controllers x 3 disturbance scales = 6 points, 10 s each
   python -m formation_drake.sweep triangle_line --grid controller.name=fsmc,smc \\
@@ -96,8 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=V1,V2,...",
-        help="a scenario field by dotted path and its values (YAML each); repeatable, "
-        "the grids multiply",
+        help="a scenario field by dotted path and its values (YAML each, split on the "
+        "commas outside brackets: controller.params.loop_gains=[5,5,5],[10,10,10]); "
+        "repeatable, the grids multiply",
     )
     p.add_argument("--seeds", type=int, default=1, metavar="K", help="seeds 0..K-1 (default 1)")
     p.add_argument(
@@ -171,8 +181,8 @@ def _check_key(key: str, args: argparse.Namespace) -> None:
     fields = scenario_field_paths()
     if moved_field_message(key):
         raise UserError(f"--grid: {moved_field_message(key)}")
-    if key.startswith(("controller.params.", "plant.params.")) and key.count(".") == 2:
-        return  # a block's own parameter: its factory checks the name
+    if key.startswith(("controller.params.", "plant.params.")):
+        return  # a block's own parameter, at any depth: checked against its config type
     if key not in fields:
         close = difflib.get_close_matches(key, fields, n=1)
         hint = f" (did you mean '{close[0]}'?)" if close else ""
@@ -214,11 +224,13 @@ def make_specs(args: argparse.Namespace) -> tuple[list[tuple[tuple[str, str], ..
     grid = [(key, shippable_values(key, vals)) for key, vals in grid]
     controller = None
     if args.controller:
-        controller = resolve_option("--controller", "controller", args.controller).spec
+        given = parse_block_spec(args.controller, "--controller")
+        entry = resolve_option("--controller", "controller", given.name)
+        controller = BlockSpec(entry.spec, dict(given.params), given.label)
     extra = ()
     if args.plant:
         extra = (("plant.name", resolve_option("--plant", "plant", args.plant).spec),)
-    files = file_texts("controller", [args.controller] if args.controller else [])
+    files = file_texts("controller", [controller.name] if controller else [])
     files += file_texts("plant", [args.plant] if args.plant else [])
     for key, vals in grid:
         if key in ("controller.name", "plant.name"):

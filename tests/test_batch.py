@@ -97,7 +97,9 @@ def test_run_one_records_failures_instead_of_raising():
     assert bad_key["error"] == "UserError: controller.rte_hz: unknown scenario field"
     # C3 = 3000 at 1 kHz puts the angular loop's discrete pole outside the unit circle.
     diverged = run_one(
-        RunSpec("triangle_line", (("controller.params.loop_gains", "[10, 10, 3000]"),), duration=0.1)
+        RunSpec(
+            "triangle_line", (("controller.params.loop_gains", "[10, 10, 3000]"),), duration=0.1
+        )
     )
     assert diverged["status"] == "failed"
     assert diverged["error"].startswith(

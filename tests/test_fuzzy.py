@@ -251,7 +251,9 @@ def test_defaults_exceed_disturbance_bounds():
     validate_config(cfg, disturbance_bounds=(lin, ang))
     validate_config(FuzzyGainConfig(rule_base=two_input_rule_base()))
     cfg.angular.q_min = 5.0
-    with pytest.raises(UserError, match=r"^controller\.params\.fuzzy\.angular\.q_min: 5 does not exceed"):
+    with pytest.raises(
+        UserError, match=r"^controller\.params\.fuzzy\.angular\.q_min: 5 does not exceed"
+    ):
         validate_config(cfg, disturbance_bounds=(lin, ang))
 
 

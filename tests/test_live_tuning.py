@@ -11,8 +11,8 @@ import pytest
 from pydrake.systems.analysis import InitializeParams, Simulator
 
 from formation_drake.builder import build_diagram
-from formation_drake.laws.plant import plant_coefficients
 from formation_drake.laws.fuzzy import FuzzyGainConfig
+from formation_drake.laws.plant import plant_coefficients
 from formation_drake.live_tuning import STOP_BUTTON, LiveTuner, interrupt_flag
 from formation_drake.scenario import load_scenario
 from formation_drake.simulate import simulate

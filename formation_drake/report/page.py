@@ -16,9 +16,9 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from formation_drake.configs import describe_params
 from formation_drake import randomization
 from formation_drake.atomic_io import write_text
+from formation_drake.configs import describe_params
 from formation_drake.metrics import DISPLAY, F_OF_MEAN_ERROR, F_ROBOT_MEAN, OF_MEAN_ERROR
 
 PAGE_NAME = "index.html"
