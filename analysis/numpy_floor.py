@@ -80,19 +80,21 @@ def simulate_numpy(
     ctl_every = int(round(s.simulation.control_log_period / h))
     coeffs = plant_coefficients(s.robot)
     com = float(s.robot.com_offset)
-    pl = c.position
-    C1, C2, C3 = c.loop_gains
-    phi_v, phi_w = c.boundary_layer if c.name == "smc_sat" else (0.0, 0.0)
-    alpha = 1.0 - math.exp(-2 * math.pi * c.command_filter_hz * h) if c.command_filter_hz else 1.0
+    from formation_drake.scenario import block_settings
+
+    cfg = block_settings(s, "controller")  # the block's config: its params over defaults
+    pl = cfg.position
+    C1, C2, C3 = cfg.loop_gains
+    phi_v, phi_w = cfg.boundary_layer if c.name == "smc_sat" else (0.0, 0.0)
+    f_hz = cfg.command_filter_hz
+    alpha = 1.0 - math.exp(-2 * math.pi * f_hz * h) if f_hz else 1.0
     if c.name == "fsmc":
-        table = build_gain_table(c.fuzzy.rule_base)
-        sched_v = FuzzyGainSchedule(c.fuzzy.linear, table)
-        sched_w = FuzzyGainSchedule(c.fuzzy.angular, table)
+        table = build_gain_table(cfg.fuzzy.rule_base)
+        sched_v = FuzzyGainSchedule(cfg.fuzzy.linear, table)
+        sched_w = FuzzyGainSchedule(cfg.fuzzy.angular, table)
         two = sched_v.num_inputs == 2
     else:
-        from formation_drake.builder import constant_gains
-
-        qc_v, qc_w = constant_gains(s)
+        qc_v, qc_w = (float(q) for q in cfg.constant_gain)
     amp = math.sqrt(2.0) * s.disturbance.scale
     freq = s.disturbance.frequency
     x0_L, y0_L, th0_L = (float(v) for v in s.leader.start)

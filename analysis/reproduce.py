@@ -982,7 +982,7 @@ def write_report(
         f"- Actual environment (Table 3): sensor noise std {env['environment.sensor_noise']}"
         " (x, y [m], theta [rad], v [m/s], w [rad/s]), one-sample actuation delay, torque "
         f"limit {env['environment.torque_limit']} N m per wheel, command-rate filter "
-        f"{env['controller.command_filter_hz']} Hz for every controller. The paper does "
+        f"{env['controller.params.command_filter_hz']} Hz for every controller. The paper does "
         "not say what its actual environment was.",
         "- Statistics: mean ± sample std over seeds; seed k is the same experiment for "
         "every controller, so each controller is tested against fsmc on the per-seed "

@@ -8,13 +8,33 @@ then u_S, u_D from PI loops on v_c - v and w_c - w, and u_R, u_L = (u_S +- u_D) 
 v_c and w_c are outputs too, so they are logged (and Ave |v_c - v| is computed).
 """
 
+from dataclasses import asdict, dataclass, field
+
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from formation_drake.blocks import Block, BlockContext, block
+from formation_drake.blocks import Block, BlockContext, block, searchable
 
-DEFAULTS = {"k_x": 3.0, "k_y": 25.0, "k_theta": 10.0, "kp_v": 40.0, "ki_v": 200.0}
-DEFAULTS.update(kp_w=4.0, ki_w=20.0)
+
+@dataclass
+class KanayamaConfig:
+    """The block's parameters: its config type, with the ranges a tuner may search."""
+
+    # Longitudinal gain K_x of v_c = v_r cos(e_theta) + K_x e_x [1/s].
+    k_x: float = field(default=3.0, metadata=searchable(0.3, 30.0, log=True))
+    # Lateral gain K_y of w_c [1/m^2].
+    k_y: float = field(default=25.0, metadata=searchable(1.0, 200.0, log=True))
+    # Heading gain K_theta of w_c [1/m].
+    k_theta: float = field(default=10.0, metadata=searchable(0.5, 50.0, log=True))
+    # PI gains of the linear speed loop on v_c - v [N m s/m, N m/m].
+    kp_v: float = field(default=40.0, metadata=searchable(1.0, 400.0, log=True))
+    ki_v: float = field(default=200.0, metadata=searchable(1.0, 2000.0, log=True))
+    # PI gains of the angular speed loop on w_c - w [N m s/rad, N m/rad].
+    kp_w: float = field(default=4.0, metadata=searchable(0.1, 40.0, log=True))
+    ki_w: float = field(default=20.0, metadata=searchable(0.1, 200.0, log=True))
+
+
+DEFAULTS = asdict(KanayamaConfig())
 
 
 class KanayamaController(LeafSystem):
@@ -56,9 +76,9 @@ class KanayamaController(LeafSystem):
         out.set_value(self._w_c, w_c)
 
 
-@block("controller", name="kanayama", params=DEFAULTS)
+@block("controller", name="kanayama", config=KanayamaConfig)
 def kanayama(ctx: BlockContext) -> Block:
-    """The whole controller; controller.params override DEFAULTS (all must be >= 0)."""
+    """The whole controller; controller.params update KanayamaConfig (all must be >= 0)."""
     for key, value in ctx.params.items():
         if value < 0:
             raise ctx.error(f"must be >= 0, got {value}", param=key)

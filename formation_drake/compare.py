@@ -314,9 +314,11 @@ def study_items(texts: Sequence[str], option: str = "--controllers") -> list[Stu
             raise UserError(f"{option}: {text}: {e}") from None
         key = json.dumps([entry.spec, spec.params], sort_keys=True)
         if key in seen_spec and spec.label is None:
+            if seen_spec[key] == text:
+                raise UserError(f"{option}: {text!r} given twice")
             raise UserError(
-                f"{option}: {text!r} given twice (same block and params as "
-                f"{seen_spec[key]!r}); give it other params or a label"
+                f"{option}: {text!r} and {seen_spec[key]!r} are the same block with the same "
+                "params; give one other params or a label"
             )
         seen_spec.setdefault(key, text)
         if spec.label is not None:

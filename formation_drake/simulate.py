@@ -70,6 +70,53 @@ def _check_divergence(t: np.ndarray, x: np.ndarray, speed_bound: float) -> None:
     raise DivergenceError(float(t[k]), int(robot), detail)
 
 
+class NonFiniteOutputError(DivergenceError):
+    """A block's output went non-finite (NaN or inf): names the block and its port.
+
+    A `DivergenceError` (exit status 3); the message reads
+    ``block 'X': output 'wheel_torque' is not finite at t = 1.2340 s``.
+    """
+
+    def __init__(self, block: str, port: str, time: float, robot: int) -> None:
+        super().__init__(time, robot, f"output {port!r} of block {block!r} is not finite")
+        self.block, self.port = block, port
+        self.args = (f"block {block!r}: output {port!r} is not finite at t = {time:.4f} s",)
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
+    """Raise NonFiniteOutputError naming the block whose output went non-finite first.
+
+    The control log holds the applied torque at the control rate: a non-finite torque
+    at or before the first non-finite state is the controller's output; otherwise the
+    plant's ``state`` went non-finite by itself.
+    """
+    n = built.num_robots
+    log = built.loggers["control"].FindLog(context)
+    torque = log.data()[: 2 * n].T
+    bad = ~np.isfinite(torque).all(axis=1)
+    placed = built.controller_block
+    if bad.any() and log.sample_times()[np.argmax(bad)] <= error.time + 1e-12:
+        k = int(np.argmax(bad))
+        robot = int(np.argwhere(~np.isfinite(torque[k]))[0][0] // 2)
+        port = "wheel_torque"
+        outputs = getattr(placed, "outputs", {})
+        if "wheel_torque" not in outputs:
+            port = "torque_sum"
+            for name in ("torque_sum", "torque_difference"):
+                if name in outputs:
+                    port_ctx = outputs[name].get_system().GetMyContextFromRoot(context)
+                    if not np.isfinite(outputs[name].Eval(port_ctx)).all():
+                        port = name
+                        break
+        raise NonFiniteOutputError(
+            built.controller_name, port, float(log.sample_times()[k]), robot
+        ) from None
+    raise NonFiniteOutputError(built.plant_name, "state", error.time, error.robot) from None
+
+
 def simulate(
     built: BuiltDiagram,
     duration: float | None = None,
@@ -137,7 +184,12 @@ def simulate(
                 simulator.AdvanceTo(t)
             log = state_log.FindLog(context)
             fresh = log.data()[:, checked:].T.reshape(-1, n, 5)
-            _check_divergence(log.sample_times()[checked:], fresh, sim.divergence_speed)
+            try:
+                _check_divergence(log.sample_times()[checked:], fresh, sim.divergence_speed)
+            except DivergenceError as e:
+                if not np.isfinite(fresh).all():
+                    _blame_block(built, context, e)
+                raise
             checked += len(fresh)
             if progress is not None:
                 progress(t, duration)

@@ -49,7 +49,9 @@ from formation_drake.stats import (  # noqa: E402
 )
 
 # The rows of the comparison table, in order: Table 2 (position), then the velocity
-# indices of Fig. 10/11, the settling times of Fig. 8, and chattering.
+# indices of Fig. 10/11, the speed loops' velocity-command errors (for every block that
+# outputs velocity commands; a row is left out where no run has them), the settling
+# times of Fig. 8, and chattering.
 TABLE_METRICS = (
     "ave_x",
     "ave_y",
@@ -59,6 +61,8 @@ TABLE_METRICS = (
     "ave_w",
     "ave_c_vel",
     "ave_c",
+    "ave_sv",
+    "ave_sw",
     "settle_v",
     "settle_w",
     "tv_torque",
