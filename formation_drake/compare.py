@@ -535,11 +535,8 @@ def main(argv: list[str] | None = None) -> int:
 
     for item in items:  # every bad value or block fails before any run starts
         own = _item_overrides(item.spec, overrides)
-        try:
-            s = prepare_scenario(RunSpec(args.scenario, own, seeds[0], item.spec, args.duration))
-            check_blocks(s)
-        except UserError as e:
-            raise UserError(f"--controllers: {item.label}: {e}") from None
+        s = prepare_scenario(RunSpec(args.scenario, own, seeds[0], item.spec, args.duration))
+        check_blocks(s)
     warning = randomization.check_seeds_differ(s, len(seeds), args.allow_identical_seeds)
     if warning:
         print(warning, file=sys.stderr)

@@ -7,6 +7,7 @@
 """
 
 import argparse
+import copy
 import sys
 from pathlib import Path
 
@@ -70,31 +71,39 @@ def default_out_dir(scenario: str) -> Path:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.diagram`."""
     args = build_parser().parse_args(argv)
+    from formation_drake.blocks import BlockSpec
     from formation_drake.builder import build_diagram
-    from formation_drake.registry import resolve_option
+    from formation_drake.registry import parse_block_spec, resolve_option
     from formation_drake.report.diagram_render import write_diagram
-    from formation_drake.scenario import load_scenario
+    from formation_drake.scenario import apply_block_spec, load_scenario
 
-    if args.controller:
-        resolve_option("--controller", "controller", args.controller)
+    given = parse_block_spec(args.controller, "--controller") if args.controller else None
+    if given is not None:
+        resolve_option("--controller", "controller", given.name)
     if args.plant:
         resolve_option("--plant", "plant", args.plant)
     scenarios = [load_scenario(name) for name in args.scenario]
     jobs = []
     for s in scenarios:
         if args.every_controller:
-            names = builtin_names("controller")
+            specs = [BlockSpec(name) for name in builtin_names("controller")]
         else:
-            names = [args.controller or s.controller.name]
-        jobs += [(s, c) for c in names]
+            specs = [given or BlockSpec(s.controller.name)]
+        for spec in specs:
+            one = copy.deepcopy(s)
+            try:
+                apply_block_spec(one, "controller", spec)
+            except UserError as e:
+                raise UserError(f"--controller: {e}") from None
+            jobs.append((one, spec.label))
     if args.stem and len(jobs) > 1:
         raise UserError(f"--stem: one stem for {len(jobs)} diagrams; drop --stem")
     out = args.out or default_out_dir(args.scenario[0])
     if out.exists() and not out.is_dir():
         raise UserError(f"--out: {str(out)!r} is not a folder")
-    for s, controller in jobs:
-        built = build_diagram(s, controller=controller, plant=args.plant, with_loggers=False)
-        stem = args.stem or f"{s.name}-{built.controller_name}"
+    for s, label in jobs:
+        built = build_diagram(s, plant=args.plant, with_loggers=False)
+        stem = args.stem or f"{s.name}-{label or built.controller_name}"
         for path in write_diagram(
             built.diagram, out, stem=stem, style=args.style, num_robots=built.num_robots
         ):

@@ -21,11 +21,11 @@ from pydrake.systems.framework import Diagram
 
 from formation_drake.atomic_io import atomic_path, write_text
 from formation_drake.diagram import STYLES
-from formation_drake.report.signal_flow import STAGES, SignalFlow, edge_port_name, signal_flow
+from formation_drake.report.signal_flow import SignalFlow, edge_port_name, signal_flow
 
 MISSING_DOT = (
-    "note: Graphviz's `dot` is not installed, so diagram.svg was not written "
-    "(install it with `apt-get install graphviz`); diagram.dot is there."
+    "note: Graphviz's `dot` is not installed, so {svg} was not written "
+    "(install it with `apt-get install graphviz`); {dot} is there."
 )
 
 # Titles and paper references of the built-in blocks (a user's block gets its own name
@@ -133,7 +133,7 @@ def paper_dot(diagram: Diagram, num_robots: int | None = None) -> str:
         'fontname="Helvetica", fontsize=11, margin="0.12,0.05"];',
         '  edge [fontname="Helvetica", fontsize=8, arrowsize=0.6, color="#333333"];',
     ]
-    for k, title in STAGES.items():
+    for k, title in flow.titles.items():
         members = flow.blocks_in(k)
         if not members:
             continue
@@ -356,6 +356,6 @@ def write_diagram(
     svg = render_svg(dot_path, out / f"{stem}.svg")
     if svg is None:
         if not quiet:
-            print(MISSING_DOT)
+            print(MISSING_DOT.format(svg=f"{stem}.svg", dot=dot_path))
         return [dot_path]
     return [dot_path, svg]

@@ -92,6 +92,7 @@ class SignalFlow:
     feedback: set[Signal] = field(default_factory=set)
     hidden: list[str] = field(default_factory=list)  # log sinks, visualizers
     num_robots: int | None = None
+    titles: dict[int, str] = field(default_factory=lambda: dict(STAGES))  # cluster titles
 
     def blocks_in(self, stage: int) -> list[str]:
         """The visible blocks of `stage`, left to right."""
@@ -203,6 +204,7 @@ ROLES = {
     # role: (stage, what it is)
     "reference": (1, "allocation / virtual leader"),
     "position_loop": (2, "outer position loop"),
+    "controller": (2, "whole controller"),
     "speed_loop": (3, "speed loop"),
     "gain_scheduler": (3, "switching-gain scheduler"),
     "actuation": (4, "torque mix / actuation"),
@@ -369,6 +371,16 @@ def signal_flow(diagram: Diagram, num_robots: int | None = None) -> SignalFlow:
     shown = [g for g in signals if g.src in visible and g.dst in visible]
     plant, state_ports = _find_plant(visible, shown, diagram)
     role, feedback = classify(visible, shown, plant, state_ports)
+    titles = dict(STAGES)
+    if "position_loop" not in role.values():
+        # A block that reads the reference and the state and drives the torque itself is
+        # a whole controller (a `controller` block): its own cluster, not "speed loops".
+        for b in sorted(role):
+            if role[b] == "speed_loop" and any(
+                g.dst == b and role.get(g.src) == "reference" for g in shown
+            ):
+                role[b] = "controller"
+                titles[ROLES["controller"][0]] = ROLES["controller"][1]
     stage = {b: ROLES[r][0] for b, r in role.items()}
     if num_robots is None and plant is not None:
         sizes = [g.size for g in shown if g.src == plant and g.src_port in state_ports]
@@ -386,5 +398,6 @@ def signal_flow(diagram: Diagram, num_robots: int | None = None) -> SignalFlow:
         plant=plant,
         feedback=feedback,
         hidden=sorted(hidden),
+        titles=titles,
         num_robots=num_robots,
     )
