@@ -209,8 +209,16 @@ def execute_run(
     if not quiet:
         if result.duration < s.simulation.duration - 1e-9:
             print(f"stopped early at t = {result.duration:g} s")
+        from formation_drake.configs import describe_params
+
+        given = describe_params(s.controller.params)
+        plant_given = describe_params(s.plant.params)
         print(
-            f"{s.name} with {result.controller}: {result.num_robots} robots, "
+            f"{s.name} with {result.controller}"
+            + (f" ({given})" if given else "")
+            + f" on {result.plant}"
+            + (f" ({plant_given})" if plant_given else "")
+            + f": {result.num_robots} robots, "
             f"{result.duration:g} s simulated in {result.wall_time:.2f} s "
             f"(real-time factor {result.realtime_factor:.1f})"
         )
