@@ -213,7 +213,7 @@ def parse_sets(items: Sequence[str]) -> list[tuple[str, str]]:
         block_param = key.startswith(("controller.params.", "plant.params."))
         if moved_field_message(key):
             raise UserError(f"--set: {moved_field_message(key)}")
-        if key not in fields and not (block_param and key.count(".") == 2):
+        if key not in fields and not block_param:
             close = difflib.get_close_matches(key, fields, n=1)
             hint = f" (did you mean '{close[0]}'?)" if close else ""
             raise UserError(f"--set: {key}: unknown scenario field{hint}")

@@ -94,9 +94,9 @@ class LiveTuner:
 
     Args:
         meshcat: the Meshcat the run is shown in (sliders appear in its control panel).
-        built: from `formation_drake.builder.build_diagram`; its systems dict gives the
-            loops ("position_loop", "linear_speed_loop", "angular_speed_loop") and, for
-            fsmc, the "fuzzy_gain_scheduler".
+        built: from `formation_drake.builder.build_diagram`; its `tunables` (what the
+            blocks declare in `Block.tunables`, the built-ins' C2, C3 and q bounds like a
+            user's, and the position loop's C1) become the sliders.
     """
 
     def __init__(self, meshcat: Meshcat, built: BuiltDiagram) -> None:

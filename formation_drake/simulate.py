@@ -87,11 +87,12 @@ class NonFiniteOutputError(DivergenceError):
 
 
 def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
-    """Raise NonFiniteOutputError naming the block whose output went non-finite first.
+    """Raise NonFiniteOutputError when the controller's torque went non-finite first.
 
     The control log holds the applied torque at the control rate: a non-finite torque
-    at or before the first non-finite state is the controller's output; otherwise the
-    plant's ``state`` went non-finite by itself.
+    at or before the first non-finite state is the controller's output. Otherwise (a
+    finite torque that grew until the state overflowed) the caller's DivergenceError
+    stands.
     """
     n = built.num_robots
     log = built.loggers["control"].FindLog(context)
@@ -114,7 +115,6 @@ def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
         raise NonFiniteOutputError(
             built.controller_name, port, float(log.sample_times()[k]), robot
         ) from None
-    raise NonFiniteOutputError(built.plant_name, "state", error.time, error.robot) from None
 
 
 def simulate(

@@ -133,11 +133,8 @@ def test_diagram_names_every_component_of_fig4_and_fig6():
 
 def test_a_diverging_run_stops_with_time_and_robot():
     s = _short("triangle_line")
-    s.controller.params["loop_gains"] = [
-        10.0,
-        5000.0,
-        10.0,
-    ]  # C2 T = 5 > 2: the discrete loop blows up
+    # C2 T = 5 > 2: the discrete loop blows up.
+    s.controller.params["loop_gains"] = [10.0, 5000.0, 10.0]
     with pytest.raises(DivergenceError) as err:
         simulate(build_diagram(s, "smc"), duration=3.0)
     assert 0.0 < err.value.time < 3.0
