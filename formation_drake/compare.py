@@ -35,6 +35,7 @@ from formation_drake.batch import (
     scenario_field_paths,
 )
 from formation_drake.blocks import BlockSpec
+from formation_drake.configs import describe_params
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.registry import config_type, file_texts, parse_block_spec, resolve_option
@@ -370,9 +371,15 @@ def settings_lines(
     duration: float | None,
     overrides: Sequence[tuple[str, str]],
     actual_environment: bool,
+    items: Sequence[StudyItem] = (),
 ) -> list[str]:
-    """The settings of a comparison as the list on top of comparison.md."""
-    s = prepare_scenario(RunSpec(scenario, tuple(overrides), seeds[0], None, duration))
+    """The settings of a comparison as the list on top of comparison.md.
+
+    `items` (`study_items`) adds what each label is: its block and the params it gives.
+    """
+    first = items[0].spec if items else None
+    own = _item_overrides(first, tuple(overrides)) if first else tuple(overrides)
+    s = prepare_scenario(RunSpec(scenario, own, seeds[0], first, duration))
     env = s.environment
     seeds_text = f"{seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
     lines = [
@@ -389,6 +396,11 @@ def settings_lines(
         + (f"{env.torque_limit:g} N m per wheel" if env.torque_limit > 0 else "none"),
         "overrides: " + (", ".join(f"{k}={v}" for k, v in overrides) or "none"),
     ]
+    for item in items:
+        given = describe_params(item.spec.params)
+        block = Path(item.spec.name).name if item.spec.name.endswith(".py") else item.spec.name
+        if given or block != item.label:
+            lines.append(f"{item.label}: block {block}" + (f", params {given}" if given else ""))
     return lines
 
 
@@ -568,7 +580,7 @@ def main(argv: list[str] | None = None) -> int:
         file=sys.stderr,
     )
     settings = settings_lines(
-        args.scenario, controllers, seeds, args.duration, overrides, args.actual_environment
+        args.scenario, controllers, seeds, args.duration, overrides, args.actual_environment, items
     )
     write_json(
         out / "compare.json",

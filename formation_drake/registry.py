@@ -443,10 +443,12 @@ def parse_block_spec(text: str, option: str) -> BlockSpec:
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        first = " ".join(str(e).split())
+        problem = getattr(e, "problem", None) or " ".join(str(e).split())
+        mark = getattr(e, "problem_mark", None)
+        where = f" at column {mark.column + 1}" if mark is not None else ""
         raise UserError(
             f"{option}: {text!r} is not a YAML flow mapping {{name: BLOCK, params: {{...}}, "
-            f"label: TEXT}} ({first})"
+            f"label: TEXT}} ({problem}{where})"
         ) from None
     if not isinstance(raw, dict):
         raise UserError(
