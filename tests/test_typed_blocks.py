@@ -301,3 +301,32 @@ def test_non_finite_block_output_names_block_and_port(tmp_path: Path, capsys) ->
     err_lines = capsys.readouterr().err.strip().splitlines()
     assert rc == 3
     assert err_lines[-1].startswith("error: block 'nan_ctrl': output 'wheel_torque' is not")
+
+
+def test_whole_controller_gets_its_own_cluster_and_diagram_names_its_file(tmp_path) -> None:
+    from formation_drake.diagram import main as diagram_main
+    from formation_drake.report.signal_flow import signal_flow
+
+    s = load_scenario("triangle_curve")
+    apply_block_spec(s, "controller", BlockSpec(str(EXAMPLES / "kanayama.py")))
+    flow = signal_flow(build_diagram(s, with_loggers=False).diagram, 3)
+    assert flow.role["kanayama"] == "controller" and "speed_loop" not in flow.role.values()
+    assert flow.titles[flow.stage["kanayama"]] == "whole controller"
+    paper = signal_flow(build_diagram(load_scenario("triangle_curve"), with_loggers=False).diagram)
+    assert (
+        paper.role["linear_speed_loop"] == "speed_loop" and "controller" not in paper.role.values()
+    )
+    rc = diagram_main(
+        ["triangle_curve", "--controller", "{name: fsmc, label: c10}", "--out", str(tmp_path)]
+    )
+    assert rc == 0 and (tmp_path / "triangle_curve-c10.dot").is_file()
+
+
+def test_sweep_grid_splits_yaml_lists_and_sets_typed_params() -> None:
+    from formation_drake.sweep import parse_grid
+
+    grid = parse_grid(["controller.params.loop_gains=[5,5,5],[10, 10, 10]"])
+    assert grid == [("controller.params.loop_gains", ["[5,5,5]", "[10, 10, 10]"])]
+    spec = RunSpec("triangle_curve", (("controller.params.loop_gains", "[5,5,5]"),), 0, "smc")
+    cfg = build_diagram(prepare_scenario(spec), with_loggers=False).controller_config
+    assert type(cfg).__name__ == "SmcConfig" and cfg.loop_gains == [5.0, 5.0, 5.0]
