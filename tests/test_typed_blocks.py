@@ -330,3 +330,18 @@ def test_sweep_grid_splits_yaml_lists_and_sets_typed_params() -> None:
     spec = RunSpec("triangle_curve", (("controller.params.loop_gains", "[5,5,5]"),), 0, "smc")
     cfg = build_diagram(prepare_scenario(spec), with_loggers=False).controller_config
     assert type(cfg).__name__ == "SmcConfig" and cfg.loop_gains == [5.0, 5.0, 5.0]
+
+
+def test_run_controller_spec_then_set_and_folder_names_label_and_plant() -> None:
+    from formation_drake.run import build_parser, default_out_dir
+    from formation_drake.run import prepare_scenario as run_prepare
+
+    args = build_parser().parse_args(
+        ["triangle_curve", "--controller", "{name: smc, params: {constant_gain: [1, 2]}, "
+         "label: smc_low}", "--set", "controller.params.loop_gains=[5,5,5]"]
+    )  # fmt: skip
+    s = run_prepare(args)
+    assert s.controller.name == "smc"
+    assert s.controller.params == {"constant_gain": [1, 2], "loop_gains": [5, 5, 5]}
+    out = default_out_dir(s, "smc_low")
+    assert out.name.startswith("triangle_curve-smc_low-wheeled-")
