@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import enum
 import re
 import subprocess
 import sys
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -345,3 +347,47 @@ def test_run_controller_spec_then_set_and_folder_names_label_and_plant() -> None
     assert s.controller.params == {"constant_gain": [1, 2], "loop_gains": [5, 5, 5]}
     out = default_out_dir(s, "smc_low")
     assert out.name.startswith("triangle_curve-smc_low-wheeled-")
+
+
+class _Mode(enum.Enum):
+    FAST = "fast"
+    SLOW = "slow"
+
+
+@dataclasses.dataclass
+class _Inner:
+    # A nested gain.
+    gain: float = 1.0
+
+
+@dataclasses.dataclass
+class _Config:
+    # A Literal choice, an Enum, a nested config and a list of them.
+    law: typing.Literal["pi", "pid"] = "pi"
+    mode: _Mode = _Mode.FAST
+    inner: _Inner = dataclasses.field(default_factory=_Inner)
+    stages: list[_Inner] = dataclasses.field(default_factory=list)
+    count: int = 2
+
+
+def test_build_config_strings_enums_nested_and_errors() -> None:
+    from formation_drake.configs import build_config, to_raw
+
+    cfg = build_config(
+        _Config,
+        {"law": "pid", "mode": "slow", "inner": {"gain": 3}, "stages": [{"gain": 2}, {}]},
+        "controller.params",
+        owner="demo",
+    )
+    assert cfg.law == "pid" and cfg.mode is _Mode.SLOW and cfg.inner.gain == 3.0
+    assert [s.gain for s in cfg.stages] == [2.0, 1.0] and cfg.count == 2
+    assert to_raw(cfg)["mode"] == "slow"
+    for raw, message in (
+        ({"law": "p"}, "controller.params.law: unknown 'p' (known: pi, pid)"),
+        ({"mode": "medium"}, "controller.params.mode: unknown 'medium' (known: fast, slow)"),
+        ({"stages": [{"gian": 1}]}, "controller.params.stages[0].gian: block 'demo' has no such"),
+        ({"count": 2.5}, "controller.params.count: expected an integer, got 2.5"),
+    ):
+        with pytest.raises(UserError) as err:
+            build_config(_Config, raw, "controller.params", owner="demo")
+        assert str(err.value).startswith(message), str(err.value)
