@@ -45,7 +45,7 @@ from formation_drake.errors import UserError
 from formation_drake.formations import formation_slots
 from formation_drake.laws.position_loop import PositionLoopConfig
 from formation_drake.registry import Entry, block_config, make_block, resolve, resolve_option
-from formation_drake.scenario import Scenario
+from formation_drake.scenario import Scenario, same_block
 from formation_drake.systems.disturbance_source import (
     disturbance_phases,
     make_disturbance_source,
@@ -290,10 +290,16 @@ def build_diagram(
     s = scenario
     ctrl_spec = controller or s.controller.name
     plant_spec = plant or s.plant.name
+    # Another block than the scenario's starts from its own defaults (its params belong
+    # to the block the scenario names; `scenario.apply_block_spec`).
+    ctrl_params = (
+        s.controller.params if same_block("controller", s.controller.name, ctrl_spec) else {}
+    )
+    plant_params = s.plant.params if same_block("plant", s.plant.name, plant_spec) else {}
     s = dataclasses.replace(
         s,
-        controller=dataclasses.replace(s.controller, name=ctrl_spec),
-        plant=dataclasses.replace(s.plant, name=plant_spec),
+        controller=dataclasses.replace(s.controller, name=ctrl_spec, params=ctrl_params),
+        plant=dataclasses.replace(s.plant, name=plant_spec, params=plant_params),
     )
     ctrl_entry = resolve_option(
         "--controller" if controller else "controller.name", "controller", ctrl_spec

@@ -463,12 +463,26 @@ def apply_override(s: Scenario, dotted: str, value: str) -> None:
 
     The value is parsed as YAML, type-checked against the field, then the whole scenario is
     re-validated by the caller. Used by ``--duration``-style options and by ``sweep``.
+    Setting ``controller.name`` (``plant.name``) to another block clears its params:
+    they belong to the block that was named.
     """
     moved = moved_field_message(dotted)
     if moved:
         raise UserError(moved)
     parts = dotted.split(".")
     obj: object = s
+    if dotted in ("controller.name", "plant.name"):
+        # Another block starts from its own defaults: the params belong to the old one.
+        section = getattr(s, parts[0])
+        try:
+            name = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise UserError(f"{dotted}: cannot parse value {value!r}") from None
+        _check_value(name, str, dotted)
+        if not same_block(parts[0], section.name, name):
+            section.params = {}
+        section.name = name
+        return
     if len(parts) >= 3 and parts[0] in ("controller", "plant") and parts[1] == "params":
         # A block's parameters are kept as YAML gives them, at any depth
         # (controller.params.fuzzy.linear.q_max); validate_scenario checks them against

@@ -51,8 +51,8 @@ def run_main(capsys, *argv: str) -> tuple[int, str]:
 
 def scenario_with(controller: str | None = None, plant: str | None = None, duration=2.0):
     s = load_scenario("triangle_curve")
-    if controller:
-        s.controller.name = controller
+    if controller:  # another block: the scenario's params are fsmc's
+        s.controller.name, s.controller.params = controller, {}
     if plant:
         s.plant.name = plant
     s.simulation.duration = duration

@@ -22,7 +22,7 @@ def test_shipped_scenarios_load_and_validate():
         validate_scenario(s)
     curve = load_scenario("triangle_curve")
     assert curve.leader.angular_speed == 0.6 and curve.leader.linear_speed == 1.0
-    assert curve.controller.params == {}
+    assert curve.controller.params == {"loop_gains": [10.0, 10.0, 10.0]}
     assert load_scenario("triangle_line").leader.angular_speed == 0.0
 
 

@@ -252,7 +252,8 @@ def test_same_block_twice_is_two_experiments_on_the_same_seed() -> None:
     b = RunSpec("triangle_curve", (), 1, BlockSpec("fsmc", {}, None), 0.5)
     assert b.controller == "fsmc" and a.run_id != b.run_id and a.label == "c5"
     sa, sb = prepare_scenario(a), prepare_scenario(b)
-    assert sa.controller.params["loop_gains"] == [5, 5, 5] and sb.controller.params == {}
+    assert sa.controller.params["loop_gains"] == [5, 5, 5]
+    assert sb.controller.params == {"loop_gains": [10.0, 10.0, 10.0]}  # the scenario's
     ra, rb = simulate(build_diagram(sa)), simulate(build_diagram(sb))
     np.testing.assert_array_equal(ra.logs["state"][0], rb.logs["state"][0])  # same start
     assert not np.array_equal(ra.logs["state"][-1], rb.logs["state"][-1])  # other gains

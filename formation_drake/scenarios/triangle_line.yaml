@@ -30,8 +30,9 @@ allocation:
 controller:
   name: fsmc
   rate_hz: 1000.0
-  # The paper's C = [10, 10, 10] is fsmc's default; a scenario sets a block's settings
-  # under params (docs/controllers.md), e.g. params: {loop_gains: [10.0, 10.0, 10.0]}.
-  # They belong to controller.name: another block (--controller) starts from its own.
+  # The block's own settings (fsmc's config, docs/controllers.md). They belong to
+  # controller.name: another block (--controller) starts from its own defaults.
+  params:
+    loop_gains: [10.0, 10.0, 10.0]
 simulation:
   duration: 30.0
