@@ -7,11 +7,12 @@ import pytest
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import EventStatus
 
+from formation_drake.blocks import BlockSpec
 from formation_drake.builder import build_diagram
 from formation_drake.errors import DivergenceError, UserError
 from formation_drake.metrics import tracking_errors
 from formation_drake.report.diagram_render import diagram_dot
-from formation_drake.scenario import load_scenario
+from formation_drake.scenario import apply_block_spec, load_scenario
 from formation_drake.simulate import simulate
 
 COMPONENTS = (
@@ -134,9 +135,9 @@ def test_diagram_names_every_component_of_fig4_and_fig6():
 def test_a_diverging_run_stops_with_time_and_robot():
     s = _short("triangle_line")
     # C2 T = 5 > 2: the discrete loop blows up.
-    s.controller.params["loop_gains"] = [10.0, 5000.0, 10.0]
+    apply_block_spec(s, "controller", BlockSpec("smc", {"loop_gains": [10.0, 5000.0, 10.0]}))
     with pytest.raises(DivergenceError) as err:
-        simulate(build_diagram(s, "smc"), duration=3.0)
+        simulate(build_diagram(s), duration=3.0)
     assert 0.0 < err.value.time < 3.0
     assert err.value.robot in (0, 1, 2)
     assert str(err.value).startswith(f"simulation diverged at t = {err.value.time:.4f} s, robot")
