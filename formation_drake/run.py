@@ -28,6 +28,8 @@ examples:
   python -m formation_drake.run my_scenario.yaml --set controller.rate_hz=500 --out runs/a
   python -m formation_drake.run triangle_curve --controller ./my_ctrl.py \\
       --set controller.params.kp=2
+  python -m formation_drake.run triangle_curve --no-meshcat \\
+      --controller '{name: fsmc, params: {loop_gains: [5, 5, 5]}, label: fsmc_c5}'
 """
 
 
@@ -90,9 +92,22 @@ def build_parser() -> argparse.ArgumentParser:
 def prepare_scenario(args: argparse.Namespace) -> Scenario:
     """Load the scenario and apply --controller/--duration/--seed/--set overrides."""
     from formation_drake.preflight import check_scenario
-    from formation_drake.scenario import validate_scenario
+    from formation_drake.registry import parse_block_spec, resolve_option
+    from formation_drake.scenario import apply_block_spec, validate_scenario
 
     s = load_scenario(args.scenario)
+    # The blocks first, so that --set controller.params.* sets the chosen block's params.
+    for option, group, text in (
+        ("--controller", "controller", args.controller),
+        ("--plant", "plant", args.plant),
+    ):
+        if text:
+            spec = parse_block_spec(text, option)
+            resolve_option(option, group, spec.name)
+            try:
+                apply_block_spec(s, group, spec)
+            except UserError as e:
+                raise UserError(f"{option}: {e}") from None
     for item in args.set:
         if "=" not in item:
             raise UserError(f"--set: expected KEY=VALUE, got {item!r}")
@@ -100,14 +115,6 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
         if key.strip() == "simulation.seed":
             raise UserError("--set: simulation.seed: give the seed with --seed K")
         apply_override(s, key.strip(), value.strip())
-    from formation_drake.registry import resolve_option
-
-    if args.controller:
-        resolve_option("--controller", "controller", args.controller)
-        s.controller.name = args.controller
-    if args.plant:
-        resolve_option("--plant", "plant", args.plant)
-        s.plant.name = args.plant
     if args.duration is not None:
         if not np.isfinite(args.duration) or args.duration <= 0:
             raise UserError(
@@ -123,11 +130,13 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
     return s
 
 
-def default_out_dir(s: Scenario) -> Path:
-    """runs/<scenario>-<controller block's name>-<UTC time>/"""
+def default_out_dir(s: Scenario, label: str | None = None) -> Path:
+    """runs/<scenario>-<controller's label or name>-<plant block's name>-<UTC time>/"""
     from formation_drake.registry import block_name
 
-    return atomic_io.default_out_dir(s.name, block_name("controller", s.controller.name))
+    controller = label or block_name("controller", s.controller.name)
+    plant = block_name("plant", s.plant.name)
+    return atomic_io.default_out_dir(s.name, f"{controller}-{plant}")
 
 
 def save_logs(path: Path, logs: dict[str, np.ndarray]) -> None:
@@ -154,6 +163,12 @@ def allocation_summary(allocation: object, enabled: bool) -> str:
     )
 
 
+def _label(args: argparse.Namespace) -> str | None:
+    from formation_drake.registry import parse_block_spec
+
+    return parse_block_spec(args.controller, "--controller").label if args.controller else None
+
+
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.run`."""
@@ -165,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     execute_run(
         s,
         out_dir=check_fresh_run_dir(
-            args.out or default_out_dir(s),
+            args.out or default_out_dir(s, _label(args)),
             args.force,
             RUN_FILES,
             "--out" if args.out else "runs/ (the default output folder; give --out)",

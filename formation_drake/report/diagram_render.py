@@ -23,11 +23,11 @@ from pydrake.systems.framework import Diagram
 
 from formation_drake.atomic_io import atomic_path, write_text
 from formation_drake.diagram import STYLES
-from formation_drake.report.signal_flow import STAGES, SignalFlow, edge_port_name, signal_flow
+from formation_drake.report.signal_flow import SignalFlow, edge_port_name, signal_flow
 
 MISSING_DOT = (
-    "diagram.svg: not drawn, Graphviz's `dot` is not installed (install it with "
-    "`apt-get install graphviz`); diagram.dot is there"
+    "{svg}: not drawn, Graphviz's `dot` is not installed (install it with "
+    "`apt-get install graphviz`); {dot} is there"
 )
 
 
@@ -143,7 +143,7 @@ def paper_dot(diagram: Diagram, num_robots: int | None = None) -> str:
         'fontname="Helvetica", fontsize=11, margin="0.12,0.05"];',
         '  edge [fontname="Helvetica", fontsize=8, arrowsize=0.6, color="#333333"];',
     ]
-    for k, title in STAGES.items():
+    for k, title in flow.titles.items():
         members = flow.blocks_in(k)
         if not members:
             continue
@@ -395,7 +395,7 @@ def write_diagram(
     dot_path = write_text(out / f"{stem}.dot", diagram_dot(diagram, style, num_robots))
     try:
         svg = render_svg(dot_path, out / f"{stem}.svg")
-        problem = MISSING_DOT.replace("diagram.", f"{stem}.") if svg is None else None
+        problem = MISSING_DOT.format(svg=f"{stem}.svg", dot=dot_path) if svg is None else None
     except GraphvizError as e:
         svg, problem = None, str(e)
     if problem is None:

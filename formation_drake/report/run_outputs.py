@@ -236,8 +236,16 @@ def execute_run(
     if not quiet:
         if result.duration < s.simulation.duration - 1e-9:
             say(f"stopped early at t = {result.duration:g} s")
+        from formation_drake.configs import describe_params
+
+        given = describe_params(s.controller.params)
+        plant_given = describe_params(s.plant.params)
         say(
-            f"{s.name} with {result.controller}: {result.num_robots} robots, "
+            f"{s.name} with {result.controller}"
+            + (f" ({given})" if given else "")
+            + f" on {result.plant}"
+            + (f" ({plant_given})" if plant_given else "")
+            + f": {result.num_robots} robots, "
             f"{result.duration:g} s simulated in {result.wall_time:.2f} s "
             f"(real-time factor {result.realtime_factor:.1f})"
         )
@@ -308,7 +316,7 @@ def write_gain_figure(
     from formation_drake.report.fuzzy_figures import plot_gain_history
 
     idx = _gain_subset(result.num_robots)
-    config = s.controller.fuzzy
+    config = result.gain_scheduler_config
     if tuned and "q_min_v" in tuned:
         config = dataclasses.replace(
             config,
