@@ -41,7 +41,7 @@ def test_same_diagram_simulated_twice_gives_the_same_numbers(controller) -> None
 
 
 @pytest.mark.parametrize("law", ["smc", "kanayama"])
-def test_position_loop_in_fresh_simulators_equals_its_numpy_law(law) -> None:
+def test_position_loop_in_fresh_simulators_equals_its_reference(law) -> None:
     rng = np.random.default_rng(3)
     n = 4
     ref, state = rng.normal(0, 1, 5 * n), rng.normal(0, 1, 5 * n)
@@ -65,7 +65,7 @@ def test_position_loop_in_fresh_simulators_equals_its_numpy_law(law) -> None:
 def test_views_are_kept_only_inside_simulate() -> None:
     """Outside `simulate` every callback fetches fresh views: a context that a caller
     makes and drops must never leave a view behind that a later context's call reuses."""
-    from formation_drake.laws.plant import plant_coefficients, plant_derivatives
+    from formation_drake.kernels.plant import plant_derivatives_step
 
     s = load_scenario("triangle_line")
     s.allocation.enabled = False
@@ -84,7 +84,8 @@ def test_views_are_kept_only_inside_simulate() -> None:
         built.diagram.CalcTimeDerivatives(root, derivatives)
         u = plant.GetInputPort("wheel_torque").Eval(context)
         d = plant.GetInputPort("disturbance").Eval(context)
-        expected = plant_derivatives(x, u, d, plant_coefficients(s.robot))
+        expected = np.empty(15)
+        plant_derivatives_step.py_func(x, u, d, plant._kernel_coeffs, expected)
         np.testing.assert_allclose(derivatives.CopyToVector(), expected, rtol=1e-12)
 
 

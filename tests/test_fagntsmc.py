@@ -4,24 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
 import pytest
 from pydrake.common import yaml
 
 from formation_drake.errors import UserError
+from formation_drake.kernels.speed_loops import FAGNTSMC_GAINS, fagntsmc_sample
 from formation_drake.laws.fagntsmc import (
     PAPER_ANGULAR_DISTURBANCE_BOUND,
     PAPER_LINEAR_DISTURBANCE_BOUND,
     FagntsmcConfig,
     FagntsmcGains,
-    FagntsmcState,
-    adapt_gain,
     angular_default_gains,
-    fagntsmc_control,
-    fagntsmc_step,
-    fagntsmc_surface,
-    initial_state,
     linear_default_gains,
     matched_config,
     validate_config,
@@ -34,6 +30,61 @@ A_V, F_V, A_W, F_W = channel_coefficients(20.0, 0.162, 0.1, 0.1, 0.135, 1.0, 0.0
 
 # k2 g2 = 0.06 * 5/3 = 0.1, so 1/(k2 g2) = 10; lam = 10 for round numbers.
 HAND = FagntsmcGains(k1=1.0, g1=2.0, k2=0.06, p=5, q=3, lam=10.0)
+
+
+class FagntsmcState(NamedTuple):
+    E: np.ndarray  # integral of the speed error, per robot
+    K_hat: np.ndarray  # adapted switching gain, per robot
+
+
+def initial_state(n: int, gains: FagntsmcGains) -> FagntsmcState:
+    return FagntsmcState(np.zeros(n), np.full(n, float(gains.K0)))
+
+
+def fagntsmc_step(state, cmd, cmd_rate, x, a, f, gains, dt, u_max=math.inf):
+    """One sample of the speed-loop kernel's plain-Python reference -> (u, new state, s).
+
+    The command rate is given: with the filter coefficient 0 the kernel keeps the rate in
+    its memory unchanged. The state is not modified in place.
+    """
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    cmd = np.broadcast_to(np.asarray(cmd, dtype=float), (n,)).copy()
+    rate = np.broadcast_to(np.asarray(cmd_rate, dtype=float), (n,))
+    robots = np.zeros((n, 5))
+    robots[:, 3] = x
+    memory = np.concatenate([cmd, rate, np.zeros(n), state.E, [1.0]])
+    values = {**vars(gains), "g2": gains.g2}
+    k_hat = np.array(state.K_hat, dtype=float)
+    u, sliding = np.empty(n), np.empty(2 * n)
+    fagntsmc_sample(
+        cmd, robots.reshape(-1), 3, np.array([float(values[k]) for k in FAGNTSMC_GAINS]),
+        np.array([a, f, 0.0, dt]), np.array([u_max]), memory, k_hat, u, sliding,
+        np.empty(3 * n), np.empty(4 * n), compiled=False,
+    )  # fmt: skip
+    return u, FagntsmcState(memory[3 * n : 4 * n].copy(), k_hat), sliding[:n]
+
+
+def fagntsmc_control(cmd_rate, x, e, E, K_hat, a, f, gains):
+    """(u, s) of the law for the speed error e = cmd - x."""
+    x = np.broadcast_to(np.asarray(x, dtype=float), np.shape(e))
+    n = len(x)
+    state = FagntsmcState(np.asarray(E, dtype=float), np.broadcast_to(K_hat, (n,)))
+    u, _, s = fagntsmc_step(state, x + e, cmd_rate, x, a, f, gains, 1e-3)
+    return u, s
+
+
+def fagntsmc_surface(E, e, gains):
+    """s = E + k1 |E|^g1 sgn(E) + k2 |e|^g2 sgn(e), from the kernel."""
+    return fagntsmc_control(0.0, np.zeros(len(e)), e, E, 1.0, 1.0, 0.0, gains)[1]
+
+
+def adapt_gain(K_hat, s, gains, dt):
+    """K after one sample with sliding variable s (k1 = 0, e = 0 and E = s give it)."""
+    n = len(s)
+    surface_is_E = dataclasses.replace(gains, k1=0.0)
+    state = FagntsmcState(np.array(s, dtype=float), np.array(K_hat, dtype=float))
+    return fagntsmc_step(state, np.zeros(n), 0.0, np.zeros(n), 1.0, 0.0, surface_is_E, dt)[1].K_hat
 
 
 def test_surface_against_hand_values():
@@ -63,7 +114,8 @@ def test_nonsingular_where_the_errors_vanish():
     e = np.array([0.0, tiny, -tiny, 0.0, 0.0])
     E = np.array([0.0, 0.0, tiny, 0.3, -tiny])
     s = fagntsmc_surface(E, e, linear_default_gains())
-    u, s2 = fagntsmc_control(0.0, 0.5, e, E, 1.0, A_V, F_V, linear_default_gains())
+    x = np.array([0.5, 0.0, 0.0, 0.5, 0.5])  # x + e = cmd keeps the tiny errors
+    u, s2 = fagntsmc_control(0.0, x, e, E, 1.0, A_V, F_V, linear_default_gains())
     assert np.all(np.isfinite(s)) and np.all(np.isfinite(u))
     np.testing.assert_array_equal(s, s2)
     # At e = E = 0 only the feedforward f x / a remains.
@@ -258,8 +310,6 @@ def test_gain_band_is_the_fuzzy_schedulers():
 def test_integral_is_held_where_the_torque_cannot_be_delivered():
     # Conditional integration (anti-windup): robot 0 asks for far more than u_max, robot 1
     # for less; only robot 1's integral of the error moves.
-    from formation_drake.laws.fagntsmc import FagntsmcState, fagntsmc_step, linear_default_gains
-
     gains = linear_default_gains()
     state = FagntsmcState(np.array([0.01, 0.01]), np.array([gains.K0, gains.K0]))
     cmd, x = np.array([5.0, 0.001]), np.zeros(2)

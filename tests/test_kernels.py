@@ -23,12 +23,7 @@ from formation_drake.kernels import plant as k_plant
 from formation_drake.kernels import position_loop as k_pos
 from formation_drake.kernels import speed_loops as k_speed
 from formation_drake.kernels import virtual_leader as k_leader
-from formation_drake.laws.fagntsmc import (
-    FagntsmcState,
-    angular_default_gains,
-    fagntsmc_step,
-    linear_default_gains,
-)
+from formation_drake.laws.fagntsmc import angular_default_gains, linear_default_gains
 from formation_drake.laws.formation import follower_errors, leader_pose, slot_reference
 from formation_drake.laws.fuzzy import (
     FuzzyGainConfig,
@@ -37,9 +32,7 @@ from formation_drake.laws.fuzzy import (
     default_rule_base,
     two_input_rule_base,
 )
-from formation_drake.laws.plant import RobotParams, plant_coefficients, plant_derivatives
-from formation_drake.laws.position_loop import kanayama, kinematic_smc
-from formation_drake.laws.speed_loops import smc_speed_law
+from formation_drake.laws.plant import RobotParams, plant_coefficients
 from formation_drake.scenario import PositionLoopConfig
 
 TOL = 1e-12
@@ -97,7 +90,7 @@ def test_cache_folder_choice(tmp_path, monkeypatch) -> None:
 
 
 @pytest.mark.parametrize("law", ["smc", "kanayama"])
-def test_position_loop_kernel_equals_laws(rng, law) -> None:
+def test_position_loop_kernel_equals_its_reference(rng, law) -> None:
     cfg = PositionLoopConfig(law=law)
     state = rng.normal(0.0, 2.0, (N, 5))
     ref = state + rng.normal(0.0, 0.5, (N, 5))
@@ -112,97 +105,93 @@ def test_position_loop_kernel_equals_laws(rng, law) -> None:
     ref[4, 2] = state[4, 2] - 3.2
     ref[5, 3] = 0.0
     gain = 10.0
-    e_x, e_y, e_th = follower_errors(*state[:, :3].T, *ref[:, :3].T)
-    if law == "smc":
-        v, w = kinematic_smc(
-            e_x, e_y, e_th, ref[:, 3], ref[:, 4], gain, cfg.lateral_gain, cfg.eps, cfg.phi,
-            cfg.max_speed, cfg.max_yaw_rate, cfg.min_denominator,
-        )  # fmt: skip
-    else:
-        v, w = kanayama(
-            e_x, e_y, e_th, ref[:, 3], ref[:, 4], cfg.kanayama_gains, cfg.max_speed,
-            cfg.max_yaw_rate,
-        )  # fmt: skip
-    # the edge cases do what they are there for
-    if law == "smc":
-        dalpha = cfg.lateral_gain * ref[1, 3] / (1 + (cfg.lateral_gain * ref[1, 3] * e_y[1]) ** 2)
-        assert 1.0 + dalpha * e_x[1] < cfg.min_denominator
-    assert abs(v[2]) == cfg.max_speed
     params = np.array(
         [cfg.lateral_gain, *cfg.eps, *cfg.phi, cfg.max_speed, cfg.max_yaw_rate,
          cfg.min_denominator, *cfg.kanayama_gains]
     )  # fmt: skip
     assert len(params) == len(k_pos.PARAMS)
-    v_k, w_k, e_k = np.empty(N), np.empty(N), np.empty(3 * N)
     code = k_pos.LAW_KANAYAMA if law == "kanayama" else k_pos.LAW_SMC
-    k_pos.position_loop_step(
-        ref.reshape(-1), state.reshape(-1), np.array([gain]), params, code, v_k, w_k, e_k,
-        np.empty(N), np.empty(N),
-    )  # fmt: skip
-    close(e_k, np.concatenate([e_x, e_y, e_th]))
-    close(v_k, v)
-    close(w_k, w)
+    out = {}
+    for compiled in (True, False):
+        v, w, e = np.empty(N), np.empty(N), np.empty(3 * N)
+        k_pos.position_loop_step(
+            ref.reshape(-1), state.reshape(-1), np.array([gain]), params, code, v, w, e,
+            np.empty(N), np.empty(N), compiled=compiled,
+        )  # fmt: skip
+        out[compiled] = v, w, e
+    v, w, e = out[False]
+    for a, b in zip(out[True], out[False], strict=True):
+        close(a, b)
+    # the errors are those of Eq. (10) (the whole-log form that the metrics use) ...
+    e_x, e_y, e_th = follower_errors(*state[:, :3].T, *ref[:, :3].T)
+    close(e, np.concatenate([e_x, e_y, e_th]))
+    # ... and the edge cases do what they are there for
+    if law == "smc":
+        dalpha = cfg.lateral_gain * ref[1, 3] / (1 + (cfg.lateral_gain * ref[1, 3] * e_y[1]) ** 2)
+        assert 1.0 + dalpha * e_x[1] < cfg.min_denominator
+    assert abs(v[2]) == cfg.max_speed
+    # no error: both laws command the slot's speeds
+    assert v[0] == pytest.approx(np.clip(ref[0, 3], -cfg.max_speed, cfg.max_speed), abs=1e-15)
+    assert np.all(np.abs(w) <= cfg.max_yaw_rate)
 
 
 @pytest.mark.parametrize("com_offset", [0.0, 0.07])
-def test_plant_kernel_equals_law(rng, com_offset) -> None:
+def test_plant_kernel_equals_its_reference(rng, com_offset) -> None:
     coeffs = plant_coefficients(RobotParams(com_offset=com_offset))
     x = rng.normal(0.0, 3.0, 5 * N)
     x[3:10:5] = 0.0  # robots at rest
+    x[2] = 1e6  # a heading far from zero
     u = rng.normal(0.0, 5.0, 2 * N)
     d = rng.normal(0.0, 1.0, 2 * N)
-    ref = plant_derivatives(x, u, d, coeffs, com_offset)
-    out = np.empty(5 * N)
-    c = dataclasses.astuple(coeffs) + (com_offset,)
+    c = np.array(dataclasses.astuple(coeffs) + (com_offset,))
     assert len(c) == len(k_plant.COEFFS)
-    k_plant.plant_derivatives_step(x, u, d, np.array(c), out)
+    out, ref = np.empty(5 * N), np.empty(5 * N)
+    k_plant.plant_derivatives_step(x, u, d, c, out)
+    k_plant.plant_derivatives_step.py_func(x, u, d, c, ref)
     close(out, ref)
 
 
-def _numpy_sampled_loop(memory, cmd, x, period, alpha, law):
-    """SampledSpeedLoop._update in numpy: rate, law, sliding variable, memory."""
-    n = len(cmd)
-    started = memory[-1] > 0.5
-    if started:
-        rate = ((cmd - memory[:n]) * (1.0 / period) - memory[n : 2 * n]) * alpha
-        rate += memory[n : 2 * n]
-    else:
-        rate = np.zeros(n)
-    u, s = law(rate)
-    sdot = (s - memory[2 * n : 3 * n]) * (1.0 / period) if started else np.zeros(n)
-    return u, np.concatenate([s, sdot]), rate, s
-
-
-@pytest.mark.parametrize("phi", [0.0, 0.02])
-@pytest.mark.parametrize("started", [False, True])
-def test_smc_speed_loop_kernel_equals_law(rng, phi, started) -> None:
-    a, f, C, period, alpha = 0.25, 0.01, 10.0, 1e-3, 0.3
-    channel = 3
+def _speed_inputs(rng, channel, started):
     state = rng.normal(0.0, 1.0, (N, 5))
     cmd = _with_edges(rng.normal(0.0, 1.0, N), [0.0, 0.0])
     state[0, channel] = 0.0  # s = 0: sgn(0) = 0
     state[1, channel] = 5.0  # |s| >> phi: saturated boundary layer
+    return state.reshape(-1), cmd, 1.0 if started else 0.0
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.02])
+@pytest.mark.parametrize("started", [False, True])
+def test_smc_speed_loop_kernel_equals_its_reference(rng, phi, started) -> None:
+    a, f, C, period, alpha = 0.25, 0.01, 10.0, 1e-3, 0.3
+    channel = 3
+    state, cmd, flag = _speed_inputs(rng, channel, started)
     q = rng.uniform(0.5, 3.0, N)
-    memory = np.concatenate([rng.normal(0, 1, 3 * N), [1.0 if started else 0.0]])
-
-    def law(rate):
-        return smc_speed_law(cmd, rate, state[:, channel], q, a, f, C, phi)
-
-    u, sv, rate, s = _numpy_sampled_loop(memory, cmd, state[:, channel], period, alpha, law)
-    mem_k = memory.copy()
-    u_k, sv_k = np.empty(N), np.empty(2 * N)
-    k_speed.smc_speed_loop_step(
-        cmd, state.reshape(-1), channel, q, np.array([C, phi]),
-        np.array([a, f, alpha, period]), mem_k, u_k, sv_k,
-    )  # fmt: skip
-    close(u_k, u)
-    close(sv_k, sv)
-    close(mem_k, np.concatenate([cmd, rate, s, [1.0]]))
+    memory = np.concatenate([rng.normal(0, 1, 3 * N), [flag]])
+    out = {}
+    for kernel in (k_speed.smc_speed_loop_step, k_speed.smc_speed_loop_step.py_func):
+        mem, u, sv = memory.copy(), np.empty(N), np.empty(2 * N)
+        kernel(cmd, state, channel, q, np.array([C, phi]), np.array([a, f, alpha, period]),
+               mem, u, sv)  # fmt: skip
+        out[kernel] = u, sv, mem
+    compiled, reference = out.values()
+    for a_, b_ in zip(compiled, reference, strict=True):
+        close(a_, b_)
+    u, sv, mem = reference
+    # the memory is [cmd, rate, s, started]; s = cmd - x; s' = 0 at the first sample
+    np.testing.assert_array_equal(mem[:N], cmd)
+    np.testing.assert_array_equal(sv[:N], cmd - state[channel::5])
+    assert mem[-1] == 1.0
+    if not started:
+        np.testing.assert_array_equal(sv[N:], 0.0)
+        np.testing.assert_array_equal(mem[N : 2 * N], 0.0)
+    # u = (C s + rate + f x + q switch(s)) / a, switch(0) = 0
+    x0 = state[channel]
+    assert u[0] == pytest.approx((mem[N] + f * x0) / a, abs=1e-15)
 
 
 @pytest.mark.parametrize("channel", [3, 4])
 @pytest.mark.parametrize("u_max", [math.inf, 1.0])
-def test_fagntsmc_speed_loop_kernel_equals_law(rng, channel, u_max) -> None:
+def test_fagntsmc_speed_loop_kernel_equals_its_reference(rng, channel, u_max) -> None:
     gains = linear_default_gains() if channel == 3 else angular_default_gains()
     a, f, period, alpha = 0.25, 0.01, 1e-3, 1.0
     state = rng.normal(0.0, 1.0, (N, 5))
@@ -211,35 +200,37 @@ def test_fagntsmc_speed_loop_kernel_equals_law(rng, channel, u_max) -> None:
     E = _with_edges(rng.normal(0.0, 0.05, N), [0.0, 0.0])  # E = 0 (and e = 0 at robot 0)
     K = _with_edges(rng.uniform(gains.K_min, gains.K_max, N), [gains.K_min, gains.K_max])
     memory = np.concatenate([rng.normal(0, 1, 3 * N), E, [1.0]])
-    out = {}
-
-    def law(rate):
-        u, new, s = fagntsmc_step(
-            FagntsmcState(E.copy(), K.copy()), cmd, rate, state[:, channel], a, f, gains,
-            period, u_max,
-        )  # fmt: skip
-        out["new"] = new
-        return u, s
-
-    u, sv, rate, s = _numpy_sampled_loop(memory, cmd, state[:, channel], period, alpha, law)
-    if u_max < math.inf:
-        assert np.any(np.abs(u) > u_max)  # the anti-windup holds some integrals
-    new = out["new"]
-    assert np.any(new.K_hat == gains.K_max) and np.any(new.K_hat == gains.K_min)  # projection
     g = np.array(
         [gains.k1, gains.g1, gains.k2, gains.g2, gains.lam, gains.gamma, gains.eps,
          gains.leak, gains.K_min, gains.K_max]
     )  # fmt: skip
-    mem_k, k_k = memory.copy(), K.copy()
-    u_k, sv_k = np.empty(N), np.empty(2 * N)
-    k_speed.fagntsmc_sample(
-        cmd, state.reshape(-1), channel, g, np.array([a, f, alpha, period]),
-        np.array([u_max]), mem_k, k_k, u_k, sv_k, np.empty(3 * N), np.empty(4 * N),
-    )  # fmt: skip
-    close(u_k, u)
-    close(sv_k, sv)
-    close(k_k, new.K_hat)
-    close(mem_k, np.concatenate([cmd, rate, s, new.E, [1.0]]))
+    out = {}
+    for compiled in (True, False):
+        mem, k, u, sv = memory.copy(), K.copy(), np.empty(N), np.empty(2 * N)
+        k_speed.fagntsmc_sample(
+            cmd, state.reshape(-1), channel, g, np.array([a, f, alpha, period]),
+            np.array([u_max]), mem, k, u, sv, np.empty(3 * N), np.empty(4 * N),
+            compiled=compiled,
+        )  # fmt: skip
+        out[compiled] = u, sv, k, mem
+    for a_, b_ in zip(out[True], out[False], strict=True):
+        close(a_, b_)
+    u, _, k, mem = out[False]
+    if u_max < math.inf:
+        held = np.abs(u) > u_max
+        assert np.any(held)  # the anti-windup holds some integrals
+        np.testing.assert_array_equal(mem[3 * N : 4 * N][held], E[held])
+    assert np.any(k == gains.K_max) and np.any(k == gains.K_min)  # projection
+
+
+def test_wheel_mix_kernel_equals_its_reference(rng) -> None:
+    u_S, u_D = rng.normal(0, 3, N), rng.normal(0, 3, N)
+    out, ref = np.empty(2 * N), np.empty(2 * N)
+    k_speed.mix_wheel_torques(u_S, u_D, out)
+    k_speed.mix_wheel_torques.py_func(u_S, u_D, ref)
+    close(out, ref)
+    close(out[0::2] + out[1::2], u_S)  # u_R + u_L = u_S
+    close(out[0::2] - out[1::2], u_D)  # u_R - u_L = u_D
 
 
 @pytest.mark.parametrize("two_inputs", [False, True])
@@ -293,7 +284,12 @@ def test_leader_kernel_equals_slot_reference(rng, w_L, t) -> None:
     out = np.empty(5 * N)
     leader = np.array([*start, v_L, w_L, init_time])
     assert len(leader) == len(k_leader.LEADER)
-    k_leader.tracking_reference(t, leader, p, q, dth, np.concatenate([v_d, w_d]), out)
+    speed = np.concatenate([v_d, w_d])
+    k_leader.tracking_reference(t, leader, p, q, dth, speed, out)
+    ref = np.empty(5 * N)
+    k_leader.tracking_reference.py_func(t, leader, p, q, dth, speed, ref)
+    close(out, ref)
+    # and the slots' closed-form reference of Eq. (5)-(6)
     close(out.reshape(-1, 5), np.stack([x_d, y_d, th_d, v_d, w_d], axis=1))
 
 

@@ -1,4 +1,4 @@
-"""WheeledRobotPlant and plant_derivatives against hand-derived values (SPEC section 3)."""
+"""WheeledRobotPlant and the plant kernel against hand-derived values (Eq. (4), (7)-(9))."""
 
 import math
 
@@ -7,12 +7,20 @@ import pytest
 
 from formation_drake import RobotParams, WheeledRobotPlant
 from formation_drake.errors import UserError
-from formation_drake.laws.plant import (
-    effective_inertia,
-    effective_mass,
-    plant_coefficients,
-    plant_derivatives,
-)
+from formation_drake.kernels.plant import plant_derivatives_step
+from formation_drake.laws.plant import effective_inertia, effective_mass, plant_coefficients
+
+
+def plant_derivatives(state, wheel_torque, disturbance, coeffs, com_offset=0.0, compiled=True):
+    """The plant kernel (or its plain-Python reference) on fresh arrays."""
+    c = np.array([coeffs.a_v, coeffs.f_v, coeffs.g_v, coeffs.a_w, coeffs.f_w, coeffs.g_w,
+                  com_offset])  # fmt: skip
+    out = np.empty(len(state))
+    kernel = plant_derivatives_step if compiled else plant_derivatives_step.py_func
+    args = (np.asarray(a, dtype=float) for a in (state, wheel_torque, disturbance))
+    kernel(*args, c, out)
+    return out
+
 
 # State x=1, y=2, theta=pi/6, v=0.5, w=0.2; torques u_R=3, u_L=1; disturbances 0.4, -0.2.
 STATE = np.array([1.0, 2.0, math.pi / 6, 0.5, 0.2])
@@ -30,14 +38,16 @@ def test_effective_inertias_of_the_paper_robot():
     assert effective_inertia(p) == pytest.approx(0.5265)
 
 
-def test_derivatives_match_hand_values():
-    d = plant_derivatives(STATE, TORQUE, DIST, plant_coefficients(RobotParams()))
+@pytest.mark.parametrize("compiled", [True, False])
+def test_derivatives_match_hand_values(compiled):
+    d = plant_derivatives(STATE, TORQUE, DIST, plant_coefficients(RobotParams()), 0.0, compiled)
     np.testing.assert_allclose(d, EXPECTED, rtol=1e-12)
 
 
-def test_com_offset_uses_the_signs_of_eq4():
+@pytest.mark.parametrize("compiled", [True, False])
+def test_com_offset_uses_the_signs_of_eq4(compiled):
     p = RobotParams(com_offset=0.1)
-    d = plant_derivatives(STATE, TORQUE, DIST, plant_coefficients(p), p.com_offset)
+    d = plant_derivatives(STATE, TORQUE, DIST, plant_coefficients(p), p.com_offset, compiled)
     # x' = v cos + d w sin, y' = v sin - d w cos (Eq. (4)).
     assert d[0] == pytest.approx(0.5 * math.cos(math.pi / 6) + 0.1 * 0.2 * 0.5)
     assert d[1] == pytest.approx(0.25 - 0.1 * 0.2 * math.cos(math.pi / 6))

@@ -5,13 +5,36 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_drake.laws.speed_loops import (
-    channel_coefficients,
-    mix_wheel_torques,
-    smc_speed_law,
-    split_wheel_torques,
-    switching,
-)
+from formation_drake.kernels.speed_loops import mix_wheel_torques, smc_speed_loop_step
+from formation_drake.laws.speed_loops import channel_coefficients
+
+
+def smc_speed_law(cmd, cmd_rate, x, q, a, f, C, phi=0.0):
+    """(u, s) of one sample of the SMC kernel's plain-Python reference.
+
+    The command rate is given: with the filter coefficient 0 the kernel keeps the rate in
+    its memory unchanged.
+    """
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    cmd = np.broadcast_to(np.asarray(cmd, dtype=float), (n,)).copy()
+    robots = np.zeros((n, 5))
+    robots[:, 3] = x
+    rate = np.broadcast_to(np.asarray(cmd_rate, dtype=float), (n,))
+    memory = np.concatenate([cmd, rate, np.zeros(n), [1.0]])
+    u, sliding = np.empty(n), np.empty(2 * n)
+    smc_speed_loop_step.py_func(
+        cmd, robots.reshape(-1), 3, np.broadcast_to(np.asarray(q, dtype=float), (n,)),
+        np.array([C, phi]), np.array([a, f, 0.0, 1e-3]), memory, u, sliding,
+    )  # fmt: skip
+    return u, sliding[:n]
+
+
+def switching(s, phi=0.0):
+    """The law's switching term: u with C = 0, no feedforward, a = q = 1 and x = 0."""
+    s = np.asarray(s, dtype=float)
+    return smc_speed_law(s, 0.0, np.zeros(len(s)), 1.0, 1.0, 0.0, 0.0, phi)[0]
+
 
 # The paper's robot (Sec. 4): M=20, I=0.162, J=0.1, r=0.1, b=0.135, k=1, c=0.01.
 PAPER = dict(
@@ -110,30 +133,14 @@ def test_sat_versus_sign():
     # Outside the layer sat equals sgn; inside it is linear with slope 1/phi.
     outside = np.abs(s) >= 0.1
     np.testing.assert_array_equal(switching(s, 0.1)[outside], np.sign(s)[outside])
-    with pytest.raises(ValueError):
-        switching(s, -0.1)
-
-
-def test_switching_in_place():
-    s = np.array([-0.3, 0.3])
-    out = switching(s, 0.6, out=s)
-    assert out is s
-    np.testing.assert_allclose(s, [-0.5, 0.5])
 
 
 def test_mix_wheel_torques_layout_and_round_trip():
     u_S = np.array([2.0, -1.0, 0.5])
     u_D = np.array([1.0, 3.0, -0.5])
-    u = mix_wheel_torques(u_S, u_D)
+    u = np.full(6, np.nan)
+    mix_wheel_torques(u_S, u_D, u)
     # robot 0: u_R = 1.5, u_L = 0.5; robot 1: u_R = 1, u_L = -2; robot 2: u_R = 0, u_L = 0.5
     np.testing.assert_allclose(u, [1.5, 0.5, 1.0, -2.0, 0.0, 0.5])
-    back_S, back_D = split_wheel_torques(u)
-    np.testing.assert_allclose(back_S, u_S)
-    np.testing.assert_allclose(back_D, u_D)
-
-
-def test_mix_wheel_torques_writes_into_out():
-    out = np.full(4, np.nan)
-    result = mix_wheel_torques(np.array([4.0, 2.0]), np.array([2.0, -2.0]), out=out)
-    assert result is out
-    np.testing.assert_allclose(out, [3.0, 1.0, 0.0, 2.0])
+    np.testing.assert_allclose(u[0::2] + u[1::2], u_S)
+    np.testing.assert_allclose(u[0::2] - u[1::2], u_D)

@@ -1,8 +1,9 @@
 """Compiled (numba) kernels of the blocks of Fig. 4/6: one module per block.
 
-The readable reference of every kernel is the pure numpy law in `formation_drake.laws`
-(and `formation_drake.allocation.path_point`); tests/test_kernels.py holds each kernel
-equal to its law to 1e-12. The Drake wrappers in `formation_drake.systems` call the
+Each per-tick law is written once, here: the compiled kernel is the implementation and
+its plain-Python form (`kernel.py_func`) is the readable reference that the tests and
+`analysis.numpy_floor` run; tests/test_kernels.py holds each compiled kernel equal to it
+to 1e-12. The Drake wrappers in `formation_drake.systems` call the
 kernels once per block and tick, on numpy views of what Drake hands over.
 
 Compilation (docs/performance.md):

@@ -1,13 +1,12 @@
-"""Compiled plant derivatives: Eq. (4), (7)-(9) corrected (SPEC section 3).
+"""Plant derivatives and the fused RK2 step of the wheeled robots: Eq. (4), (7)-(9).
 
-The reference is `formation_drake.laws.plant.plant_derivatives`; same operations, same
-order, one robot at a time.
+Written once, in whole-vector numpy that numba compiles; `plant_derivatives_step.py_func`
+is the readable reference that the tests and `analysis.numpy_floor` run.
 """
 
 from __future__ import annotations
 
-import math
-
+import numpy as np
 from numba import njit
 
 from formation_drake.kernels._types import RO, RW, VOID
@@ -20,6 +19,11 @@ COEFFS = ("a_v", "f_v", "g_v", "a_w", "f_w", "g_w", "com_offset")
 def plant_derivatives_step(state, wheel_torque, disturbance, coeffs, out):
     """out = d/dt of the (5N,) robot-major state [x, y, theta, v, w] (Eq. (4), (7)-(9)).
 
+    x' = v cos(theta) + d w sin(theta), y' = v sin(theta) - d w cos(theta), theta' = w
+    (Eq. (4); d = com_offset, 0 gives Eq. (9)), and the wheel dynamics of Eq. (7)-(8)
+    with the wheel forces eliminated: v' = a_v u_S - f_v v + g_v d_S,
+    w' = a_w u_D - f_w w + g_w d_D, u_S = u_R + u_L, u_D = u_R - u_L (likewise d).
+
     Args:
         state: (5N,); wheel_torque, disturbance: (2N,) robot-major [right, left] [N m].
         coeffs: (7,) in the order of `COEFFS`.
@@ -28,19 +32,17 @@ def plant_derivatives_step(state, wheel_torque, disturbance, coeffs, out):
     a_v, f_v, g_v = coeffs[0], coeffs[1], coeffs[2]
     a_w, f_w, g_w = coeffs[3], coeffs[4], coeffs[5]
     d = coeffs[6]
-    n = state.shape[0] // 5
-    for i in range(n):
-        theta, v, w = state[5 * i + 2], state[5 * i + 3], state[5 * i + 4]
-        c = math.cos(theta)
-        sn = math.sin(theta)
-        if d == 0.0:
-            out[5 * i] = v * c
-            out[5 * i + 1] = v * sn
-        else:
-            out[5 * i] = v * c + d * w * sn
-            out[5 * i + 1] = v * sn - d * w * c
-        out[5 * i + 2] = w
-        u_r, u_l = wheel_torque[2 * i], wheel_torque[2 * i + 1]
-        d_r, d_l = disturbance[2 * i], disturbance[2 * i + 1]
-        out[5 * i + 3] = a_v * (u_r + u_l) - f_v * v + g_v * (d_r + d_l)
-        out[5 * i + 4] = a_w * (u_r - u_l) - f_w * w + g_w * (d_r - d_l)
+    theta, v, w = state[2::5], state[3::5], state[4::5]
+    c = np.cos(theta)
+    sn = np.sin(theta)
+    if d == 0.0:
+        out[0::5] = v * c
+        out[1::5] = v * sn
+    else:
+        out[0::5] = v * c + d * w * sn
+        out[1::5] = v * sn - d * w * c
+    out[2::5] = w
+    u_r, u_l = wheel_torque[0::2], wheel_torque[1::2]
+    d_r, d_l = disturbance[0::2], disturbance[1::2]
+    out[3::5] = a_v * (u_r + u_l) - f_v * v + g_v * (d_r + d_l)
+    out[4::5] = a_w * (u_r - u_l) - f_w * w + g_w * (d_r - d_l)

@@ -1,9 +1,9 @@
-"""Compiled position loop (outer loop of Fig. 4): follower errors + kinematic SMC/Kanayama.
+"""Position loop (outer loop of Fig. 4): follower errors (Eq. (10)) + kinematic SMC/Kanayama.
 
-The reference is `formation_drake.laws.formation.follower_errors` (Eq. (10)) followed by
-`formation_drake.laws.position_loop.kinematic_smc` or `kanayama`; the operations below
-are the same, in the same order, one robot at a time. `position_loop_step` is one sample:
-the two kernels with numpy's arctan between them.
+Written once, in whole-vector numpy that numba compiles; the plain-Python form
+(`kernel.py_func`, `position_loop_step(..., compiled=False)`) is the readable reference
+that the tests and `analysis.numpy_floor` run. `position_loop_step` is one sample: the
+two kernels with numpy's arctan between them.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.extending import register_jitable
 
 from formation_drake.kernels._types import I8, RO, RW, VOID
 
@@ -33,24 +34,21 @@ PARAMS = (
 )
 
 
-@njit(cache=True, inline="always")
-def _clip(x: float, bound: float) -> float:
+@register_jitable
+def _clip(x, bound):
     # np.minimum then np.maximum: a NaN stays NaN.
-    if x > bound:
-        x = bound
-    if x < -bound:
-        x = -bound
-    return x
+    return np.maximum(np.minimum(x, bound), -bound)
 
 
 @njit(VOID(RO, RO, RO, RW, RW), cache=True, nogil=True)
 def follower_errors_step(reference, state, params, errors, kve):
     """errors = [e_x (N), e_y (N), e_th (N)] of Eq. (10), and kve = k_y v_d e_y (N,).
 
-    The first half of the outer loop (Fig. 4); the caller then takes np.arctan(kve) with
-    numpy (the same arctan as `kinematic_smc`: numpy's vectorized arctan and the C
-    library's differ in the last bit for some arguments) and calls
-    `position_commands_step`.
+    e_x = cos(th) dx + sin(th) dy, e_y = -sin(th) dx + cos(th) dy,
+    e_th = wrap(th_d - th) to [-pi, pi), dx = x_d - x, dy = y_d - y. The first half of
+    the outer loop (Fig. 4); the caller then takes np.arctan(kve) with numpy (numpy's
+    vectorized arctan and the C library's differ in the last bit for some arguments, and
+    the reference states were taken with numpy's) and calls `position_commands_step`.
 
     Args:
         reference: (5N,) robot-major [x_d, y_d, theta_d, v_d, w_d].
@@ -60,27 +58,33 @@ def follower_errors_step(reference, state, params, errors, kve):
     """
     n = kve.shape[0]
     k_y = params[0]
-    two_pi = 2.0 * math.pi
-    for i in range(n):
-        x, y, th = state[5 * i], state[5 * i + 1], state[5 * i + 2]
-        dx = reference[5 * i] - x
-        dy = reference[5 * i + 1] - y
-        c = math.cos(th)
-        s = math.sin(th)
-        e_y = -s * dx + c * dy
-        errors[i] = c * dx + s * dy
-        errors[n + i] = e_y
-        errors[2 * n + i] = (reference[5 * i + 2] - th + math.pi) % two_pi - math.pi
-        kve[i] = k_y * reference[5 * i + 3] * e_y
+    th = state[2::5]
+    dx = reference[0::5] - state[0::5]
+    dy = reference[1::5] - state[1::5]
+    c = np.cos(th)
+    s = np.sin(th)
+    e_y = -s * dx + c * dy
+    errors[:n] = c * dx + s * dy
+    errors[n : 2 * n] = e_y
+    errors[2 * n :] = (reference[2::5] - th + math.pi) % (2.0 * math.pi) - math.pi
+    kve[:] = k_y * reference[3::5] * e_y
 
 
 @njit(VOID(RO, RO, RO, I8, RO, RO, RO, RW, RW), cache=True, nogil=True)
 def position_commands_step(reference, gain, params, law, errors, kve, atan_kve, v_c, w_c):
-    """v_c, w_c (N,) of the outer loop from the errors (kinematic SMC or Kanayama).
+    """v_c, w_c (N,) of the outer loop from the errors: kinematic SMC or Kanayama.
 
-    The kinematic sliding-mode law of SPEC section 5 (`law` = LAW_SMC, gain = [C1],
-    atan_kve = arctan(k_y v_d e_y)) or the Kanayama law (LAW_KANAYAMA; kve and atan_kve
-    unused).
+    Kinematic sliding mode (`law` = LAW_SMC, gain = [C1], atan_kve = arctan(k_y v_d e_y)):
+    s1 = e_x, s2 = e_th + atan(k_y v_d e_y), driven by s' = -R(s), R(s) = C1 s +
+    eps sat(s/phi) (Yang & Kim 1999 form),
+
+        w_c = [w_d + (d atan/d e_y) v_d sin e_th + R(s2)] / (1 + (d atan/d e_y) e_x)
+        v_c = w_c e_y + v_d cos e_th + R(s1)
+
+    with d atan/d e_y = k_y v_d / (1 + (k_y v_d e_y)^2), the denominator kept
+    >= min_denominator. Kanayama et al. (1990) (LAW_KANAYAMA; kve, atan_kve unused):
+    v_c = v_d cos e_th + K_x e_x, w_c = w_d + v_d (K_y e_y + K_th sin e_th). Both are
+    clipped to the speed bounds.
     """
     n = v_c.shape[0]
     c1 = gain[0]
@@ -90,34 +94,45 @@ def position_commands_step(reference, gain, params, law, errors, kve, atan_kve, 
     min_den = params[7]
     kx, kyk, kth = params[8], params[9], params[10]
     k_y = params[0]
-    for i in range(n):
-        e_x, e_y, e_th = errors[i], errors[n + i], errors[2 * n + i]
-        v_d, w_d = reference[5 * i + 3], reference[5 * i + 4]
-        if law == LAW_KANAYAMA:
-            v = _clip(v_d * math.cos(e_th) + kx * e_x, max_speed)
-            w = _clip(w_d + v_d * (kyk * e_y + kth * math.sin(e_th)), max_yaw)
-        else:
-            kv = k_y * v_d
-            s2 = atan_kve[i] + e_th
-            dalpha = kv / (1.0 + kve[i] * kve[i])
-            r1 = _clip(e_x * inv_phi1, 1.0) * eps1 + c1 * e_x
-            r2 = _clip(s2 * inv_phi2, 1.0) * eps2 + c1 * s2
-            den = dalpha * e_x + 1.0
-            if den < min_den:
-                den = min_den
-            w = (dalpha * v_d * math.sin(e_th) + w_d + r2) / den
-            w = _clip(w, max_yaw)
-            v = _clip(w * e_y + v_d * math.cos(e_th) + r1, max_speed)
-        v_c[i] = v
-        w_c[i] = w
+    e_x, e_y, e_th = errors[:n], errors[n : 2 * n], errors[2 * n :]
+    v_d, w_d = reference[3::5], reference[4::5]
+    if law == LAW_KANAYAMA:
+        v = _clip(v_d * np.cos(e_th) + kx * e_x, max_speed)
+        w = _clip(w_d + v_d * (kyk * e_y + kth * np.sin(e_th)), max_yaw)
+    else:
+        kv = k_y * v_d
+        s2 = atan_kve + e_th
+        dalpha = kv / (1.0 + kve * kve)
+        r1 = _clip(e_x * inv_phi1, 1.0) * eps1 + c1 * e_x
+        r2 = _clip(s2 * inv_phi2, 1.0) * eps2 + c1 * s2
+        den = np.maximum(dalpha * e_x + 1.0, min_den)
+        w = _clip((dalpha * v_d * np.sin(e_th) + w_d + r2) / den, max_yaw)
+        v = _clip(w * e_y + v_d * np.cos(e_th) + r1, max_speed)
+    v_c[:] = v
+    w_c[:] = w
 
 
-def position_loop_step(reference, state, gain, params, law, v_c, w_c, errors, kve, atan_kve):
-    """One sample of the outer loop: errors (3N,), v_c, w_c (N,) written in place.
+def position_loop_step(
+    reference: np.ndarray,
+    state: np.ndarray,
+    gain: np.ndarray,
+    params: np.ndarray,
+    law: int,
+    v_c: np.ndarray,
+    w_c: np.ndarray,
+    errors: np.ndarray,
+    kve: np.ndarray,
+    atan_kve: np.ndarray,
+    compiled: bool = True,
+) -> None:
+    """One sample of the outer loop (Fig. 4, Eq. (10)): errors (3N,), v_c, w_c (N,).
 
     kve and atan_kve are (N,) scratch arrays (no allocation per sample).
+    `compiled=False` runs the plain-Python reference.
     """
-    follower_errors_step(reference, state, params, errors, kve)
+    errors_step = follower_errors_step if compiled else follower_errors_step.py_func
+    commands_step = position_commands_step if compiled else position_commands_step.py_func
+    errors_step(reference, state, params, errors, kve)
     if law == LAW_SMC:
         np.arctan(kve, out=atan_kve)
-    position_commands_step(reference, gain, params, law, errors, kve, atan_kve, v_c, w_c)
+    commands_step(reference, gain, params, law, errors, kve, atan_kve, v_c, w_c)

@@ -1,11 +1,11 @@
-"""Compiled speed loops (middle and inner loops of Fig. 4): SMC and FAGNTSMC.
+"""Speed loops (middle and inner loops of Fig. 4): SMC (Eq. (13)-(16)) and FAGNTSMC.
 
-One call is one sample of `formation_drake.systems.sampled_speed_loop.SampledSpeedLoop`
-for all N robots: the command rate by a (filtered) backward difference, the law, the
-sliding variable [s, s'] and the block's memory. The references are
-`formation_drake.laws.speed_loops.smc_speed_law` (Eq. (13)-(16)) and
-`formation_drake.laws.fagntsmc.fagntsmc_step` (SPEC section 7); same operations in the
-same order, one robot at a time.
+One call is one sample of a speed-loop block (`formation_drake.systems.speed_loops`,
+`formation_drake.systems.fagntsmc_speed_loops`) for all N robots: the command rate by a
+(filtered) backward difference, the law, the sliding variable [s, s'] and the block's
+memory. Each law is written once, in whole-vector numpy that numba compiles; the
+plain-Python form (`kernel.py_func`) is the readable reference that the tests and
+`analysis.numpy_floor` run. `command_rate` and `remember` are shared by both loops.
 
 Memory layout (the block's discrete state "memory", updated in place):
 [previous command (N), filtered command rate (N), previous s (N), extra (k N), started].
@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.extending import register_jitable
 
 from formation_drake.kernels._types import I8, RO, RW, VOID
 
@@ -25,88 +26,95 @@ TIMING = ("a", "f", "filter_alpha", "period")
 FAGNTSMC_GAINS = ("k1", "g1", "k2", "g2", "lam", "gamma", "eps", "leak", "K_min", "K_max")
 
 
-@njit(cache=True, inline="always")
-def _sign(x: float) -> float:
-    # np.sign: sgn(0) = 0, NaN stays NaN.
-    if x > 0.0:
-        return 1.0
-    if x < 0.0:
-        return -1.0
-    return x
+@register_jitable
+def command_rate(cmd, memory, inv_period, alpha, started):
+    """cmd' (N,) by a backward difference over one period, low-pass filtered by alpha.
+
+    ((cmd - previous cmd) / h - previous rate) alpha + previous rate; 0 at the first
+    sample. `memory` starts with [previous cmd (N), previous rate (N)].
+    """
+    n = cmd.shape[0]
+    if started:
+        return ((cmd - memory[:n]) * inv_period - memory[n : 2 * n]) * alpha + memory[n : 2 * n]
+    return np.zeros(n)
 
 
-@njit(cache=True, inline="always")
-def _rate(cmd: float, prev: float, prev_rate: float, inv_period: float, alpha: float) -> float:
-    # ((cmd - prev) / h - rate) alpha + rate, in the numpy wrapper's order.
-    return ((cmd - prev) * inv_period - prev_rate) * alpha + prev_rate
+@register_jitable
+def remember(memory, cmd, rate, s, sliding, inv_period, started):
+    """Write the outputs [s, s'] and the memory [cmd, rate, s, ..., started = 1].
+
+    s' is the backward difference of s over one period (0 at the first sample).
+    """
+    n = cmd.shape[0]
+    if started:
+        sliding[n:] = (s - memory[2 * n : 3 * n]) * inv_period
+    else:
+        sliding[n:] = 0.0
+    sliding[:n] = s
+    memory[:n] = cmd
+    memory[n : 2 * n] = rate
+    memory[2 * n : 3 * n] = s
+    memory[memory.shape[0] - 1] = 1.0
 
 
 @njit(VOID(RO, RO, I8, RO, RO, RO, RW, RW, RW), cache=True, nogil=True)
 def smc_speed_loop_step(cmd, state, channel, q, law_params, timing, memory, u, sliding):
-    """One sample of the SMC speed loop of one channel (Eq. (13)-(16), SPEC section 5).
+    """One sample of the SMC speed loop of one channel for all robots, Eq. (13)-(16).
 
-    u = (1/a) [cmd' + f x + C s + q switch(s)], s = cmd - x, switch = sgn (phi = 0) or
-    sat(s/phi) (phi > 0).
+    s = cmd - x, u = (1/a) [cmd' + f x + C s + q switch(s)], so that the nominal channel
+    x' = a u - f x obeys the reaching law s' = -C s - q switch(s) of Eq. (15)-(16);
+    switch = sgn (phi = 0: ``smc``, ``fsmc``; sgn(0) = 0) or sat(s/phi) (phi > 0:
+    ``smc_sat``). cmd' by `command_rate`.
 
     Args:
         cmd: (N,) v_c or w_c; state: (5N,) robot-major; channel: 3 (v) or 4 (w).
         q: (N,) switching gains; law_params: (2,) [C, phi]; timing: (4,) `TIMING`.
         memory: (3N + 1,) the block's memory, read and updated in place.
-        u: (N,) torque output; sliding: (2N,) [s (N), s' (N)] output.
+        u: (N,) torque output (u_S or u_D); sliding: (2N,) [s (N), s' (N)] output.
     """
     n = cmd.shape[0]
     gain, phi = law_params[0], law_params[1]
     a, f, alpha = timing[0], timing[1], timing[2]
     inv_h = 1.0 / timing[3]
     started = memory[3 * n] > 0.5
-    for i in range(n):
-        x = state[5 * i + channel]
-        c = cmd[i]
-        rate = _rate(c, memory[i], memory[n + i], inv_h, alpha) if started else 0.0
-        s = c - x
-        if phi > 0.0:
-            sw = s / phi
-            if sw < -1.0:
-                sw = -1.0
-            elif sw > 1.0:
-                sw = 1.0
-        else:
-            sw = _sign(s)
-        u[i] = (s * gain + rate + x * f + sw * q[i]) / a
-        sliding[n + i] = (s - memory[2 * n + i]) * inv_h if started else 0.0
-        sliding[i] = s
-        memory[i] = c
-        memory[n + i] = rate
-        memory[2 * n + i] = s
-    memory[3 * n] = 1.0
+    x = state[channel::5]
+    rate = command_rate(cmd, memory, inv_h, alpha, started)
+    s = cmd - x
+    if phi > 0.0:
+        sw = np.minimum(np.maximum(s / phi, -1.0), 1.0)
+    else:
+        sw = np.sign(s)
+    u[:] = (s * gain + rate + x * f + sw * q) / a
+    remember(memory, cmd, rate, s, sliding, inv_h, started)
 
 
 @njit(VOID(RO, RO, I8, RO, RW, RW, RW), cache=True, nogil=True)
 def fagntsmc_errors_step(cmd, state, channel, memory, e, abs_E, abs_e):
     """e = cmd - x, |E| and |e| (N,) of the FAGNTSMC loop (its first half).
 
-    The caller raises |E| and |e| to the surface's powers with numpy (the same np.power
-    as `formation_drake.laws.fagntsmc`: numpy's vectorized pow and the C library's differ
-    in the last bit for some arguments) and calls `fagntsmc_speed_loop_step`.
+    The caller raises |E| and |e| to the surface's powers with numpy (numpy's vectorized
+    pow and the C library's differ in the last bit for some arguments, and the reference
+    states were taken with numpy's) and calls `fagntsmc_speed_loop_step`.
     """
     n = cmd.shape[0]
-    for i in range(n):
-        d = cmd[i] - state[5 * i + channel]
-        e[i] = d
-        abs_e[i] = abs(d)
-        abs_E[i] = abs(memory[3 * n + i])
+    e[:] = cmd - state[channel::5]
+    abs_e[:] = np.abs(e)
+    abs_E[:] = np.abs(memory[3 * n : 4 * n])
 
 
 @njit(VOID(RO, RO, I8, RO, RO, RO, RO, RW, RW, RW, RW), cache=True, nogil=True)
 def fagntsmc_speed_loop_step(
     cmd, state, channel, gains, timing, u_max, powers, memory, k_hat, u, sliding
 ):
-    """One sample of the FAGNTSMC speed loop of one channel (SPEC section 7).
+    """One sample of the FAGNTSMC speed loop of one channel (the comparison controller).
 
     s = E + k1 |E|^g1 sgn E + k2 |e|^g2 sgn e,
     u = (1/a) [cmd' + f x + (1/(k2 g2)) |e|^(2-g2) sgn e (1 + k1 g1 |E|^(g1-1))
                + K sgn s + lam s],
-    E <- E + h e (held where |u| > u_max), K <- projected Euler step of the adaptation.
+    E <- E + h e (held where |u| > u_max: conditional integration), K <- forward-Euler
+    step of K' = gamma |s| sgn(|s| - eps) - leak (K - K_min), projected on
+    [K_min, K_max]. Only non-negative powers of |e| and |E| appear, so u is finite at
+    e = 0 and E = 0.
 
     Args:
         cmd: (N,); state: (5N,); channel: 3 (v) or 4 (w); gains: (10,) `FAGNTSMC_GAINS`;
@@ -122,57 +130,67 @@ def fagntsmc_speed_loop_step(
     a, f, alpha, h = timing[0], timing[1], timing[2], timing[3]
     inv_h = 1.0 / h
     limit = u_max[0]
-    limited = limit < math.inf
     k1g1 = k1 * g1
     inv_k2g2 = 1.0 / (k2 * g2)
     started = memory[4 * n] > 0.5
-    for i in range(n):
-        x = state[5 * i + channel]
-        c = cmd[i]
-        rate = _rate(c, memory[i], memory[n + i], inv_h, alpha) if started else 0.0
-        e = c - x
-        E = memory[3 * n + i]
-        K = k_hat[i]
-        sg_E = _sign(E)
-        sg_e = _sign(e)
-        s = powers[i] * sg_E * k1 + E + powers[n + i] * sg_e * k2
-        v = ((powers[2 * n + i] * k1g1 + 1.0) * (powers[3 * n + i] * sg_e)) * inv_k2g2
-        v = (v + K * _sign(s) + lam * s + rate + f * x) / a
-        u[i] = v
-        step = e * h
-        if limited and abs(v) > limit:
-            step = 0.0
-        memory[3 * n + i] = step + E
-        abss = abs(s)
-        dK = ((_sign(abss - eps) * abss * gamma) - leak * (K - k_min)) * h + K
-        if dK < k_min:
-            dK = k_min
-        if dK > k_max:
-            dK = k_max
-        k_hat[i] = dK
-        sliding[n + i] = (s - memory[2 * n + i]) * inv_h if started else 0.0
-        sliding[i] = s
-        memory[i] = c
-        memory[n + i] = rate
-        memory[2 * n + i] = s
-    memory[4 * n] = 1.0
+    x = state[channel::5]
+    rate = command_rate(cmd, memory, inv_h, alpha, started)
+    e = cmd - x
+    E = memory[3 * n : 4 * n]
+    sg_e = np.sign(e)
+    s = powers[:n] * np.sign(E) * k1 + E + powers[n : 2 * n] * sg_e * k2
+    v = ((powers[2 * n : 3 * n] * k1g1 + 1.0) * (powers[3 * n :] * sg_e)) * inv_k2g2
+    v = (v + k_hat * np.sign(s) + lam * s + rate + f * x) / a
+    u[:] = v
+    step = e * h
+    if limit < math.inf:
+        step[np.abs(v) > limit] = 0.0
+    memory[3 * n : 4 * n] = step + E
+    abss = np.abs(s)
+    k_next = ((np.sign(abss - eps) * abss * gamma) - leak * (k_hat - k_min)) * h + k_hat
+    k_hat[:] = np.minimum(np.maximum(k_next, k_min), k_max)
+    remember(memory, cmd, rate, s, sliding, inv_h, started)
 
 
 def fagntsmc_sample(
-    cmd, state, channel, gains, timing, u_max, memory, k_hat, u, sliding, scratch, powers
-):
+    cmd: np.ndarray,
+    state: np.ndarray,
+    channel: int,
+    gains: np.ndarray,
+    timing: np.ndarray,
+    u_max: np.ndarray,
+    memory: np.ndarray,
+    k_hat: np.ndarray,
+    u: np.ndarray,
+    sliding: np.ndarray,
+    scratch: np.ndarray,
+    powers: np.ndarray,
+    compiled: bool = True,
+) -> None:
     """One FAGNTSMC sample: the two kernels with numpy's powers between them.
 
-    scratch: (3N,) [e, |E|, |e|]; powers: (4N,); both preallocated by the caller.
+    Arguments as `fagntsmc_speed_loop_step`; scratch: (3N,) [e, |E|, |e|]; powers: (4N,);
+    both preallocated by the caller. `compiled=False` runs the plain-Python reference.
     """
     n = cmd.shape[0]
+    errors_step = fagntsmc_errors_step if compiled else fagntsmc_errors_step.py_func
+    law_step = fagntsmc_speed_loop_step if compiled else fagntsmc_speed_loop_step.py_func
     e, abs_E, abs_e = scratch[:n], scratch[n : 2 * n], scratch[2 * n :]
-    fagntsmc_errors_step(cmd, state, channel, memory, e, abs_E, abs_e)
+    errors_step(cmd, state, channel, memory, e, abs_E, abs_e)
     g1, g2 = gains[1], gains[3]
     np.power(abs_E, g1, out=powers[:n])
     np.power(abs_e, g2, out=powers[n : 2 * n])
     np.power(abs_E, g1 - 1.0, out=powers[2 * n : 3 * n])
     np.power(abs_e, 2.0 - g2, out=powers[3 * n :])
-    fagntsmc_speed_loop_step(
-        cmd, state, channel, gains, timing, u_max, powers, memory, k_hat, u, sliding
-    )
+    law_step(cmd, state, channel, gains, timing, u_max, powers, memory, k_hat, u, sliding)
+
+
+@njit(VOID(RO, RO, RW), cache=True, nogil=True)
+def mix_wheel_torques(u_S, u_D, out):
+    """Wheel torques from sum and difference, the last step of Eq. (16).
+
+    u_R = (u_S + u_D)/2, u_L = (u_S - u_D)/2, written robot-major into `out` (2N,):
+    [u_R0, u_L0, u_R1, u_L1, ...].
+    """
+    out[0::2] = (u_S + u_D) * 0.5
+    out[1::2] = (u_S - u_D) * 0.5

@@ -1,7 +1,8 @@
-"""Compiled reference of the virtual leader's slots while the leader moves (Fig. 3).
+"""Reference of the virtual leader's slots while the leader moves (Fig. 3, Eq. (5)-(6)).
 
-The reference is `formation_drake.laws.formation.slot_reference` (Eq. (5)-(6), (10),
-SPEC section 4) with the per-slot constants (heading offset, v_d, w_d) precomputed.
+Written once, in whole-vector numpy that numba compiles (`tracking_reference.py_func` is
+the readable reference); the per-slot constants (heading offset, v_d, w_d) are those of
+`formation_drake.laws.formation.slot_reference`, computed once by the block.
 """
 
 from __future__ import annotations
@@ -20,8 +21,9 @@ LEADER = ("x0", "y0", "th0", "v_L", "w_L", "init_time")
 def tracking_reference(t, leader, p, q, heading_offset, speed, out):
     """out (5N,) robot-major [x_d, y_d, theta_d, v_d, w_d] of the slots (p, q) at time t.
 
-    The leader pose is `formation_drake.laws.formation.leader_pose` at max(t - init_time,
-    0) (Fig. 3, closed-form constant-twist motion); then
+    The leader pose is the closed-form constant-twist motion of Fig. 3 at
+    tau = max(t - init_time, 0): th_L = th0 + w_L tau, and x_L, y_L on the arc of radius
+    v_L / w_L (a line when w_L = 0); then
     x_d = x_L + p cos th_L - q sin th_L, y_d = y_L + p sin th_L + q cos th_L,
     theta_d = th_L + heading_offset; speed = [v_d (N), w_d (N)] (constant per slot).
     """
@@ -40,9 +42,8 @@ def tracking_reference(t, leader, p, q, heading_offset, speed, out):
     n = p.shape[0]
     c = math.cos(th_L)
     s = math.sin(th_L)
-    for i in range(n):
-        out[5 * i] = (p[i] * c + q[i] * -s) + x_L
-        out[5 * i + 1] = (p[i] * s + q[i] * c) + y_L
-        out[5 * i + 2] = heading_offset[i] + th_L
-        out[5 * i + 3] = speed[i]
-        out[5 * i + 4] = speed[n + i]
+    out[0::5] = (p * c + q * -s) + x_L
+    out[1::5] = (p * s + q * c) + y_L
+    out[2::5] = heading_offset + th_L
+    out[3::5] = speed[:n]
+    out[4::5] = speed[n:]

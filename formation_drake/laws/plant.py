@@ -1,14 +1,13 @@
 """Dynamics of the differential-drive robot: corrected Eq. (4), (7)-(9) of the paper.
 
-Pure numpy; the Drake wrapper is `formation_drake.systems.wheeled_robot_plant`.
-State per robot is ``[x, y, theta, v, w]``, wheel inputs are robot-major
-``[u_R0, u_L0, u_R1, u_L1, ...]``.
+The robot's parameters and the coefficients of its reduced dynamics; the per-tick
+derivatives are the kernel `formation_drake.kernels.plant.plant_derivatives_step`, the
+Drake wrapper `formation_drake.systems.wheeled_robot_plant`. State per robot is
+``[x, y, theta, v, w]``, wheel inputs are robot-major ``[u_R0, u_L0, u_R1, u_L1, ...]``.
 """
 
 import math
 from dataclasses import dataclass
-
-import numpy as np
 
 STATE_SIZE = 5  # x, y, theta, v, w
 WHEELS = 2  # right, left
@@ -79,48 +78,6 @@ def plant_coefficients(p: RobotParams) -> PlantCoefficients:
         f_w=2.0 * p.damping * b**2 / (r**2 * i_e),
         g_w=b / (r * i_e),
     )
-
-
-def plant_derivatives(
-    state: np.ndarray,
-    wheel_torque: np.ndarray,
-    disturbance: np.ndarray,
-    coeffs: PlantCoefficients,
-    com_offset: float = 0.0,
-    out: np.ndarray | None = None,
-) -> np.ndarray:
-    """Time derivative of the stacked robot state: Eq. (4) and (7)-(9), corrected.
-
-    x' = v cos(theta) + d w sin(theta), y' = v sin(theta) - d w cos(theta), theta' = w
-    (Eq. (4) with signed cos/sin; d = com_offset, 0 gives Eq. (9)), and the reduced
-    wheel dynamics of SPEC section 3 for v' and w'.
-
-    Args:
-        state: (5N,) robot-major [x, y, theta, v, w] per robot.
-        wheel_torque: (2N,) robot-major [u_R, u_L] per robot [N m].
-        disturbance: (2N,) robot-major [d_R, d_L] per robot [N m].
-        coeffs: from `plant_coefficients`.
-        com_offset: d of Eq. (4) [m].
-        out: optional (5N,) array to write into.
-    """
-    s = state.reshape(-1, STATE_SIZE)
-    u = wheel_torque.reshape(-1, WHEELS)
-    d = disturbance.reshape(-1, WHEELS)
-    if out is None:
-        out = np.empty_like(state, dtype=float)
-    ds = out.reshape(-1, STATE_SIZE)
-    theta, v, w = s[:, 2], s[:, 3], s[:, 4]
-    c, sn = np.cos(theta), np.sin(theta)
-    if com_offset == 0.0:
-        np.multiply(v, c, out=ds[:, 0])
-        np.multiply(v, sn, out=ds[:, 1])
-    else:
-        ds[:, 0] = v * c + com_offset * w * sn
-        ds[:, 1] = v * sn - com_offset * w * c
-    ds[:, 2] = w
-    ds[:, 3] = coeffs.a_v * (u[:, 0] + u[:, 1]) - coeffs.f_v * v + coeffs.g_v * (d[:, 0] + d[:, 1])
-    ds[:, 4] = coeffs.a_w * (u[:, 0] - u[:, 1]) - coeffs.f_w * w + coeffs.g_w * (d[:, 0] - d[:, 1])
-    return out
 
 
 def validate_robot_params(p: RobotParams, prefix: str = "robot") -> None:

@@ -8,7 +8,7 @@ import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues
 
 from formation_drake.kernels.speed_loops import FAGNTSMC_GAINS, fagntsmc_sample
-from formation_drake.laws.fagntsmc import FagntsmcGains, FagntsmcState, fagntsmc_step
+from formation_drake.laws.fagntsmc import FagntsmcGains
 from formation_drake.systems.drake_views import numpy_view, releases_views
 from formation_drake.systems.sampled_speed_loop import ANGULAR, LINEAR, SampledSpeedLoop
 
@@ -19,8 +19,7 @@ class _FagntsmcSpeedLoop(SampledSpeedLoop):
     Same ports as the SMC speed loops except that the switching gain is adapted inside
     (and exposed on `switching_gain` for logging) instead of read from an input. The
     integral E of the speed error is kept in the block's memory. A sample is one call of
-    the compiled `fagntsmc_speed_loop_step`; `_law` is the same law in numpy
-    (`fagntsmc_step`).
+    the compiled `fagntsmc_speed_loop_step`.
     """
 
     def __init__(
@@ -36,7 +35,7 @@ class _FagntsmcSpeedLoop(SampledSpeedLoop):
         super().__init__(num_robots, period, command_filter_hz, extra_memory=1)
         self.a, self.f, self.gains = float(a), float(f), gains
         # The channel torque u_S = u_R + u_L (or u_D) can reach twice the wheel limit;
-        # beyond it the integral is held (anti-windup, see fagntsmc_step).
+        # beyond it the integral is held (conditional integration, see fagntsmc_speed_loop_step).
         self._u_max = 2.0 * torque_limit if torque_limit > 0 else math.inf
         self._k_index = self.DeclareDiscreteState(np.full(num_robots, float(gains.K0)))
         self.DeclareStateOutputPort("switching_gain", self._k_index)
@@ -46,24 +45,6 @@ class _FagntsmcSpeedLoop(SampledSpeedLoop):
         self._u_max_array = np.array([self._u_max])
         self._scratch = np.zeros(3 * num_robots)  # e, |E|, |e| of the kernels
         self._powers = np.zeros(4 * num_robots)  # their powers (numpy's pow)
-
-    def _law(
-        self,
-        context: Context,
-        cmd: np.ndarray,
-        rate: np.ndarray,
-        x: np.ndarray,
-        memory: np.ndarray,
-        discrete_state: DiscreteValues,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        k_hat = context.get_discrete_state(self._k_index).get_value()
-        state = FagntsmcState(memory.copy(), k_hat.copy())
-        u, new_state, s = fagntsmc_step(
-            state, cmd, rate, x, self.a, self.f, self.gains, self.period, self._u_max
-        )
-        memory[:] = new_state.E
-        discrete_state.get_mutable_vector(self._k_index).SetFromVector(new_state.K_hat)
-        return u, s
 
     def _bind(self, context: Context, discrete_state: DiscreteValues) -> None:
         super()._bind(context, discrete_state)

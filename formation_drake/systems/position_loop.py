@@ -11,8 +11,6 @@ from formation_drake.kernels.position_loop import (
     PARAMS,
     position_loop_step,
 )
-from formation_drake.laws.formation import follower_errors
-from formation_drake.laws.position_loop import kanayama, kinematic_smc
 from formation_drake.scenario import PositionLoopConfig
 from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view, releases_views
 
@@ -23,7 +21,7 @@ class PositionLoop(LeafSystem, KeptViews):
     Implements Fig. 4 (outer loop) with the follower-frame errors of Eq. (10) and the
     kinematic sliding-mode law of SPEC section 5 (or the Kanayama law). A sample runs the
     compiled `formation_drake.kernels.position_loop.position_loop_step` on views of the
-    inputs and the state (`drake_views`); `commands` is the same law in numpy.
+    inputs and the state (`drake_views`); `commands` runs its plain-Python reference.
 
     Ports:
         reference (input, 5N): robot-major [x_d, y_d, theta_d, v_d, w_d].
@@ -100,31 +98,26 @@ class PositionLoop(LeafSystem, KeptViews):
     def commands(
         self, reference: np.ndarray, state: np.ndarray, gain: float | None = None
     ) -> tuple[np.ndarray, ...]:
-        """(v_c, w_c, e_x, e_y, e_th) for stacked reference and state (pure)."""
-        r = reference.reshape(-1, 5)
-        x = state.reshape(-1, 5)
-        e_x, e_y, e_th = follower_errors(x[:, 0], x[:, 1], x[:, 2], r[:, 0], r[:, 1], r[:, 2])
-        c = self.config
-        if c.law == "kanayama":
-            v_c, w_c = kanayama(
-                e_x, e_y, e_th, r[:, 3], r[:, 4], c.kanayama_gains, c.max_speed, c.max_yaw_rate
-            )
-        else:
-            v_c, w_c = kinematic_smc(
-                e_x,
-                e_y,
-                e_th,
-                r[:, 3],
-                r[:, 4],
-                self.gain if gain is None else gain,
-                c.lateral_gain,
-                c.eps,
-                c.phi,
-                c.max_speed,
-                c.max_yaw_rate,
-                c.min_denominator,
-            )
-        return v_c, w_c, e_x, e_y, e_th
+        """(v_c, w_c, e_x, e_y, e_th) for stacked reference and state (Eq. (10), Fig. 4).
+
+        The plain-Python reference of the kernels that a sample runs, on copies.
+        """
+        n = self.num_robots
+        v_c, w_c, errors = np.empty(n), np.empty(n), np.empty(3 * n)
+        position_loop_step(
+            np.asarray(reference, dtype=float),
+            np.asarray(state, dtype=float),
+            np.array([self.gain if gain is None else float(gain)]),
+            self._params,
+            self._law,
+            v_c,
+            w_c,
+            errors,
+            np.empty(n),
+            np.empty(n),
+            compiled=False,
+        )
+        return v_c, w_c, errors[:n], errors[n : 2 * n], errors[2 * n :]
 
     @releases_views
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:

@@ -1,9 +1,9 @@
 """SampledSpeedLoop: what every speed-loop block of Fig. 4 shares (middle and inner loops).
 
 A periodic discrete block of one speed channel (v or w) for all N robots: it reads the
-commanded speed and the robot state, forms v_c' (w_c') by a backward difference over
-one period (optionally low-pass filtered), hands them to the control law of a subclass,
-and holds the channel torque and the sliding variable [s, s'] as its outputs.
+commanded speed and the robot state, and holds the channel torque and the sliding
+variable [s, s'] as its outputs. The ports, the discrete state and the views live here;
+the law (Eq. (13)-(16), or FAGNTSMC) is the subclass's compiled kernel.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view, releases_views
+from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view
 
 # Index of the channel in the per-robot state [x, y, theta, v, w].
 LINEAR, ANGULAR = 3, 4
@@ -26,11 +26,10 @@ class SampledSpeedLoop(LeafSystem, KeptViews):
     <torque> (output, N), sliding_variable (output, 2N: [s (N), s' (N)]).
 
     Subclasses set `_channel`, `_command_port_name`, `_output_name` and implement
-    `_law(context, cmd, rate, x, memory) -> (u, s)`; `memory` holds `extra_memory` N-long
-    blocks of the subclass's own state, which `_law` updates in place. The built-in loops
-    (SMC, FAGNTSMC) override `_update` with one compiled kernel call
-    (`formation_drake.kernels.speed_loops`) on the views that `_bind` keeps; `_update`
-    here is the numpy reference that any other subclass's `_law` plugs into.
+    `_update` as one call of their compiled kernel (`formation_drake.kernels.speed_loops`)
+    on the views that `_bind` keeps; the memory holds `extra_memory` N-long blocks of the
+    subclass's own state after the shared [cmd, rate, s] blocks (`command_rate` and
+    `remember` of the kernels read and write them).
 
     Args:
         num_robots: N.
@@ -63,8 +62,6 @@ class SampledSpeedLoop(LeafSystem, KeptViews):
         # [previous command (N), filtered command rate (N), previous s (N),
         #  subclass memory (extra_memory x N), initialized (1)]
         self._mem_index = self.DeclareDiscreteState((3 + extra_memory) * n + 1)
-        self._mem_buf = np.zeros((3 + extra_memory) * n + 1)
-        self._sv_buf = np.zeros(2 * n)
         self.DeclareStateOutputPort(self._output_name, self._u_index)
         self.DeclareStateOutputPort("sliding_variable", self._s_index)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
@@ -88,48 +85,6 @@ class SampledSpeedLoop(LeafSystem, KeptViews):
         self._sv_out = numpy_view(discrete_state.get_mutable_value(self._s_index))
         self._mem_out = numpy_view(discrete_state.get_mutable_value(self._mem_index))
 
-    def _law(
-        self,
-        context: Context,
-        cmd: np.ndarray,
-        rate: np.ndarray,
-        x: np.ndarray,
-        memory: np.ndarray,
-        discrete_state: DiscreteValues,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        raise NotImplementedError
-
-    @releases_views
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        # Hot path (every robot, every control tick): few Drake calls and no temporaries
-        # beyond the law's own; the scratch buffers are copied into the context.
-        n = self.num_robots
-        cmd = self._cmd_port.Eval(context)
-        x = self._state_port.Eval(context)[self._channel :: 5]
-        mem = context.get_discrete_state(self._mem_index).get_value()
-        out = self._mem_buf
-        out[3 * n : -1] = mem[3 * n : -1]
-        sv = self._sv_buf
-        rate = out[n : 2 * n]
-        started = mem[-1] > 0.5
-        if started:
-            np.subtract(cmd, mem[:n], out=rate)
-            rate *= 1.0 / self.period
-            rate -= mem[n : 2 * n]
-            rate *= self._alpha
-            rate += mem[n : 2 * n]
-        else:
-            rate[:] = 0.0
-        u, s = self._law(context, cmd, rate, x, out[3 * n : -1], discrete_state)
-        if started:
-            np.subtract(s, mem[2 * n : 3 * n], out=sv[n:])
-            sv[n:] *= 1.0 / self.period
-        else:
-            sv[n:] = 0.0
-        sv[:n] = s
-        out[:n] = cmd
-        out[2 * n : 3 * n] = s
-        out[-1] = 1.0
-        discrete_state.get_mutable_vector(self._u_index).SetFromVector(u)
-        discrete_state.get_mutable_vector(self._s_index).SetFromVector(sv)
-        discrete_state.get_mutable_vector(self._mem_index).SetFromVector(out)
+        """One sample: a subclass runs its compiled kernel on the views `_bind` keeps."""
+        raise NotImplementedError

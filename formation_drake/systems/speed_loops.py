@@ -8,11 +8,9 @@ ConstantVectorSource) and the boundary-layer SMC (phi > 0).
 
 from __future__ import annotations
 
-import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues
 
 from formation_drake.kernels.speed_loops import smc_speed_loop_step
-from formation_drake.laws.speed_loops import smc_speed_law
 from formation_drake.systems.drake_views import InputView, numpy_view, releases_views
 from formation_drake.systems.sampled_speed_loop import ANGULAR, LINEAR, SampledSpeedLoop
 
@@ -20,8 +18,7 @@ from formation_drake.systems.sampled_speed_loop import ANGULAR, LINEAR, SampledS
 class _SmcSpeedLoop(SampledSpeedLoop):
     """The SMC law of one channel on the shared sampled speed-loop block.
 
-    A sample is one call of the compiled `smc_speed_loop_step`; `_law` is the same law in
-    numpy (`smc_speed_law`).
+    A sample is one call of the compiled `smc_speed_loop_step` (Eq. (13)-(16)).
     """
 
     def __init__(
@@ -48,19 +45,6 @@ class _SmcSpeedLoop(SampledSpeedLoop):
     def set_gain(self, context: Context, gain: float) -> None:
         """Set the loop gain C (C2 or C3) in this system's `context` (live tuning)."""
         context.get_mutable_numeric_parameter(self._param).SetAtIndex(0, float(gain))
-
-    def _law(
-        self,
-        context: Context,
-        cmd: np.ndarray,
-        rate: np.ndarray,
-        x: np.ndarray,
-        memory: np.ndarray,
-        discrete_state: DiscreteValues,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        gain, phi = context.get_numeric_parameter(self._param).get_value()
-        q = self._gain_port.Eval(context)
-        return smc_speed_law(cmd, rate, x, q, self.a, self.f, gain, phi)
 
     def _bind(self, context: Context, discrete_state: DiscreteValues) -> None:
         super()._bind(context, discrete_state)

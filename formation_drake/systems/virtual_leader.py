@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
-from formation_drake.allocation import Allocation, path_point
+from formation_drake.allocation import Allocation
 from formation_drake.kernels.allocation import path_arrays, path_point_into
 from formation_drake.kernels.virtual_leader import tracking_reference
 from formation_drake.laws.formation import leader_pose, slot_reference
@@ -25,7 +23,7 @@ class VirtualLeader(LeafSystem, KeptViews):
     (Sec. 3.1); afterwards the leader moves with constant v_L, w_L from `leader_start`
     and robot i tracks slot ``assignment[i]``. The output port runs the compiled
     `formation_drake.kernels` (`path_point_into`, `tracking_reference`) into a view of
-    the port's vector; `reference_at` is the same reference in numpy.
+    the port's vector.
 
     Ports:
         allocation (input, abstract `Allocation`): from the TargetAllocator.
@@ -108,34 +106,6 @@ class VirtualLeader(LeafSystem, KeptViews):
             self._cache = (pq, dth, buf)
             self._cache_key = key
         return self._cache
-
-    def reference_at(self, t: float, allocation: Allocation) -> np.ndarray:
-        """(N, 5) reference [x_d, y_d, theta_d, v_d, w_d] at time t for `allocation`.
-
-        The same numbers as `formation_drake.laws.formation.slot_reference`.
-        """
-        return self._reference(t, allocation).copy()
-
-    def _reference(self, t: float, allocation: Allocation) -> np.ndarray:
-        # The output port's path: the time-invariant parts are computed once per
-        # allocation and the result lives in a buffer that the port copies.
-        if t < allocation.init_time:
-            out = np.empty((self.num_robots, REFERENCE_SIZE))
-            xy, heading, speed, yaw_rate = path_point(allocation, t)
-            out[:, 0:2] = xy
-            out[:, 2] = heading
-            out[:, 3] = speed
-            out[:, 4] = yaw_rate
-            return out
-        pq, dth, out = self._tracking_constants(allocation)
-        x_L, y_L, th_L = self.leader_pose_at(t, allocation.init_time)
-        c, s = math.cos(th_L), math.sin(th_L)
-        # [x_d, y_d] = [x_L, y_L] + R(th_L) [p, q]
-        np.matmul(pq, np.array([[c, s], [-s, c]]), out=out[:, 0:2])
-        out[:, 0] += x_L
-        out[:, 1] += y_L
-        np.add(dth, th_L, out=out[:, 2])
-        return out
 
     @releases_views
     def _calc_reference(self, context: Context, output: BasicVector) -> None:

@@ -6,7 +6,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 from pydrake.systems.primitives import MatrixGain
 
-from formation_drake.laws.speed_loops import mix_wheel_torques
+from formation_drake.kernels.speed_loops import mix_wheel_torques
 from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view, releases_views
 
 # Up to this many robots Drake's C++ MatrixGain (dense 2N x 2N) is cheaper than a Python

@@ -20,9 +20,8 @@ class WheeledRobotPlant(LeafSystem, KeptViews):
     """N wheeled robots with wheel torques and disturbance torques as inputs.
 
     Implements the corrected Eq. (4), (7)-(9) of the paper (SPEC section 3); the numerics
-    live in `formation_drake.laws.plant.plant_derivatives`, compiled as
-    `formation_drake.kernels.plant.plant_derivatives_step` (run on views of the state,
-    the inputs and the derivative buffer, `drake_views`).
+    are the kernel `formation_drake.kernels.plant.plant_derivatives_step` (run on views
+    of the state, the inputs and the derivative buffer, `drake_views`).
 
     Ports:
         wheel_torque (input, 2N): robot-major [u_R0, u_L0, u_R1, u_L1, ...] [N m].
