@@ -4,9 +4,10 @@
 
 Runs the same scenarios as `analysis.bench_simulation` (N = 3: triangle_curve, N = 300:
 grid_300) twice: through the Drake diagram (`build_diagram` + `simulate`) and through
-the loop below, which calls the plain-Python forms (`py_func`) of the same kernels, on
-whole robot vectors (each kernel is written in whole-vector numpy, so its py_func is a
-numpy computation), with the diagram's semantics but none of its code:
+the loop below, which calls the same laws, the elemental functions that the compiled
+kernels loop over (`formation_drake.kernels`: written in operators and numpy ufuncs),
+on whole robot vectors in plain numpy, with the diagram's semantics but none of its
+code:
 
 * every controller block is sampled at t_k = k h (h = 1 / rate_hz, first sample at
   t = 0); at a sample each block reads the *pre-update* outputs of its upstream blocks,
@@ -41,21 +42,22 @@ from pathlib import Path
 import numpy as np
 
 from formation_drake.allocation import path_point
-from formation_drake.kernels.plant import plant_derivatives_step
-from formation_drake.kernels.position_loop import LAW_KANAYAMA, LAW_SMC, PARAMS, position_loop_step
-from formation_drake.kernels.speed_loops import mix_wheel_torques, smc_speed_loop_step
-from formation_drake.kernels.virtual_leader import tracking_reference
+from formation_drake.kernels.plant import robot_rk2_step
+from formation_drake.kernels.position_loop import (
+    LAW_KANAYAMA,
+    LAW_SMC,
+    PARAMS,
+    command_constants,
+    follower_errors,
+    position_commands,
+)
+from formation_drake.kernels.speed_loops import command_rate, smc_speed_law, wheel_torques
+from formation_drake.kernels.virtual_leader import leader_pose, slot_pose
 from formation_drake.laws.formation import slot_reference
 from formation_drake.laws.fuzzy import FuzzyGainSchedule, build_gain_table
 from formation_drake.laws.plant import plant_coefficients
 from formation_drake.simulate import logged_metrics
 from formation_drake.systems.target_allocator import TargetAllocator
-
-# The plain-Python forms of the kernels: whole-vector numpy.
-plant_rates = plant_derivatives_step.py_func
-smc_sample = smc_speed_loop_step.py_func
-mix = mix_wheel_torques.py_func
-leader_reference = tracking_reference.py_func
 
 SCENARIOS = {3: "triangle_curve", 30: "wedge_30", 300: "grid_300", 1000: "wedge_1000"}
 RESULTS = Path(__file__).parent / "results"
@@ -130,7 +132,6 @@ def simulate_numpy(
 
     # Per-slot constants of the tracking reference (heading offsets, v_d, w_d).
     _, _, dth, v_d, w_d = slot_reference(0.0, 0.0, 0.0, v_L, w_L, p, q)
-    speed = np.concatenate([v_d, w_d])
     leader = np.array([x0_L, y0_L, th0_L, v_L, w_L, alloc.init_time])
 
     def reference(t: float) -> np.ndarray:
@@ -140,7 +141,10 @@ def simulate_numpy(
             out[:, 0:2] = xy
             out[:, 2], out[:, 3], out[:, 4] = heading, speed_, yaw_rate
             return out
-        leader_reference(t, leader, p, q, dth, speed, out.reshape(-1))
+        x_L, y_L, th_L = leader_pose(t, leader)
+        c_L, s_L = math.cos(th_L), math.sin(th_L)
+        out[:, 0], out[:, 1], out[:, 2] = slot_pose(p, q, dth, x_L, y_L, th_L, c_L, s_L)
+        out[:, 3], out[:, 4] = v_d, w_d
         return out
 
     # Discrete states, initialized as the diagram's.
@@ -151,12 +155,8 @@ def simulate_numpy(
     s_w = np.zeros(n)
     sd_v = np.zeros(n)
     sd_w = np.zeros(n)
-    mem_v = np.zeros(3 * n + 1)  # [cmd, rate, s, started], as the speed-loop blocks
-    mem_w = np.zeros(3 * n + 1)
-    law_v = np.array([C2, phi_v])
-    law_w = np.array([C3, phi_w])
-    timing_v = np.array([coeffs.a_v, coeffs.f_v, alpha, h])
-    timing_w = np.array([coeffs.a_w, coeffs.f_w, alpha, h])
+    mem_v = [np.zeros(n), np.zeros(n), np.zeros(n), False]  # cmd, rate, s, started
+    mem_w = [np.zeros(n), np.zeros(n), np.zeros(n), False]
     params = np.array(
         [
             {
@@ -177,7 +177,7 @@ def simulate_numpy(
         dtype=float,
     )
     law = LAW_KANAYAMA if pl.law == "kanayama" else LAW_SMC
-    gain_1 = np.array([float(C1)])
+    consts = command_constants(float(C1), params)
     plant_coeffs = np.array(
         [coeffs.a_v, coeffs.f_v, coeffs.g_v, coeffs.a_w, coeffs.f_w, coeffs.g_w, com]
     )
@@ -187,8 +187,15 @@ def simulate_numpy(
     else:
         q_v, q_w = np.full(n, qc_v), np.full(n, qc_w)
     torque = np.zeros(2 * n)
-    k1 = np.empty(5 * n)
-    k2 = np.empty(5 * n)
+    inv_h = 1.0 / h
+
+    def speed_loop(mem, cmd, meas, q, C, phi, a, f):
+        cmd_prev, rate_prev, s_prev, started = mem
+        rate = command_rate(cmd, cmd_prev, rate_prev, inv_h, alpha) if started else np.zeros(n)
+        s_new = cmd - meas
+        u = smc_speed_law(s_new, meas, rate, q, C, phi, a, f)
+        sdot = (s_new - s_prev) * inv_h if started else np.zeros(n)
+        return u, s_new, sdot, [cmd.copy(), rate, s_new, True]
 
     for k in range(ticks + 1):
         t = k * h
@@ -208,16 +215,21 @@ def simulate_numpy(
         if k == ticks:
             break
         # Position loop (outer): reference and state at t_k.
-        v_c_new, w_c_new, errors = np.empty(n), np.empty(n), np.empty(3 * n)
-        position_loop_step(
-            ref.reshape(-1), x, gain_1, params, law, v_c_new, w_c_new, errors,
-            np.empty(n), np.empty(n), compiled=False,
+        e_x, e_y, e_th, kve = follower_errors(
+            xs[:, 0], xs[:, 1], xs[:, 2], ref[:, 0], ref[:, 1], ref[:, 2], ref[:, 3],
+            params[0],
         )  # fmt: skip
+        atan_kve = np.arctan(kve) if law == LAW_SMC else kve
+        v_c_new, w_c_new = position_commands(
+            e_x, e_y, e_th, ref[:, 3], ref[:, 4], kve, atan_kve, consts, law
+        )
         # Speed loops (middle, inner): the commands and gains of the previous tick.
-        u_S, sv_v = np.empty(n), np.empty(2 * n)
-        u_D, sv_w = np.empty(n), np.empty(2 * n)
-        smc_sample(v_c, x, 3, q_v, law_v, timing_v, mem_v, u_S, sv_v)
-        smc_sample(w_c, x, 4, q_w, law_w, timing_w, mem_w, u_D, sv_w)
+        u_S, s_v_new, sd_v_new, mem_v = speed_loop(
+            mem_v, v_c, xs[:, 3], q_v, C2, phi_v, coeffs.a_v, coeffs.f_v
+        )
+        u_D, s_w_new, sd_w_new, mem_w = speed_loop(
+            mem_w, w_c, xs[:, 4], q_w, C3, phi_w, coeffs.a_w, coeffs.f_w
+        )
         # Fuzzy gain: the sliding variables of the previous tick.
         if c.name == "fsmc":
             if two:
@@ -225,14 +237,15 @@ def simulate_numpy(
             else:
                 q_v, q_w = sched_v(s_v), sched_w(s_w)
         v_c, w_c = v_c_new, w_c_new
-        s_v, sd_v, s_w, sd_w = sv_v[:n], sv_v[n:], sv_w[:n], sv_w[n:]
-        mix(u_S, u_D, torque)
-        # Plant: RK2 (Heun) over [t_k, t_k + h], torque held, disturbance at both stages.
+        s_v, sd_v, s_w, sd_w = s_v_new, sd_v_new, s_w_new, sd_w_new
+        torque[0::2], torque[1::2] = wheel_torques(u_S, u_D)
+        # Plant: RK2 over [t_k, t_k + h], torque held, disturbance at both stages.
         d0 = amp * np.sin(freq * t + phases)
         d1 = amp * np.sin(freq * (k + 1) * h + phases)
-        plant_rates(x, torque, d0, plant_coeffs, k1)
-        plant_rates(x + h * k1, torque, d1, plant_coeffs, k2)
-        x += 0.5 * h * (k1 + k2)
+        xs[:, 0], xs[:, 1], xs[:, 2], xs[:, 3], xs[:, 4] = robot_rk2_step(
+            xs[:, 0], xs[:, 1], xs[:, 2], xs[:, 3], xs[:, 4], torque[0::2], torque[1::2],
+            d0[0::2], d0[1::2], d1[0::2], d1[1::2], plant_coeffs, h,
+        )  # fmt: skip
     wall = time.perf_counter() - wall0
     return {"logs": logs, "wall_time": wall, "allocation": alloc}
 

@@ -211,9 +211,13 @@ class SimulationConfig:
     # Seed of the run's random choices: which realisation of the `randomization`
     # section (start jitter, disturbance phases, sensor noise) the run is.
     seed: int = 0
-    # Fixed-step integrator of the continuous plant (runge_kutta2 | runge_kutta3 | ...).
+    # Fixed-step integrator of the continuous plant (runge_kutta2 | runge_kutta3 | ...),
+    # or fused_rk2: the wheeled plant becomes a discrete system that takes the same RK2
+    # step itself once per control period (no continuous state for Drake to integrate;
+    # agrees with runge_kutta2 at max_step = the control period to 1e-12). The large
+    # scenarios (N > 30, docs/scaling.md) use it.
     integrator: str = "runge_kutta2"
-    # Integrator step [s]; at most the control period.
+    # Integrator step [s]; at most the control period (fused_rk2: equal to it).
     max_step: float = 0.001
     # Period of the state/reference/command logs [s].
     log_period: float = 0.01
@@ -478,6 +482,11 @@ def validate_scenario(s: Scenario) -> None:
     _require(
         0 < m.max_step <= period * (1 + 1e-9),
         f"simulation.max_step: must be in (0, control period {period:g} s], got {m.max_step}",
+    )
+    _require(
+        m.integrator != "fused_rk2" or abs(m.max_step - period) <= 1e-9 * period,
+        f"simulation.max_step: fused_rk2 steps once per control period ({period:g} s), "
+        f"got {m.max_step}",
     )
     _require(m.log_period > 0, "simulation.log_period: must be positive")
     _require(m.control_log_period > 0, "simulation.control_log_period: must be positive")

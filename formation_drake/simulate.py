@@ -20,7 +20,10 @@ from formation_drake.safety import clearance_by_obstacle, safety_summary
 from formation_drake.scenario import MetricsConfig, Scenario
 from formation_drake.systems.drake_views import trusted_views
 
-INTEGRATORS = ("runge_kutta2", "runge_kutta3", "explicit_euler", "runge_kutta5")
+INTEGRATORS = ("runge_kutta2", "runge_kutta3", "explicit_euler", "runge_kutta5", "fused_rk2")
+# fused_rk2: the wheeled plant takes its RK2 step itself (a discrete system), so Drake's
+# integrator has no continuous state of it to walk; any other continuous state gets RK2.
+FUSED_SCHEME = {"fused_rk2": "runge_kutta2"}
 
 
 @dataclass
@@ -109,7 +112,7 @@ def simulate(
     diagram.SetRandomContext(context, RandomGenerator(randomization.noise_seed(s)))
     set_initial_state(built, context)
     config = SimulatorConfig(
-        integration_scheme=sim.integrator,
+        integration_scheme=FUSED_SCHEME.get(sim.integrator, sim.integrator),
         max_step_size=sim.max_step,
         use_error_control=False,
         target_realtime_rate=1.0 if realtime else 0.0,

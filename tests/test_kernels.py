@@ -316,3 +316,60 @@ def test_interp_equals_numpy_interp(rng, grid) -> None:
     x = np.concatenate([rng.uniform(xp[0] - 1, xp[-1] + 1, 2000), xp, [xp[0], xp[-1]]])
     got = np.array([k_fuzzy._interp(v, xp, fp) for v in x])
     np.testing.assert_array_equal(got, np.interp(x, xp, fp))
+
+
+def test_elemental_laws_on_robot_vectors_equal_the_compiled_loops(rng) -> None:
+    """The elemental laws that the kernels loop over, run by numpy on whole robot vectors
+    (as analysis.numpy_floor runs them), give the compiled kernels' numbers."""
+    x = rng.normal(0.0, 2.0, 5 * N)
+    ref = x + rng.normal(0.0, 0.5, 5 * N)
+    u = rng.normal(0.0, 5.0, 2 * N)
+    d0, d1 = rng.normal(0.0, 1.0, 2 * N), rng.normal(0.0, 1.0, 2 * N)
+    coeffs = np.array(dataclasses.astuple(plant_coefficients(RobotParams())) + (0.0,))
+    h = 1e-3
+    memory = np.concatenate([x, [0.0], d0])
+    out = np.empty(5 * N)
+    k_plant.fused_rk2_state(h, memory, u, d1, coeffs, out)
+    step = k_plant.robot_rk2_step(
+        x[0::5], x[1::5], x[2::5], x[3::5], x[4::5], u[0::2], u[1::2], d0[0::2], d0[1::2],
+        d1[0::2], d1[1::2], coeffs, h,
+    )  # fmt: skip
+    close(out.reshape(-1, 5), np.stack(step, axis=1))
+    # no time since the last sample: the held state
+    k_plant.fused_rk2_state(0.0, memory, u, d1, coeffs, out)
+    np.testing.assert_array_equal(out, x)
+
+    cfg = PositionLoopConfig()
+    params = np.array(
+        [cfg.lateral_gain, *cfg.eps, *cfg.phi, cfg.max_speed, cfg.max_yaw_rate,
+         cfg.min_denominator, *cfg.kanayama_gains]
+    )  # fmt: skip
+    v, w, e = np.empty(N), np.empty(N), np.empty(3 * N)
+    k_pos.position_loop_step(
+        ref, x, np.array([10.0]), params, k_pos.LAW_SMC, v, w, e, np.empty(N), np.empty(N)
+    )
+    e_x, e_y, e_th, kve = k_pos.follower_errors(
+        x[0::5], x[1::5], x[2::5], ref[0::5], ref[1::5], ref[2::5], ref[3::5], params[0]
+    )
+    close(e, np.concatenate([e_x, e_y, e_th]))
+    consts = k_pos.command_constants(10.0, params)
+    v_e, w_e = k_pos.position_commands(
+        e_x, e_y, e_th, ref[3::5], ref[4::5], kve, np.arctan(kve), consts, k_pos.LAW_SMC
+    )
+    close(v, v_e)
+    close(w, w_e)
+
+    q = rng.uniform(0.5, 3.0, N)
+    memory = np.concatenate([rng.normal(0, 1, 3 * N), [1.0]])
+    mem, u_k, sv = memory.copy(), np.empty(N), np.empty(2 * N)
+    timing = np.array([0.25, 0.05, 0.3, h])
+    k_speed.smc_speed_loop_step(v, x, 3, q, np.array([10.0, 0.0]), timing, mem, u_k, sv)
+    rate = k_speed.command_rate(v, memory[:N], memory[N : 2 * N], 1.0 / h, 0.3)
+    s = v - x[3::5]
+    close(u_k, k_speed.smc_speed_law(s, x[3::5], rate, q, 10.0, 0.0, 0.25, 0.05))
+    close(sv, np.concatenate([s, (s - memory[2 * N : 3 * N]) / h]))
+
+    mix = np.empty(2 * N)
+    k_speed.mix_wheel_torques(u_k, v, mix)
+    u_R, u_L = k_speed.wheel_torques(u_k, v)
+    close(mix, np.stack([u_R, u_L], axis=1).reshape(-1))

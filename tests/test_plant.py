@@ -94,3 +94,77 @@ def test_bad_parameters_name_the_field(field, value, message):
     with pytest.raises(UserError) as err:
         WheeledRobotPlant(3, RobotParams(**{field: value}))
     assert str(err.value) == message
+
+
+def _run(scenario: str, integrator: str, duration: float, **changes):
+    from formation_drake.builder import build_diagram
+    from formation_drake.scenario import load_scenario, validate_scenario
+    from formation_drake.simulate import simulate
+
+    s = load_scenario(scenario)
+    s.simulation.duration = duration
+    s.simulation.integrator = integrator
+    for name, value in changes.items():
+        section, field = name.split("__")
+        setattr(getattr(s, section), field, value)
+    validate_scenario(s)
+    return simulate(build_diagram(s))
+
+
+def test_fused_rk2_agrees_with_runge_kutta2_over_30_s():
+    """The fused plant takes Drake's RK2 step itself, with the torque and the disturbance
+    sampled at the same instants: the two modes agree to 1e-12 in state over 30 s."""
+    continuous = _run("triangle_curve", "runge_kutta2", 30.0)
+    fused = _run("triangle_curve", "fused_rk2", 30.0)
+    a, b = continuous.logs, fused.logs
+    np.testing.assert_array_equal(a["t"], b["t"])
+    np.testing.assert_array_equal(a["t_control"], b["t_control"])
+    assert np.abs(a["state"] - b["state"]).max() <= 1e-12
+    assert np.abs(a["torque"] - b["torque"]).max() <= 1e-12 * np.abs(a["torque"]).max()
+    assert np.abs(a["state"][-1] - a["state"][0]).max() > 10.0  # the robots did travel
+
+
+def test_fused_rk2_with_com_offset_torque_limit_and_noise():
+    # The disturbance enters both stages, the saturated torque is held, the noise is
+    # sampled at the control instants: all as under runge_kutta2.
+    changes = dict(
+        robot__com_offset=0.05,
+        environment__torque_limit=3.0,
+        environment__sensor_noise=[0.001, 0.001, 0.001, 0.01, 0.01],
+    )
+    a = _run("triangle_line", "runge_kutta2", 4.0, **changes).logs
+    b = _run("triangle_line", "fused_rk2", 4.0, **changes).logs
+    assert np.abs(a["state"] - b["state"]).max() <= 1e-12
+
+
+def test_fused_plant_holds_its_state_and_steps_between_samples():
+    from pydrake.systems.analysis import Simulator
+
+    from formation_drake.systems.wheeled_robot_plant import FusedWheeledRobotPlant
+
+    h = 1e-3
+    plant = FusedWheeledRobotPlant(1, h)
+    assert plant.num_continuous_states() == 0
+    ctx = plant.CreateDefaultContext()
+    plant.set_initial_state(ctx, STATE)
+    plant.GetInputPort("wheel_torque").FixValue(ctx, TORQUE)
+    plant.GetInputPort("disturbance").FixValue(ctx, DIST)
+    state = plant.GetOutputPort("state")
+    np.testing.assert_array_equal(state.Eval(ctx), STATE)  # at the sample: the held state
+    sim = Simulator(plant, ctx)
+    sim.AdvanceTo(h)  # the update at t = 0 keeps x(0); the output at h is one RK2 step
+    x1 = state.Eval(ctx)
+    k0 = EXPECTED
+    xa = STATE + k0 * h
+    ka = plant_derivatives(xa, TORQUE, DIST, plant_coefficients(RobotParams()))
+    np.testing.assert_allclose(x1, xa + (ka * (h / 2) + k0 * (-h / 2)), rtol=0, atol=1e-15)
+
+
+def test_fused_rk2_steps_once_per_control_period():
+    from formation_drake.scenario import load_scenario, validate_scenario
+
+    s = load_scenario("triangle_curve")
+    s.simulation.integrator = "fused_rk2"
+    s.simulation.max_step = 0.0005
+    with pytest.raises(UserError, match="simulation.max_step: fused_rk2 steps once per"):
+        validate_scenario(s)

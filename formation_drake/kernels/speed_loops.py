@@ -1,19 +1,20 @@
 """Speed loops (middle and inner loops of Fig. 4): SMC (Eq. (13)-(16)) and FAGNTSMC.
 
-One call is one sample of a speed-loop block (`formation_drake.systems.speed_loops`,
+One kernel call is one sample of a speed-loop block (`formation_drake.systems.speed_loops`,
 `formation_drake.systems.fagntsmc_speed_loops`) for all N robots: the command rate by a
 (filtered) backward difference, the law, the sliding variable [s, s'] and the block's
-memory. Each law is written once, in whole-vector numpy that numba compiles; the
-plain-Python form (`kernel.py_func`) is the readable reference that the tests and
-`analysis.numpy_floor` run. `command_rate` and `remember` are shared by both loops.
+memory. Each law is written once, as an elemental function of one robot's numbers
+(`command_rate`, `smc_speed_law`, `fagntsmc_speed_law`, `wheel_torques`) in operators
+and numpy ufuncs, so that the same text runs on scalars inside the compiled loops and on
+whole robot vectors in plain numpy. The plain-Python forms (`kernel.py_func`, and the
+elemental functions on vectors, as `analysis.numpy_floor` calls them) are the readable
+reference.
 
 Memory layout (the block's discrete state "memory", updated in place):
 [previous command (N), filtered command rate (N), previous s (N), extra (k N), started].
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from numba import njit
@@ -27,44 +28,41 @@ FAGNTSMC_GAINS = ("k1", "g1", "k2", "g2", "lam", "gamma", "eps", "leak", "K_min"
 
 
 @register_jitable
-def command_rate(cmd, memory, inv_period, alpha, started):
-    """cmd' (N,) by a backward difference over one period, low-pass filtered by alpha.
+def command_rate(cmd, prev_cmd, prev_rate, inv_period, alpha):
+    """cmd' by a backward difference over one period, low-pass filtered by alpha.
 
-    ((cmd - previous cmd) / h - previous rate) alpha + previous rate; 0 at the first
-    sample. `memory` starts with [previous cmd (N), previous rate (N)].
+    ((cmd - previous cmd) / h - previous rate) alpha + previous rate (alpha = 1: the
+    plain backward difference); the first sample of a block takes 0.
     """
-    n = cmd.shape[0]
-    if started:
-        return ((cmd - memory[:n]) * inv_period - memory[n : 2 * n]) * alpha + memory[n : 2 * n]
-    return np.zeros(n)
+    return ((cmd - prev_cmd) * inv_period - prev_rate) * alpha + prev_rate
 
 
 @register_jitable
-def remember(memory, cmd, rate, s, sliding, inv_period, started):
-    """Write the outputs [s, s'] and the memory [cmd, rate, s, ..., started = 1].
+def switching(s, phi):
+    """sgn(s) (phi = 0; sgn(0) = 0) or the boundary layer sat(s/phi) (phi > 0)."""
+    if phi > 0.0:
+        return np.minimum(np.maximum(s / phi, -1.0), 1.0)
+    return np.sign(s)
 
-    s' is the backward difference of s over one period (0 at the first sample).
+
+@register_jitable
+def smc_speed_law(s, x, rate, q, gain, phi, a, f):
+    """The SMC speed law of one channel, Eq. (13)-(16): the torque u_S (or u_D).
+
+    u = (1/a) [cmd' + f x + C s + q switch(s)], s = cmd - x, so that the nominal channel
+    x' = a u - f x obeys the reaching law s' = -C s - q switch(s) of Eq. (15)-(16).
+    Scalars or equal-length vectors (q too); gain = C, phi, a, f scalars.
     """
-    n = cmd.shape[0]
-    if started:
-        sliding[n:] = (s - memory[2 * n : 3 * n]) * inv_period
-    else:
-        sliding[n:] = 0.0
-    sliding[:n] = s
-    memory[:n] = cmd
-    memory[n : 2 * n] = rate
-    memory[2 * n : 3 * n] = s
-    memory[memory.shape[0] - 1] = 1.0
+    return (s * gain + rate + x * f + switching(s, phi) * q) / a
 
 
 @njit(VOID(RO, RO, I8, RO, RO, RO, RW, RW, RW), cache=True, nogil=True)
 def smc_speed_loop_step(cmd, state, channel, q, law_params, timing, memory, u, sliding):
     """One sample of the SMC speed loop of one channel for all robots, Eq. (13)-(16).
 
-    s = cmd - x, u = (1/a) [cmd' + f x + C s + q switch(s)], so that the nominal channel
-    x' = a u - f x obeys the reaching law s' = -C s - q switch(s) of Eq. (15)-(16);
-    switch = sgn (phi = 0: ``smc``, ``fsmc``; sgn(0) = 0) or sat(s/phi) (phi > 0:
-    ``smc_sat``). cmd' by `command_rate`.
+    Per robot: cmd' by `command_rate` (0 at the first sample), s = cmd - x, u by
+    `smc_speed_law`, s' by a backward difference of s (0 at the first sample); the
+    memory keeps [cmd, cmd', s].
 
     Args:
         cmd: (N,) v_c or w_c; state: (5N,) robot-major; channel: 3 (v) or 4 (w).
@@ -77,15 +75,18 @@ def smc_speed_loop_step(cmd, state, channel, q, law_params, timing, memory, u, s
     a, f, alpha = timing[0], timing[1], timing[2]
     inv_h = 1.0 / timing[3]
     started = memory[3 * n] > 0.5
-    x = state[channel::5]
-    rate = command_rate(cmd, memory, inv_h, alpha, started)
-    s = cmd - x
-    if phi > 0.0:
-        sw = np.minimum(np.maximum(s / phi, -1.0), 1.0)
-    else:
-        sw = np.sign(s)
-    u[:] = (s * gain + rate + x * f + sw * q) / a
-    remember(memory, cmd, rate, s, sliding, inv_h, started)
+    for i in range(n):
+        x = state[5 * i + channel]
+        c = cmd[i]
+        rate = command_rate(c, memory[i], memory[n + i], inv_h, alpha) if started else 0.0
+        s = c - x
+        u[i] = smc_speed_law(s, x, rate, q[i], gain, phi, a, f)
+        sliding[n + i] = (s - memory[2 * n + i]) * inv_h if started else 0.0
+        sliding[i] = s
+        memory[i] = c
+        memory[n + i] = rate
+        memory[2 * n + i] = s
+    memory[3 * n] = 1.0
 
 
 @njit(VOID(RO, RO, I8, RO, RW, RW, RW), cache=True, nogil=True)
@@ -97,24 +98,46 @@ def fagntsmc_errors_step(cmd, state, channel, memory, e, abs_E, abs_e):
     states were taken with numpy's) and calls `fagntsmc_speed_loop_step`.
     """
     n = cmd.shape[0]
-    e[:] = cmd - state[channel::5]
-    abs_e[:] = np.abs(e)
-    abs_E[:] = np.abs(memory[3 * n : 4 * n])
+    for i in range(n):
+        d = cmd[i] - state[5 * i + channel]
+        e[i] = d
+        abs_e[i] = abs(d)
+        abs_E[i] = abs(memory[3 * n + i])
+
+
+@register_jitable
+def fagntsmc_speed_law(e, E, K, x, rate, p_E, p_e, p_E1, p_e2, gains, a, f, h, limit):
+    """The FAGNTSMC speed law of one channel: (u, s, next E, next K).
+
+    s = E + k1 |E|^g1 sgn E + k2 |e|^g2 sgn e,
+    u = (1/a) [cmd' + f x + (1/(k2 g2)) |e|^(2-g2) sgn e (1 + k1 g1 |E|^(g1-1))
+               + K sgn s + lam s],
+    E <- E + h e (held where |u| > limit: conditional integration), K <- forward-Euler
+    step of K' = gamma |s| sgn(|s| - eps) - leak (K - K_min), projected on
+    [K_min, K_max]. Only non-negative powers of |e| and |E| appear, so u is finite at
+    e = 0 and E = 0. p_E, p_e, p_E1, p_e2 = |E|^g1, |e|^g2, |E|^(g1-1), |e|^(2-g2).
+    Scalars or equal-length vectors; gains: (10,) `FAGNTSMC_GAINS`.
+    """
+    k1, g1, k2, g2 = gains[0], gains[1], gains[2], gains[3]
+    lam, gamma, eps, leak = gains[4], gains[5], gains[6], gains[7]
+    k_min, k_max = gains[8], gains[9]
+    sg_e = np.sign(e)
+    s = p_E * np.sign(E) * k1 + E + p_e * sg_e * k2
+    v = ((p_E1 * (k1 * g1) + 1.0) * (p_e2 * sg_e)) * (1.0 / (k2 * g2))
+    v = (v + K * np.sign(s) + lam * s + rate + f * x) / a
+    E_next = e * h * (np.abs(v) <= limit) + E
+    abss = np.abs(s)
+    K_next = ((np.sign(abss - eps) * abss * gamma) - leak * (K - k_min)) * h + K
+    return v, s, E_next, np.minimum(np.maximum(K_next, k_min), k_max)
 
 
 @njit(VOID(RO, RO, I8, RO, RO, RO, RO, RW, RW, RW, RW), cache=True, nogil=True)
 def fagntsmc_speed_loop_step(
     cmd, state, channel, gains, timing, u_max, powers, memory, k_hat, u, sliding
 ):
-    """One sample of the FAGNTSMC speed loop of one channel (the comparison controller).
+    """One sample of the FAGNTSMC speed loop of one channel: `fagntsmc_speed_law`.
 
-    s = E + k1 |E|^g1 sgn E + k2 |e|^g2 sgn e,
-    u = (1/a) [cmd' + f x + (1/(k2 g2)) |e|^(2-g2) sgn e (1 + k1 g1 |E|^(g1-1))
-               + K sgn s + lam s],
-    E <- E + h e (held where |u| > u_max: conditional integration), K <- forward-Euler
-    step of K' = gamma |s| sgn(|s| - eps) - leak (K - K_min), projected on
-    [K_min, K_max]. Only non-negative powers of |e| and |E| appear, so u is finite at
-    e = 0 and E = 0.
+    cmd', s' and the memory [cmd, cmd', s, E] as in `smc_speed_loop_step`.
 
     Args:
         cmd: (N,); state: (5N,); channel: 3 (v) or 4 (w); gains: (10,) `FAGNTSMC_GAINS`;
@@ -124,32 +147,27 @@ def fagntsmc_speed_loop_step(
         u: (N,) torque output; sliding: (2N,) [s, s'] output.
     """
     n = cmd.shape[0]
-    k1, g1, k2, g2 = gains[0], gains[1], gains[2], gains[3]
-    lam, gamma, eps, leak = gains[4], gains[5], gains[6], gains[7]
-    k_min, k_max = gains[8], gains[9]
     a, f, alpha, h = timing[0], timing[1], timing[2], timing[3]
     inv_h = 1.0 / h
     limit = u_max[0]
-    k1g1 = k1 * g1
-    inv_k2g2 = 1.0 / (k2 * g2)
     started = memory[4 * n] > 0.5
-    x = state[channel::5]
-    rate = command_rate(cmd, memory, inv_h, alpha, started)
-    e = cmd - x
-    E = memory[3 * n : 4 * n]
-    sg_e = np.sign(e)
-    s = powers[:n] * np.sign(E) * k1 + E + powers[n : 2 * n] * sg_e * k2
-    v = ((powers[2 * n : 3 * n] * k1g1 + 1.0) * (powers[3 * n :] * sg_e)) * inv_k2g2
-    v = (v + k_hat * np.sign(s) + lam * s + rate + f * x) / a
-    u[:] = v
-    step = e * h
-    if limit < math.inf:
-        step[np.abs(v) > limit] = 0.0
-    memory[3 * n : 4 * n] = step + E
-    abss = np.abs(s)
-    k_next = ((np.sign(abss - eps) * abss * gamma) - leak * (k_hat - k_min)) * h + k_hat
-    k_hat[:] = np.minimum(np.maximum(k_next, k_min), k_max)
-    remember(memory, cmd, rate, s, sliding, inv_h, started)
+    for i in range(n):
+        x = state[5 * i + channel]
+        c = cmd[i]
+        rate = command_rate(c, memory[i], memory[n + i], inv_h, alpha) if started else 0.0
+        v, s, E_next, K_next = fagntsmc_speed_law(
+            c - x, memory[3 * n + i], k_hat[i], x, rate, powers[i], powers[n + i],
+            powers[2 * n + i], powers[3 * n + i], gains, a, f, h, limit,
+        )  # fmt: skip
+        u[i] = v
+        memory[3 * n + i] = E_next
+        k_hat[i] = K_next
+        sliding[n + i] = (s - memory[2 * n + i]) * inv_h if started else 0.0
+        sliding[i] = s
+        memory[i] = c
+        memory[n + i] = rate
+        memory[2 * n + i] = s
+    memory[4 * n] = 1.0
 
 
 def fagntsmc_sample(
@@ -185,12 +203,14 @@ def fagntsmc_sample(
     law_step(cmd, state, channel, gains, timing, u_max, powers, memory, k_hat, u, sliding)
 
 
+@register_jitable
+def wheel_torques(u_S, u_D):
+    """(u_R, u_L) = ((u_S + u_D)/2, (u_S - u_D)/2): the last step of Eq. (16)."""
+    return (u_S + u_D) * 0.5, (u_S - u_D) * 0.5
+
+
 @njit(VOID(RO, RO, RW), cache=True, nogil=True)
 def mix_wheel_torques(u_S, u_D, out):
-    """Wheel torques from sum and difference, the last step of Eq. (16).
-
-    u_R = (u_S + u_D)/2, u_L = (u_S - u_D)/2, written robot-major into `out` (2N,):
-    [u_R0, u_L0, u_R1, u_L1, ...].
-    """
-    out[0::2] = (u_S + u_D) * 0.5
-    out[1::2] = (u_S - u_D) * 0.5
+    """Robot-major wheel torques [u_R0, u_L0, u_R1, ...] (2N,) from u_S, u_D: `wheel_torques`."""
+    for i in range(u_S.shape[0]):
+        out[2 * i], out[2 * i + 1] = wheel_torques(u_S[i], u_D[i])

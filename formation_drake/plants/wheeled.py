@@ -3,11 +3,23 @@
 from __future__ import annotations
 
 from formation_drake.blocks import Block, BlockContext, block
-from formation_drake.systems.wheeled_robot_plant import WheeledRobotPlant
+from formation_drake.systems.wheeled_robot_plant import FusedWheeledRobotPlant, WheeledRobotPlant
+
+# The `simulation.integrator` that makes the plant a discrete system stepping itself.
+FUSED_RK2 = "fused_rk2"
 
 
 @block("plant", description="the paper's wheeled robots (parameters: the robot section)")
 def wheeled(ctx: BlockContext) -> Block:
-    """WheeledRobotPlant(N, scenario.robot); its 5N continuous states are the start state."""
+    """WheeledRobotPlant(N, scenario.robot); its 5N continuous states are the start state.
+
+    With ``simulation.integrator: fused_rk2`` the same robots as FusedWheeledRobotPlant,
+    a discrete system sampled at the control period that takes the RK2 step itself.
+    """
+    if ctx.scenario.simulation.integrator == FUSED_RK2:
+        fused = FusedWheeledRobotPlant(ctx.num_robots, ctx.period, ctx.scenario.robot)
+        return Block(
+            system={"wheeled_robot_plant": fused}, set_initial_state=fused.set_initial_state
+        )
     plant = WheeledRobotPlant(ctx.num_robots, ctx.scenario.robot)
     return Block(system={"wheeled_robot_plant": plant})

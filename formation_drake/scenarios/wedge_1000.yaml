@@ -35,6 +35,9 @@ controller:
   loop_gains: [10.0, 10.0, 10.0]
 simulation:
   duration: 30.0
+  # Above 30 robots the plant steps itself (the same RK2 step at 1 ms as runge_kutta2,
+  # agreeing to 1e-12; docs/scaling.md): Drake then has no continuous state to walk.
+  integrator: fused_rk2
   # Logs at 50 Hz (state) and 100 Hz (torque, gains, sliding variables) keep a 30 s run
   # to about 400 MB in memory; the chattering metrics then see the torque below 50 Hz.
   log_period: 0.02

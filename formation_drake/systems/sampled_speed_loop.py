@@ -28,8 +28,8 @@ class SampledSpeedLoop(LeafSystem, KeptViews):
     Subclasses set `_channel`, `_command_port_name`, `_output_name` and implement
     `_update` as one call of their compiled kernel (`formation_drake.kernels.speed_loops`)
     on the views that `_bind` keeps; the memory holds `extra_memory` N-long blocks of the
-    subclass's own state after the shared [cmd, rate, s] blocks (`command_rate` and
-    `remember` of the kernels read and write them).
+    subclass's own state after the shared [cmd, cmd', s] blocks (cmd' by the kernels'
+    `command_rate`).
 
     Args:
         num_robots: N.

@@ -1,11 +1,21 @@
-"""WheeledRobotPlant: N differential-drive robots as one continuous Drake system (Fig. 2, 5)."""
+"""N differential-drive robots as one Drake system (Fig. 2, 5): continuous, or fused RK2."""
 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import Context, ContinuousState, LeafSystem
+from pydrake.systems.framework import (
+    BasicVector,
+    Context,
+    ContinuousState,
+    DiscreteValues,
+    LeafSystem,
+)
 
-from formation_drake.kernels.plant import plant_derivatives_step
+from formation_drake.kernels.plant import (
+    fused_rk2_hold,
+    fused_rk2_state,
+    plant_derivatives_step,
+)
 from formation_drake.laws.plant import (
     STATE_SIZE,
     WHEELS,
@@ -83,4 +93,106 @@ class WheeledRobotPlant(LeafSystem, KeptViews):
             self._disturbance_in.read(context),
             self._kernel_coeffs,
             self._xdot,
+        )
+
+
+class FusedWheeledRobotPlant(LeafSystem, KeptViews):
+    """The robots of `WheeledRobotPlant` as a periodic discrete system that steps itself.
+
+    Implements the corrected Eq. (4), (7)-(9) of the paper with the RK2 step of Drake's
+    RungeKutta2Integrator fused into one compiled kernel
+    (`formation_drake.kernels.plant.fused_rk2_state`), so that the Simulator drives the
+    plant by its events and has no continuous state to integrate (the
+    ``simulation.integrator: fused_rk2`` mode). The discrete state holds the robots'
+    state at the last sample t_k and the disturbance there; the `state` output at time
+    t > t_k is the step from it over h = t - t_k with the wheel torque held and the
+    disturbance of the input at t, which is what the continuous plant under runge_kutta2
+    with step h sees (the torque comes from discrete blocks). At each sample the update
+    keeps that output, so every block sampled at t_{k+1}, and every logger, reads
+    x(t_{k+1}) as it would from the continuous plant.
+
+    Ports: as `WheeledRobotPlant` (wheel_torque, disturbance -> state), but `state` now
+    depends on both inputs (it is the step's result).
+
+    Args:
+        num_robots: N >= 1.
+        period: the sample period h [s] (the control period).
+        params: the physical parameters, shared by all robots.
+    """
+
+    def __init__(self, num_robots: int, period: float, params: RobotParams | None = None) -> None:
+        super().__init__()
+        if num_robots < 1:
+            from formation_drake.errors import UserError
+
+            raise UserError(f"num_robots: must be at least 1, got {num_robots}")
+        self.params = params if params is not None else RobotParams()
+        validate_robot_params(self.params)
+        self.num_robots = n = num_robots
+        c = plant_coefficients(self.params)
+        self._kernel_coeffs = np.array(
+            [c.a_v, c.f_v, c.g_v, c.a_w, c.f_w, c.g_w, float(self.params.com_offset)]
+        )
+        self._torque_port = self.DeclareVectorInputPort("wheel_torque", WHEELS * n)
+        self._disturbance_port = self.DeclareVectorInputPort("disturbance", WHEELS * n)
+        # [x (5N), t of the last sample, disturbance there (2N)]
+        self._memory_index = self.DeclareDiscreteState((STATE_SIZE + WHEELS) * n + 1)
+        self._state_port = self.DeclareVectorOutputPort(
+            "state",
+            STATE_SIZE * n,
+            self._calc_state,
+            {
+                self.time_ticket(),
+                self.xd_ticket(),
+                self._torque_port.ticket(),
+                self._disturbance_port.ticket(),
+            },
+        )
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareInitializationPublishEvent(self._forget_views)
+        self._torque_in = InputView(self._torque_port)
+        self._disturbance_in = InputView(self._disturbance_port)
+        self._out_vector = None
+        self._out_view: np.ndarray | None = None
+        self._bound: tuple = (None, None)
+
+    def _forget_views(self, context: Context) -> None:
+        self._bound = (None, None)
+        self._out_vector = None
+        self._torque_in.forget()
+        self._disturbance_in.forget()
+
+    def set_initial_state(self, context: Context, state: np.ndarray) -> None:
+        """Write the stacked (5N,) initial state into `context` (held from t = 0)."""
+        n = self.num_robots
+        memory = np.zeros((STATE_SIZE + WHEELS) * n + 1)
+        memory[: STATE_SIZE * n] = np.asarray(state, dtype=float).reshape(-1)
+        memory[STATE_SIZE * n] = context.get_time()
+        context.SetDiscreteState(memory)
+
+    @releases_views
+    def _calc_state(self, context: Context, output: BasicVector) -> None:
+        if not self._views_trusted or output is not self._out_vector:
+            self._out_vector = output
+            self._out_view = numpy_view(output.get_mutable_value())
+        fused_rk2_state(
+            context.get_time(),
+            context.get_discrete_state(self._memory_index).get_value(),
+            self._torque_in.read(context),
+            self._disturbance_in.read(context),
+            self._kernel_coeffs,
+            self._out_view,
+        )
+
+    @releases_views
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        # The step's result at this sample (cached: the blocks sampled now read it too);
+        # before the views are bound, since outside `trusted_views` the output's
+        # callback lets go of every view when it returns.
+        state = self._state_port.Eval(context)
+        if self._stale(context, discrete_state):
+            self._bound = (context, discrete_state)
+            self._memory_out = numpy_view(discrete_state.get_mutable_value(self._memory_index))
+        fused_rk2_hold(
+            context.get_time(), state, self._disturbance_in.read(context), self._memory_out
         )
