@@ -3,7 +3,8 @@
     python -m analysis.bench_simulation [--quick] [--duration 30] [--profile] [--out FILE]
 
 For N = 3 (triangle_curve), 30 (wedge_30), 300 (grid_300) and 1000 (wedge_1000): 30 s
-simulated at 1 kHz control (fsmc, RK2 at 1 ms, no Meshcat), timed as `simulate`
+simulated at 1 kHz control (fsmc, each scenario's integrator: RK2 at 1 ms for N <= 30,
+the fused RK2 plant for N = 300 and 1000; no Meshcat), timed as `simulate`
 reports it (initialization, allocation and integration; `RunResult.wall_time`), plus
 the diagram build and the whole call (logs and metrics). Prints a table, fits how the
 wall time grows with N (wall = a + b N: a is the cost per control tick that does not
@@ -242,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": machine,
         "load_average_after": [round(v, 2) for v in os.getloadavg()],
         "control_rate_hz": 1000.0,
-        "integrator": "runge_kutta2, 1 ms",
+        "integrator": "each scenario's: runge_kutta2 at 1 ms (N <= 30), fused_rk2 (N >= 300)",
         "controller": "fsmc",
         "results": rows,
         "growth": growth,

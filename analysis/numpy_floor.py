@@ -80,8 +80,8 @@ def simulate_numpy(
     env = s.environment
     if c.name == "fagntsmc" or any(env.sensor_noise) or env.actuation_delay or env.torque_limit:
         raise ValueError("the numpy floor covers fsmc/smc/smc_sat in the ideal environment")
-    if s.simulation.integrator != "runge_kutta2":
-        raise ValueError("the numpy floor integrates with RK2 only")
+    if s.simulation.integrator not in ("runge_kutta2", "fused_rk2"):
+        raise ValueError("the numpy floor integrates with RK2 only (runge_kutta2, fused_rk2)")
     n = len(x0) // 5
     h = 1.0 / c.rate_hz
     if abs(s.simulation.max_step - h) > 1e-12:

@@ -168,3 +168,19 @@ def test_fused_rk2_steps_once_per_control_period():
     s.simulation.max_step = 0.0005
     with pytest.raises(UserError, match="simulation.max_step: fused_rk2 steps once per"):
         validate_scenario(s)
+
+
+def test_large_scenarios_use_the_fused_plant_and_the_paper_scenarios_do_not():
+    from formation_drake.builder import build_diagram
+    from formation_drake.scenario import load_scenario
+
+    for name in ("triangle_line", "triangle_curve", "wedge_30"):
+        assert load_scenario(name).simulation.integrator == "runge_kutta2"
+    for name in ("grid_300", "wedge_1000"):
+        s = load_scenario(name)
+        assert s.simulation.integrator == "fused_rk2"
+    s = load_scenario("grid_300")
+    s.formation.num_robots = 12  # a small grid builds quickly: the plant is the fused one
+    built = build_diagram(s, with_loggers=False)
+    assert type(built.plant).__name__ == "FusedWheeledRobotPlant"
+    assert built.diagram.CreateDefaultContext().num_continuous_states() == 0

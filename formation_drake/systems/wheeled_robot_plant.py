@@ -154,11 +154,13 @@ class FusedWheeledRobotPlant(LeafSystem, KeptViews):
         self._disturbance_in = InputView(self._disturbance_port)
         self._out_vector = None
         self._out_view: np.ndarray | None = None
+        self._computed: tuple | None = None  # (t, disturbance view) of the last output
         self._bound: tuple = (None, None)
 
     def _forget_views(self, context: Context) -> None:
         self._bound = (None, None)
         self._out_vector = None
+        self._computed = None
         self._torque_in.forget()
         self._disturbance_in.forget()
 
@@ -175,24 +177,34 @@ class FusedWheeledRobotPlant(LeafSystem, KeptViews):
         if not self._views_trusted or output is not self._out_vector:
             self._out_vector = output
             self._out_view = numpy_view(output.get_mutable_value())
+        t = context.get_time()
+        disturbance = self._disturbance_in.read(context)
         fused_rk2_state(
-            context.get_time(),
+            t,
             context.get_discrete_state(self._memory_index).get_value(),
             self._torque_in.read(context),
-            self._disturbance_in.read(context),
+            disturbance,
             self._kernel_coeffs,
             self._out_view,
         )
+        # What the update at t keeps, while the views are trusted (see `_update`).
+        self._computed = (t, disturbance) if self._views_trusted else None
 
     @releases_views
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        # The step's result at this sample (cached: the blocks sampled now read it too);
-        # before the views are bound, since outside `trusted_views` the output's
-        # callback lets go of every view when it returns.
-        state = self._state_port.Eval(context)
+        t = context.get_time()
+        computed = self._computed
+        if self._views_trusted and computed is not None and computed[0] == t:
+            # The output was computed at this sample (for a logger or a block sampled
+            # now) from this very state and these inputs, none of which has changed
+            # since: keep what it computed, without two more calls into Drake.
+            state, disturbance = self._out_view, computed[1]
+        else:
+            # Before the views are bound: outside `trusted_views` the output's callback
+            # lets go of every view when it returns.
+            state = self._state_port.Eval(context)
+            disturbance = self._disturbance_in.read(context)
         if self._stale(context, discrete_state):
             self._bound = (context, discrete_state)
             self._memory_out = numpy_view(discrete_state.get_mutable_value(self._memory_index))
-        fused_rk2_hold(
-            context.get_time(), state, self._disturbance_in.read(context), self._memory_out
-        )
+        fused_rk2_hold(t, state, disturbance, self._memory_out)
