@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 from numba import types
 
 # Read-only C-contiguous float vector (an input port, a context value); a writable array
@@ -16,3 +17,7 @@ I8_2 = types.Array(types.int8, 2, "C", readonly=True)
 F8 = types.float64
 I8 = types.int64
 VOID = types.void
+
+# What an elemental law takes and returns: one robot's number inside a compiled loop, or
+# a vector of all robots' numbers in plain numpy.
+Values = float | np.ndarray

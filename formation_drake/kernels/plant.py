@@ -14,14 +14,23 @@ import numpy as np
 from numba import njit
 from numba.extending import register_jitable
 
-from formation_drake.kernels._types import F8, RO, RW, VOID
+from formation_drake.kernels._types import F8, RO, RW, VOID, Values
 
 # Layout of the `coeffs` vector: PlantCoefficients then the centre-of-mass offset d.
 COEFFS = ("a_v", "f_v", "g_v", "a_w", "f_w", "g_w", "com_offset")
 
 
 @register_jitable
-def robot_rates(theta, v, w, u_r, u_l, d_r, d_l, coeffs):
+def robot_rates(
+    theta: Values,
+    v: Values,
+    w: Values,
+    u_r: Values,
+    u_l: Values,
+    d_r: Values,
+    d_l: Values,
+    coeffs: np.ndarray,
+) -> tuple[Values, Values, Values, Values, Values]:
     """(x', y', theta', v', w') of robots with heading theta, speeds v, w (Eq. (4), (7)-(9)).
 
     x' = v cos(theta) + d w sin(theta), y' = v sin(theta) - d w cos(theta), theta' = w
@@ -65,7 +74,21 @@ def plant_derivatives_step(state, wheel_torque, disturbance, coeffs, out):
 
 
 @register_jitable
-def robot_rk2_step(x, y, theta, v, w, u_r, u_l, d0_r, d0_l, d1_r, d1_l, coeffs, h):
+def robot_rk2_step(
+    x: Values,
+    y: Values,
+    theta: Values,
+    v: Values,
+    w: Values,
+    u_r: Values,
+    u_l: Values,
+    d0_r: Values,
+    d0_l: Values,
+    d1_r: Values,
+    d1_l: Values,
+    coeffs: np.ndarray,
+    h: float,
+) -> tuple[Values, Values, Values, Values, Values]:
     """The state after one RK2 step of `robot_rates` over h, in Drake's order of operations.
 
     The RungeKutta2Integrator's step: k0 = f(x, u, d0), x_a = x + h k0,

@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 from numba.extending import register_jitable
 
-from formation_drake.kernels._types import I8, RO, RW, VOID
+from formation_drake.kernels._types import I8, RO, RW, VOID, Values
 
 LAW_SMC, LAW_KANAYAMA = 0, 1
 
@@ -44,7 +44,16 @@ def _clip(x, bound):
 
 
 @register_jitable
-def follower_errors(x, y, th, x_d, y_d, th_d, v_d, k_y):
+def follower_errors(
+    x: Values,
+    y: Values,
+    th: Values,
+    x_d: Values,
+    y_d: Values,
+    th_d: Values,
+    v_d: Values,
+    k_y: float,
+) -> tuple[Values, Values, Values, Values]:
     """(e_x, e_y, e_th, k_y v_d e_y) of robots at (x, y, th) for references (x_d, y_d, th_d).
 
     Eq. (10): e_x = cos(th) dx + sin(th) dy, e_y = -sin(th) dx + cos(th) dy,
@@ -61,7 +70,7 @@ def follower_errors(x, y, th, x_d, y_d, th_d, v_d, k_y):
 
 
 @register_jitable
-def command_constants(c1, params):
+def command_constants(c1: float, params: np.ndarray) -> tuple[float, ...]:
     """The constants of `position_commands`: C1 and `PARAMS`, the phis inverted."""
     return (
         c1, params[0], params[1], params[2], 1.0 / params[3], 1.0 / params[4], params[5],
@@ -70,7 +79,17 @@ def command_constants(c1, params):
 
 
 @register_jitable
-def position_commands(e_x, e_y, e_th, v_d, w_d, kve, atan_kve, consts, law):
+def position_commands(
+    e_x: Values,
+    e_y: Values,
+    e_th: Values,
+    v_d: Values,
+    w_d: Values,
+    kve: Values,
+    atan_kve: Values,
+    consts: tuple[float, ...],
+    law: int,
+) -> tuple[Values, Values]:
     """(v_c, w_c) of the outer loop from the follower errors: kinematic SMC or Kanayama.
 
     Kinematic sliding mode (`law` = LAW_SMC, c1 = C1, atan_kve = arctan(k_y v_d e_y)):

@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 from numba.extending import register_jitable
 
-from formation_drake.kernels._types import I8, RO, RW, VOID
+from formation_drake.kernels._types import I8, RO, RW, VOID, Values
 
 # Layout of `timing` (both loops) and `gains` (FAGNTSMC).
 TIMING = ("a", "f", "filter_alpha", "period")
@@ -28,7 +28,9 @@ FAGNTSMC_GAINS = ("k1", "g1", "k2", "g2", "lam", "gamma", "eps", "leak", "K_min"
 
 
 @register_jitable
-def command_rate(cmd, prev_cmd, prev_rate, inv_period, alpha):
+def command_rate(
+    cmd: Values, prev_cmd: Values, prev_rate: Values, inv_period: float, alpha: float
+) -> Values:
     """cmd' by a backward difference over one period, low-pass filtered by alpha.
 
     ((cmd - previous cmd) / h - previous rate) alpha + previous rate (alpha = 1: the
@@ -38,7 +40,7 @@ def command_rate(cmd, prev_cmd, prev_rate, inv_period, alpha):
 
 
 @register_jitable
-def switching(s, phi):
+def switching(s: Values, phi: float) -> Values:
     """sgn(s) (phi = 0; sgn(0) = 0) or the boundary layer sat(s/phi) (phi > 0)."""
     if phi > 0.0:
         return np.minimum(np.maximum(s / phi, -1.0), 1.0)
@@ -46,7 +48,9 @@ def switching(s, phi):
 
 
 @register_jitable
-def smc_speed_law(s, x, rate, q, gain, phi, a, f):
+def smc_speed_law(
+    s: Values, x: Values, rate: Values, q: Values, gain: float, phi: float, a: float, f: float
+) -> Values:
     """The SMC speed law of one channel, Eq. (13)-(16): the torque u_S (or u_D).
 
     u = (1/a) [cmd' + f x + C s + q switch(s)], s = cmd - x, so that the nominal channel
@@ -106,7 +110,22 @@ def fagntsmc_errors_step(cmd, state, channel, memory, e, abs_E, abs_e):
 
 
 @register_jitable
-def fagntsmc_speed_law(e, E, K, x, rate, p_E, p_e, p_E1, p_e2, gains, a, f, h, limit):
+def fagntsmc_speed_law(
+    e: Values,
+    E: Values,
+    K: Values,
+    x: Values,
+    rate: Values,
+    p_E: Values,
+    p_e: Values,
+    p_E1: Values,
+    p_e2: Values,
+    gains: np.ndarray,
+    a: float,
+    f: float,
+    h: float,
+    limit: float,
+) -> tuple[Values, Values, Values, Values]:
     """The FAGNTSMC speed law of one channel: (u, s, next E, next K).
 
     s = E + k1 |E|^g1 sgn E + k2 |e|^g2 sgn e,
@@ -204,7 +223,7 @@ def fagntsmc_sample(
 
 
 @register_jitable
-def wheel_torques(u_S, u_D):
+def wheel_torques(u_S: Values, u_D: Values) -> tuple[Values, Values]:
     """(u_R, u_L) = ((u_S + u_D)/2, (u_S - u_D)/2): the last step of Eq. (16)."""
     return (u_S + u_D) * 0.5, (u_S - u_D) * 0.5
 

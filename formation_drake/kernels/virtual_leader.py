@@ -10,17 +10,18 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 from numba.extending import register_jitable
 
-from formation_drake.kernels._types import F8, RO, RW, VOID
+from formation_drake.kernels._types import F8, RO, RW, VOID, Values
 
 # Layout of `leader`: start pose, speeds and the start of tracking.
 LEADER = ("x0", "y0", "th0", "v_L", "w_L", "init_time")
 
 
 @register_jitable
-def leader_pose(t, leader):
+def leader_pose(t: float, leader: np.ndarray) -> tuple[float, float, float]:
     """(x_L, y_L, th_L) of the virtual leader at time t (Fig. 3), standing until init_time.
 
     The closed-form constant-twist motion at tau = max(t - init_time, 0):
@@ -43,7 +44,16 @@ def leader_pose(t, leader):
 
 
 @register_jitable
-def slot_pose(p, q, heading_offset, x_L, y_L, th_L, c, s):
+def slot_pose(
+    p: Values,
+    q: Values,
+    heading_offset: Values,
+    x_L: float,
+    y_L: float,
+    th_L: float,
+    c: float,
+    s: float,
+) -> tuple[Values, Values, Values]:
     """(x_d, y_d, theta_d) of slots (p forward, q left) of the leader at (x_L, y_L, th_L).
 
     x_d = x_L + p cos th_L - q sin th_L, y_d = y_L + p sin th_L + q cos th_L,
