@@ -13,8 +13,7 @@ from pathlib import Path
 
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
 from formation_drake.registry import CONTROLLER_HELP, PLANT_HELP, builtin_names
-
-STYLES = ("paper", "drake")
+from formation_drake.report.diagram_render import STYLES
 
 
 def build_parser() -> argparse.ArgumentParser:

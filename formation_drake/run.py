@@ -11,14 +11,20 @@ on and a terminal on stdin, it keeps the live Meshcat showing the recording unti
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from formation_drake import atomic_io, randomization
-from formation_drake.errors import ArgumentParser, UserError, cli_entry, exit_process
+from formation_drake import atomic_io, run_spec
+from formation_drake.errors import ArgumentParser, UserError, cli_entry, exit_process, say
 from formation_drake.registry import add_block_arguments
-from formation_drake.scenario import Scenario, apply_override, load_scenario
+from formation_drake.run_spec import RunSpec
+
+if TYPE_CHECKING:
+    from formation_drake.scenario import Scenario
+    from formation_drake.simulate import RunResult
 
 EPILOG = """\
 examples:
@@ -34,7 +40,7 @@ examples:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Command-line interface of `run` (SPEC section 1)."""
+    """Command-line interface of `run` (README "The verbs")."""
     p = ArgumentParser(
         prog="python -m formation_drake.run",
         description="Simulate one formation-control scenario on Drake, print the paper's "
@@ -90,13 +96,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def prepare_scenario(args: argparse.Namespace) -> Scenario:
-    """Load the scenario and apply --controller/--duration/--seed/--set overrides."""
+    """The validated scenario of the command line: its blocks, --set, --duration, --seed.
+
+    The options are checked here, by name; `run_spec.prepare_scenario` applies them in
+    the order the studies do, so that ``run --seed k`` is seed k of compare and sweep.
+    """
     from formation_drake.preflight import check_scenario
     from formation_drake.registry import parse_block_spec, resolve_option
-    from formation_drake.scenario import apply_block_spec, validate_scenario
 
-    s = load_scenario(args.scenario)
-    # The blocks first, so that --set controller.params.* sets the chosen block's params.
+    blocks = {}
     for option, group, text in (
         ("--controller", "controller", args.controller),
         ("--plant", "plant", args.plant),
@@ -104,28 +112,28 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
         if text:
             spec = parse_block_spec(text, option)
             resolve_option(option, group, spec.name)
-            try:
-                apply_block_spec(s, group, spec)
-            except UserError as e:
-                raise UserError(f"{option}: {e}") from None
+            blocks[group] = spec
+    overrides = []
     for item in args.set:
         if "=" not in item:
             raise UserError(f"--set: expected KEY=VALUE, got {item!r}")
         key, value = item.split("=", 1)
         if key.strip() == "simulation.seed":
             raise UserError("--set: simulation.seed: give the seed with --seed K")
-        apply_override(s, key.strip(), value.strip())
-    if args.duration is not None:
-        if not np.isfinite(args.duration) or args.duration <= 0:
-            raise UserError(
-                f"--duration: must be a positive number of seconds, got {args.duration}"
-            )
-        s.simulation.duration = args.duration
-    if args.seed is not None:
-        if args.seed < 0:
-            raise UserError(f"--seed: must be >= 0, got {args.seed}")
-        s = randomization.seeded(s, args.seed)
-    validate_scenario(s)
+        overrides.append((key.strip(), value.strip()))
+    if args.duration is not None and (not np.isfinite(args.duration) or args.duration <= 0):
+        raise UserError(f"--duration: must be a positive number of seconds, got {args.duration}")
+    if args.seed is not None and args.seed < 0:
+        raise UserError(f"--seed: must be >= 0, got {args.seed}")
+    spec = RunSpec(
+        args.scenario,
+        tuple(overrides),
+        seed=args.seed,
+        controller=blocks.get("controller"),
+        duration=args.duration,
+        plant=blocks.get("plant"),
+    )
+    s = run_spec.prepare_scenario(spec, options={"controller": "--controller", "plant": "--plant"})
     check_scenario(s)
     return s
 
@@ -139,28 +147,71 @@ def default_out_dir(s: Scenario, label: str | None = None) -> Path:
     return atomic_io.default_out_dir(s.name, f"{controller}-{plant}")
 
 
-def save_logs(path: Path, logs: dict[str, np.ndarray]) -> None:
-    """log.npz, atomically: time, states, references, errors, commands, torques, gains."""
-    from formation_drake.metrics import tracking_errors
+def execute_run(
+    s: Scenario,
+    out_dir: Path,
+    meshcat: bool = True,
+    realtime: bool = False,
+    interactive: bool = False,
+    quiet: bool = False,
+    browser_wait: float | None = None,
+    tuner_hook: Callable[[object], None] | None = None,
+    keep_serving: bool = False,
+    movie: bool = False,
+) -> RunResult:
+    """Simulate `s` and write all outputs into `out_dir`; returns the result.
 
-    data = dict(logs)
-    data["errors"] = tracking_errors(logs["state"], logs["reference"])
-    atomic_io.write_npz(path, data)
+    The pipeline's stages (formation_drake/pipeline.py: start, simulate, save the
+    results), then the report's (formation_drake/report/run_outputs.py: figures,
+    diagram, replay, movie, page), then, with `keep_serving`, the live Meshcat.
 
+    Args:
+        s: a validated scenario.
+        out_dir: the run's folder (created).
+        meshcat: start a localhost Meshcat, show the run live and write replay.html.
+        realtime: pace the simulation at real time.
+        interactive: live tuning (`formation_drake.live_tuning`): Meshcat sliders for
+            the gains and a Stop button; real time; the run ends at the scenario's
+            duration, on Stop or on Ctrl-C, and every file is written for what was
+            simulated.
+        quiet: print nothing but errors and warnings.
+        browser_wait: with `interactive`, wait up to this long for a browser [s]
+            (None: `pipeline.BROWSER_WAIT`).
+        tuner_hook: with `interactive`, called with the LiveTuner before the run.
+        keep_serving: with Meshcat, once every file is written, keep serving the
+            recording until Enter, Ctrl-C or `simulation.meshcat_wait` seconds (only
+            when stdin is a terminal, and not after Ctrl-C stopped a tuned run).
+        movie: also write movie.mp4 and movie.gif from log.npz (report/movie.py).
+    """
+    from formation_drake import pipeline
+    from formation_drake.report.run_outputs import render_outputs, summary_text
 
-def allocation_summary(allocation: object, enabled: bool) -> str:
-    """One paragraph on the allocation (Sec. 3.1; paper: 28.2035 m, 10.6301 m, 5.3150 s)."""
-    if not enabled:
-        return "allocation: off (robot i takes slot i; tracking starts at t = 0)"
-    a = allocation
-    assign = ", ".join(f"robot {i}->target {int(j)}" for i, j in enumerate(a.assignment[:10]))
-    more = " ..." if len(a.assignment) > 10 else ""
-    return (
-        f"allocation: {assign}{more}\n"
-        f"  total path {a.total_path:.4f} m, longest path {a.longest_path:.4f} m, "
-        f"initialization time {a.init_time:.4f} s (rank {a.rank}, "
-        f"{a.candidates_checked} candidate(s) checked)"
+    if interactive and not meshcat:
+        raise UserError("--interactive: live tuning needs Meshcat; drop --no-meshcat")
+    if movie:  # a missing ffmpeg is one line before anything is simulated
+        from formation_drake.report.movie import ffmpeg_exe
+
+        ffmpeg_exe()
+    run = pipeline.start_run(
+        s,
+        Path(out_dir),
+        meshcat=meshcat,
+        interactive=interactive,
+        quiet=quiet,
+        browser_wait=pipeline.BROWSER_WAIT if browser_wait is None else browser_wait,
+        tuner_hook=tuner_hook,
+        keep_serving=keep_serving,
     )
+    result = pipeline.simulate_run(run, realtime=realtime or interactive)
+    if not quiet:
+        say(summary_text(run))
+    pipeline.warn_violations(run)
+    pipeline.save_results(run)
+    render_outputs(run, movie=movie)
+    if not quiet:
+        say(f"results written to {run.out_dir}/ (open {run.out_dir / 'index.html'})")
+    pipeline.keep_serving(run)
+    return result
 
 
 def _label(args: argparse.Namespace) -> str | None:
@@ -175,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     s = prepare_scenario(args)
     from formation_drake.preflight import check_fresh_run_dir
-    from formation_drake.report.run_outputs import RUN_FILES, execute_run
+    from formation_drake.report.run_outputs import RUN_FILES
 
     execute_run(
         s,

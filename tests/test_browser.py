@@ -45,7 +45,7 @@ TIMES = (1.0, 6.5)  # animation times of the two screenshots [s]
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
     """A short triangle_line run with Meshcat on: initialization, then tracking."""
-    from formation_drake.report.run_outputs import execute_run
+    from formation_drake.run import execute_run
     from formation_drake.scenario import load_scenario
 
     s = load_scenario("triangle_line")
@@ -414,7 +414,7 @@ CAMERA_PROBE = """() => {
 def test_multibody_replay_shows_3d_robots_with_turning_wheels(tmp_path: Path, browser) -> None:
     """`--plant multibody` records Drake's MeshcatVisualizer (issue 15): three robot models
     in the replay, their chassis move and their wheels turn with the animation time."""
-    from formation_drake.report.run_outputs import execute_run
+    from formation_drake.run import execute_run
     from formation_drake.scenario import load_scenario
 
     s = load_scenario("triangle_line")
@@ -570,7 +570,7 @@ GRID_MAX_READY_S = 20.0
 @pytest.fixture(scope="module")
 def grid_dir(tmp_path_factory) -> Path:
     """grid_300 as shipped (30 s, 300 robots) with Meshcat on."""
-    from formation_drake.report.run_outputs import execute_run
+    from formation_drake.run import execute_run
     from formation_drake.scenario import load_scenario
 
     out = tmp_path_factory.mktemp("grid_300")

@@ -212,7 +212,7 @@ def test_stop_button_ends_the_run_early(fsmc, meshcat) -> None:
 
 
 def test_interactive_run_writes_everything_when_stopped(tmp_path, capsys) -> None:
-    from formation_drake.report.run_outputs import execute_run
+    from formation_drake.run import execute_run
 
     s = load_scenario("triangle_line")
     moved = {}
@@ -251,7 +251,7 @@ def test_interactive_run_writes_everything_when_stopped(tmp_path, capsys) -> Non
 
 def test_interactive_needs_meshcat(tmp_path) -> None:
     from formation_drake.errors import UserError
-    from formation_drake.report.run_outputs import execute_run
+    from formation_drake.run import execute_run
 
     with pytest.raises(UserError, match="--interactive"):
         execute_run(load_scenario("triangle_line"), tmp_path, meshcat=False, interactive=True)

@@ -80,7 +80,7 @@ def test_interactive_run_waits_after_stop_not_after_ctrl_c(
     from test_live_tuning import press
 
     import formation_drake.meshcat_wait as meshcat_wait
-    from formation_drake.report.run_outputs import execute_run
+    from formation_drake.run import execute_run
     from formation_drake.scenario import load_scenario
 
     calls = []

@@ -84,7 +84,7 @@ def test_movie_verb_on_a_folder_without_a_log_is_one_line_error(tmp_path: Path, 
 
 
 def test_run_movie_without_ffmpeg_fails_before_simulating(tmp_path: Path, monkeypatch) -> None:
-    from formation_drake.report.run_outputs import execute_run
+    from formation_drake.run import execute_run
     from formation_drake.scenario import load_scenario
 
     def missing() -> str:

@@ -254,10 +254,9 @@ def test_on_a_terminal_run_serves_the_recording_until_enter(tmp_path: Path) -> N
 @pytest.mark.parametrize(("flag", "keep"), [([], True), (["--no-wait"], False)])
 def test_no_wait_option_reaches_execute_run(flag: list[str], keep: bool, monkeypatch) -> None:
     from formation_drake import run
-    from formation_drake.report import run_outputs
 
     seen = {}
-    monkeypatch.setattr(run_outputs, "execute_run", lambda s, **kw: seen.update(kw))
+    monkeypatch.setattr(run, "execute_run", lambda s, **kw: seen.update(kw))
     assert run.main(["triangle_line", *flag]) == 0
     assert seen["keep_serving"] is keep and seen["meshcat"] is True
 

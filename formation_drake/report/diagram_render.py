@@ -18,12 +18,16 @@ from __future__ import annotations
 import shutil
 import subprocess
 from pathlib import Path
-
-from pydrake.systems.framework import Diagram
+from typing import TYPE_CHECKING
 
 from formation_drake.atomic_io import atomic_path, write_text
-from formation_drake.diagram import STYLES
 from formation_drake.report.signal_flow import SignalFlow, edge_port_name, signal_flow
+
+if TYPE_CHECKING:
+    from pydrake.systems.framework import Diagram
+
+# The two styles of the picture (`diagram --style`).
+STYLES = ("paper", "drake")
 
 MISSING_DOT = (
     "{svg}: not drawn, Graphviz's `dot` is not installed (install it with "

@@ -1,9 +1,10 @@
-"""One run from scenario to files: simulate, print, and write every artefact (SPEC 1).
+"""What a run folder shows, rendered from a saved run (README "The verbs").
 
-Files of a run folder, each written atomically, index.html last:
+formation_drake/pipeline.py simulates and saves the results first; this module draws
+the rest. Files of a run folder, each written atomically, index.html last:
 
-    metrics.json         scenario, controller, seed, allocation and the metrics
-    log.npz              logged signals (formation_drake.run.save_logs)
+    metrics.json         scenario, controller, seed, allocation and the metrics (pipeline)
+    log.npz              logged signals (pipeline.save_logs)
     trajectory.png       paper Fig. 7
     velocity_errors.png  paper Fig. 8/9
     fuzzy_gain.png       q_v(t), q_w(t) and the sliding variables (fsmc only)
@@ -16,22 +17,21 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-from formation_drake.atomic_io import atomic_path, write_json, write_text
-from formation_drake.builder import build_diagram
+from formation_drake.atomic_io import atomic_path, write_text
 from formation_drake.errors import UserError, say
+from formation_drake.pipeline import Run, allocation_text, min_slot_spacing, obstacle_ring_margin
 from formation_drake.report.diagram_render import write_diagram
 from formation_drake.report.figure_workers import run_concurrently
 from formation_drake.report.figures import plot_trajectory, plot_velocity_errors, robot_colors
 from formation_drake.report.page import write_run_page
 from formation_drake.report.tables import metrics_table
-from formation_drake.safety import safety_text, violation_lines, worst_cases
+from formation_drake.safety import safety_text, worst_cases
 from formation_drake.scenario import Scenario
-from formation_drake.simulate import RunResult, simulate
+from formation_drake.simulate import RunResult
 
 FIGURES = ("trajectory.png", "velocity_errors.png", "fuzzy_gain.png")
 # Every file a run writes (what `run --force` replaces in an earlier run's folder).
@@ -48,61 +48,6 @@ RUN_FILES = (
 )
 # The fuzzy-gain figure draws at most this many robots (evenly spread over the indices).
 MAX_GAIN_ROBOTS = 8
-# Live tuning reads the sliders after every chunk of this many simulated seconds.
-INTERACTIVE_CHUNK = 0.05
-# How long `--interactive` waits for a browser to connect before it starts anyway [s].
-BROWSER_WAIT = 20.0
-
-
-def _progress_bar(total: float):
-    from tqdm import tqdm
-
-    bar = tqdm(
-        total=round(total, 3),
-        unit="sim s",
-        file=sys.stderr,
-        leave=False,
-        disable=None,
-        bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}]",
-    )
-
-    def update(t: float, _total: float) -> None:
-        bar.update(round(t - bar.n, 3))
-
-    return bar, update
-
-
-def _planned_extent(s: Scenario, built) -> np.ndarray:
-    """Points the live view must show: starts, targets, obstacles, the leader's path."""
-    sl = s.leader
-    x0, y0, th0 = sl.start
-    t = np.linspace(0.0, s.simulation.duration, 200)
-    th = th0 + sl.angular_speed * t
-    if abs(sl.angular_speed) > 1e-9:
-        rad = sl.linear_speed / sl.angular_speed
-        x = x0 + rad * (np.sin(th) - np.sin(th0))
-        y = y0 - rad * (np.cos(th) - np.cos(th0))
-    else:
-        x = x0 + sl.linear_speed * t * np.cos(th0)
-        y = y0 + sl.linear_speed * t * np.sin(th0)
-    reach = float(np.max(np.hypot(built.slots[:, 0], built.slots[:, 1]), initial=0.0))
-    leader = np.stack([x, y], axis=1)
-    pts = [
-        built.initial_state.reshape(-1, 5)[:, :2],
-        built.targets,
-        leader + reach,
-        leader - reach,
-    ]
-    if s.allocation.obstacles:
-        pts.append(np.asarray(s.allocation.obstacles, dtype=float)[:, :2])
-    return np.vstack(pts)
-
-
-def obstacle_ring_margin(s: Scenario) -> float | None:
-    """Margin of the ring around each obstacle in the replay [m]: the robot's footprint
-    radius when the scenario has one (None: the visualizer's default footprint)."""
-    r = getattr(s.robot, "footprint_radius", None)
-    return None if r is None else float(r)
 
 
 def _logged_extent(s: Scenario, logs: dict[str, np.ndarray]) -> np.ndarray:
@@ -117,164 +62,35 @@ def _logged_extent(s: Scenario, logs: dict[str, np.ndarray]) -> np.ndarray:
     return np.vstack(pts)
 
 
-def _min_slot_spacing(slots: np.ndarray) -> float:
-    if len(slots) < 2:
-        return float("inf")
-    d = np.hypot(*(slots[:, None, :] - slots[None, :, :]).transpose(2, 0, 1))
-    d[np.diag_indices_from(d)] = np.inf
-    return float(d.min())
+def summary_text(run: Run) -> str:
+    """What `run` prints after the simulation: the run line, the allocation, the
+    metrics table and the safety summary."""
+    from formation_drake.configs import describe_params
 
-
-def _viewer_lifetime(s: Scenario, keep_serving: bool) -> str:
-    """What the Meshcat URL line adds when the viewer will not outlive the run."""
-    from formation_drake.meshcat_wait import can_wait
-
-    if keep_serving and s.simulation.meshcat_wait > 0 and can_wait(sys.stdin):
-        return ""
-    return " (the viewer closes when the run exits; replay.html keeps it)"
-
-
-def _wait_for_browser(mc, timeout: float) -> None:
-    if timeout <= 0 or mc.GetNumActiveConnections() > 0:
-        return
-    say(f"waiting up to {timeout:g} s for a browser at {mc.web_url()} ...", flush=True)
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end and mc.GetNumActiveConnections() == 0:
-        time.sleep(0.1)
-
-
-def execute_run(
-    s: Scenario,
-    out_dir: Path,
-    meshcat: bool = True,
-    realtime: bool = False,
-    interactive: bool = False,
-    quiet: bool = False,
-    browser_wait: float = BROWSER_WAIT,
-    tuner_hook=None,
-    keep_serving: bool = False,
-    movie: bool = False,
-) -> RunResult:
-    """Simulate `s` and write all outputs into `out_dir`; returns the result.
-
-    Args:
-        s: a validated scenario.
-        out_dir: the run's folder (created).
-        meshcat: start a localhost Meshcat, show the run live and write replay.html.
-        realtime: pace the simulation at real time.
-        interactive: live tuning (`formation_drake.live_tuning`): Meshcat sliders for
-            the gains and a Stop button; real time, the sliders are read every
-            INTERACTIVE_CHUNK simulated seconds; the run ends at the scenario's
-            duration, on Stop or on Ctrl-C, and every file is written for what was
-            simulated.
-        quiet: print nothing but errors.
-        browser_wait: with `interactive`, wait up to this long for a browser [s].
-        tuner_hook: with `interactive`, called with the LiveTuner before the run
-            (tests use it to press the button or move a slider).
-        keep_serving: with Meshcat, once every file is written, keep serving the
-            recording until Enter, Ctrl-C or `simulation.meshcat_wait` seconds
-            (`formation_drake.meshcat_wait`); only when stdin is a terminal, and not
-            after an interactive run that Ctrl-C stopped (the user asked to quit).
-        movie: also write movie.mp4 and movie.gif from log.npz (report/movie.py).
-    """
-    out_dir = Path(out_dir)
-    if interactive and not meshcat:
-        raise UserError("--interactive: live tuning needs Meshcat; drop --no-meshcat")
-    if movie:  # a missing ffmpeg is one line before anything is simulated
-        from formation_drake.report.movie import ffmpeg_exe
-
-        ffmpeg_exe()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    mc = None
-    if meshcat:
-        from formation_drake.systems.formation_visualizer import start_meshcat
-
-        mc = start_meshcat()
-        if not quiet:
-            say(f"Meshcat (localhost only): {mc.web_url()}{_viewer_lifetime(s, keep_serving)}")
-    built = build_diagram(s, meshcat=mc)
-    viz = built.systems.get("meshcat_visualizer")
-    if viz is not None:
-        viz.draw_obstacles(s.allocation.obstacles, obstacle_ring_margin(s))
-        viz.draw_state(built.initial_state)
-        viz.frame(_planned_extent(s, built), _min_slot_spacing(built.slots))
-    tuner = None
-    if interactive:
-        from formation_drake.live_tuning import LiveTuner
-
-        tuner = LiveTuner(mc, built)
-        if not quiet:
-            say(tuner.instructions(), flush=True)
-        if tuner_hook is not None:
-            tuner_hook(tuner)
-        _wait_for_browser(mc, browser_wait)
-    if mc is not None:
-        mc.StartRecording(
-            frames_per_second=1.0 / s.simulation.meshcat_period,
-            set_visualizations_while_recording=True,
+    s, result = run.s, run.result
+    lines = []
+    if result.duration < s.simulation.duration - 1e-9:
+        lines.append(f"stopped early at t = {result.duration:g} s")
+    given = describe_params(s.controller.params)
+    plant_given = describe_params(s.plant.params)
+    lines.append(
+        f"{s.name} with {result.controller}"
+        + (f" ({given})" if given else "")
+        + f" on {result.plant}"
+        + (f" ({plant_given})" if plant_given else "")
+        + f": {result.num_robots} robots, "
+        f"{result.duration:g} s simulated in {result.wall_time:.2f} s "
+        f"(real-time factor {result.realtime_factor:.1f})"
+    )
+    lines.append(allocation_text(s, result))
+    lines.append(
+        metrics_table(
+            result.metrics,
+            title=f"Metrics ({result.controller}, paper units; f = mean over robots)",
         )
-    bar, update = _progress_bar(s.simulation.duration)
-    ctrl_c = False
-    try:
-        if tuner is None:
-            result = simulate(built, realtime=realtime, progress=update)
-        else:
-            from formation_drake.live_tuning import interrupt_flag
-
-            with interrupt_flag() as interrupted:
-                result = simulate(
-                    built,
-                    realtime=True,
-                    progress=update,
-                    chunk=INTERACTIVE_CHUNK,
-                    on_chunk=tuner.apply,
-                    stop_requested=lambda: tuner.stop_requested() or interrupted(),
-                )
-                ctrl_c = interrupted()
-    finally:
-        bar.close()
-    if not quiet:
-        if result.duration < s.simulation.duration - 1e-9:
-            say(f"stopped early at t = {result.duration:g} s")
-        from formation_drake.configs import describe_params
-
-        given = describe_params(s.controller.params)
-        plant_given = describe_params(s.plant.params)
-        say(
-            f"{s.name} with {result.controller}"
-            + (f" ({given})" if given else "")
-            + f" on {result.plant}"
-            + (f" ({plant_given})" if plant_given else "")
-            + f": {result.num_robots} robots, "
-            f"{result.duration:g} s simulated in {result.wall_time:.2f} s "
-            f"(real-time factor {result.realtime_factor:.1f})"
-        )
-        say(allocation_text(s, result))
-        say(
-            metrics_table(
-                result.metrics,
-                title=f"Metrics ({result.controller}, paper units; f = mean over robots)",
-            )
-        )
-        say(safety_text(result.metrics.get("safety", {})))
-    # Printed even when quiet: a run that hit something must say so (docs/safety.md).
-    for line in violation_lines(result.metrics.get("safety", {}), result.tracking_start):
-        print(f"warning: {line}", file=sys.stderr)
-    write_outputs(s, built, result, out_dir, mc, tuner=tuner, quiet=quiet, movie=movie)
-    if not quiet:
-        say(f"results written to {out_dir}/ (open {out_dir / 'index.html'})")
-    if keep_serving and mc is not None and not ctrl_c:
-        from formation_drake.meshcat_wait import wait_for_exit
-
-        wait_for_exit(mc.web_url(), s.simulation.meshcat_wait)
-    return result
-
-
-def allocation_text(s: Scenario, result: RunResult) -> str:
-    """The allocation summary `run` prints (Sec. 3.1)."""
-    from formation_drake.run import allocation_summary
-
-    return allocation_summary(result.allocation, s.allocation.enabled)
+    )
+    lines.append(safety_text(result.metrics.get("safety", {})))
+    return "\n".join(lines)
 
 
 def _note_figure(path: Path, title: str, text: str) -> Path:
@@ -397,7 +213,7 @@ def _velocity_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[str]
 def _write_replay(s: Scenario, built, result: RunResult, out_dir: Path, mc, tuner) -> None:
     """replay.html: the recorded Meshcat animation, framed on what was logged."""
     viz = built.systems["meshcat_visualizer"]
-    viz.frame(_logged_extent(s, result.logs), _min_slot_spacing(built.slots))
+    viz.frame(_logged_extent(s, result.logs), min_slot_spacing(built.slots))
     viz.record_map()
     for k, (x, y, _) in enumerate(worst_cases(result.metrics.get("safety", {}))):
         viz.mark_violation(k, x, y)
@@ -434,74 +250,26 @@ def optional_failure(e: BaseException) -> str:
     return f"{type(e).__name__}: {first}; check the installed matplotlib and Drake"
 
 
-def _run_metrics_json(s, result: RunResult, torque: dict, verdict: list[str], extra: dict):
-    a = result.allocation
-    return {
-        "scenario": s.name,
-        "controller": result.controller,
-        "plant": result.plant,
-        "seed": result.seed,
-        "num_robots": result.num_robots,
-        "duration": result.duration,
-        "wall_time": result.wall_time,
-        "allocation": {
-            "assignment": [int(v) for v in a.assignment],
-            "total_path": float(a.total_path),
-            "longest_path": float(a.longest_path),
-            "init_time": float(a.init_time),
-            "rank": int(a.rank),
-            "candidates_checked": int(a.candidates_checked),
-        },
-        **result.metrics,
-        "torque": torque,
-        "verdict": {"ok": not verdict, "problems": verdict},
-        **extra,
-    }
+def render_outputs(run: Run, movie: bool = False) -> list[str]:
+    """Render a saved run; returns the warning lines of the stages that failed.
 
-
-def write_outputs(
-    s,
-    built,
-    result: RunResult,
-    out_dir: Path,
-    mc,
-    tuner=None,
-    quiet: bool = False,
-    movie: bool = False,
-) -> list[str]:
-    """Write a run's files; returns the warning lines of the optional stages that failed.
-
-    First the results, each atomically: log.npz, then metrics.json. A failure there is an
-    error (the run's numbers would be lost). Then the optional stages: the figures, the
-    diagram, replay.html, the movie (with `movie`) and index.html last. Each that fails
-    becomes one warning line (printed on stderr here) and the page lists what is missing
-    (docs/failures.md).
+    Every stage here is optional and comes after `pipeline.save_results` wrote log.npz
+    and metrics.json: the figures, the diagram, replay.html, the movie (with `movie`) and
+    index.html last. Each that fails becomes one warning line (printed on stderr here)
+    and the page lists what is missing (docs/failures.md).
     """
-    from formation_drake.run import save_logs
-    from formation_drake.verdict import applied_torque, run_verdict, torque_limits
-
-    tuned = tuner.values() if tuner is not None else None
-    limits = torque_limits(s, built.plant)
-    torque = applied_torque(result.logs, limits, result.tracking_start)
-    verdict = run_verdict(result.metrics, torque, tuple(s.metrics.settle_band))
-    extra: dict = {}
-    notes: list[str] = []
-    viz = built.systems.get("meshcat_visualizer")
-    if mc is not None and viz is not None and viz.reduction_note():
-        notes.append(viz.reduction_note())
-    if tuner is not None:
-        extra["live_tuning"] = {
-            "final_gains": tuner.values(),
-            "stopped_early": result.duration < s.simulation.duration - 1e-9,
-        }
-        notes.append(
-            "Live-tuned run; final slider values: "
-            + ", ".join(f"{k} = {v:g}" for k, v in tuner.values().items())
-        )
-    save_logs(out_dir / "log.npz", result.logs)
-    write_json(out_dir / "metrics.json", _run_metrics_json(s, result, torque, verdict, extra))
-    for line in verdict:
-        print(f"warning: {line}", file=sys.stderr)
+    s, built, result, out_dir, mc, tuner = (
+        run.s,
+        run.built,
+        run.result,
+        run.out_dir,
+        run.mc,
+        run.tuner,
+    )
+    quiet = run.quiet
+    tuned = run.tuned()
+    notes = list(run.notes)
+    verdict, torque = run.verdict, run.torque
 
     warnings: list[str] = []
     parent_warnings: list[str] = []

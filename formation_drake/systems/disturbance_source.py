@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydrake.systems.primitives import Sine
 
-from formation_drake.scenario import DisturbanceConfig
+if TYPE_CHECKING:  # a config type in signatures only: systems sit below scenario
+    from formation_drake.scenario import DisturbanceConfig
 
 
 def disturbance_phases(

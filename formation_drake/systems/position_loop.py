@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
@@ -11,8 +13,10 @@ from formation_drake.kernels.position_loop import (
     PARAMS,
     position_loop_step,
 )
-from formation_drake.scenario import PositionLoopConfig
 from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view, releases_views
+
+if TYPE_CHECKING:  # a config type in signatures only: systems sit below scenario
+    from formation_drake.scenario import PositionLoopConfig
 
 
 class PositionLoop(LeafSystem, KeptViews):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
@@ -13,7 +15,9 @@ from formation_drake.allocation import (
     identity_allocation,
 )
 from formation_drake.errors import UserError
-from formation_drake.scenario import AllocationConfig
+
+if TYPE_CHECKING:  # a config type in signatures only: systems sit below scenario
+    from formation_drake.scenario import AllocationConfig
 
 
 class TargetAllocator(LeafSystem):
