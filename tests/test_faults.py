@@ -348,7 +348,8 @@ def test_stdout_closed_early_exits_quietly_and_writes_everything(tmp_path: Path)
     err = proc.stderr.read().decode()
     proc.stderr.close()
     proc.wait(timeout=120)
-    assert first.startswith(b"triangle_line with fsmc (loop_gains = [10, 10, 10]) on wheeled: 3 robots")
+    header = b"triangle_line with fsmc (loop_gains = [10, 10, 10]) on wheeled: 3 robots"
+    assert first.startswith(header)
     assert proc.returncode == EXIT_BROKEN_PIPE, err
     assert "Traceback" not in err and "BrokenPipe" not in err
     assert (out / "metrics.json").is_file() and (out / "index.html").is_file()
