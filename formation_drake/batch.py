@@ -18,6 +18,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterable
+from pathlib import Path
 
 from formation_drake.blocks import BlockSpec
 from formation_drake.errors import UserError
@@ -256,6 +257,21 @@ class _Cluster:
             self._own_client.close()
         if self._cluster is not None:
             self._cluster.close()
+
+
+def open_table(path: Path, specs: Iterable[RunSpec]) -> tuple[ResultTable, int]:
+    """The results table at `path`, repaired, and how many of `specs` it still lacks."""
+    table = ResultTable(path)
+    table.repair()
+    done = table.completed_run_ids()
+    return table, len({s.run_id for s in specs} - done)
+
+
+def where_runs(workers: int | None, scheduler: str | None, local: str) -> str:
+    """Where a study's runs execute, for its first line ("on a local cluster", ...)."""
+    if workers == 0:
+        return "in this process"
+    return f"on {scheduler}" if scheduler else local
 
 
 def run_many(

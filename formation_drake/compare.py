@@ -24,19 +24,20 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from formation_drake import atomic_io, randomization
+from formation_drake import atomic_io, options, randomization
 from formation_drake.atomic_io import write_json
 from formation_drake.batch import (
     STATUS_OK,
-    ResultTable,
     RunSpec,
+    open_table,
     prepare_scenario,
     run_many,
     scenario_field_paths,
+    where_runs,
 )
 from formation_drake.blocks import BlockSpec
 from formation_drake.configs import describe_params
-from formation_drake.errors import EXIT_RUN_FAILED, ArgumentParser, UserError, cli_entry
+from formation_drake.errors import EXIT_RUN_FAILED, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.registry import config_type, file_texts, parse_block_spec, resolve_option
 from formation_drake.scenario import load_scenario, moved_field_message, resolve_scenario_path
@@ -101,19 +102,18 @@ examples:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Command-line interface of `compare` (SPEC section 1)."""
-    p = ArgumentParser(
-        prog="python -m formation_drake.compare",
-        description="Paired comparison of controllers: every controller runs on the same "
+    """Command-line interface of `compare` (README "The verbs")."""
+    p = options.verb_parser(
+        "compare",
+        "Paired comparison of controllers: every controller runs on the same "
         "seeds (identical start poses, disturbances and noise); prints and writes a "
         "Table-2-style table (per robot and mean, paper units, mean ± std over seeds), "
         "the paired statistics of every controller against the first (difference with "
         "95 % CI, ratio, paired t and Wilcoxon p, Holm-corrected) and the figures of "
         "the paper's Fig. 8-11 plus chattering.",
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        EPILOG,
     )
-    p.add_argument("scenario", help="shipped scenario name (e.g. triangle_curve) or YAML path")
+    options.add_scenario(p)
     p.add_argument(
         "--controllers",
         nargs="+",
@@ -138,29 +138,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="use seeds S..S+K-1 instead (default 0)",
     )
-    p.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
-    p.add_argument(
-        "--out", type=Path, help="output folder (default runs/compare-<scenario>-<UTC>)"
-    )
-    p.add_argument(
-        "--workers",
-        type=int,
-        metavar="N",
-        help="worker processes of the local Dask cluster (default: one per core); "
-        "0 = run serially in this process",
-    )
-    p.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="a running Dask scheduler (tcp://host:8786) instead of a local cluster",
-    )
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field by dotted path (repeatable; applied last)",
-    )
+    options.add_duration(p)
+    options.add_out(p, "runs/compare-<scenario>-<UTC>")
+    options.add_dask(p)
+    options.add_set(p, "repeatable; applied last")
     p.add_argument(
         "--actual-environment",
         action="store_true",
@@ -174,17 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="paired: paired t-test and Wilcoxon on the per-seed differences (default); "
         "welch: Welch's unpaired t-test",
     )
-    p.add_argument(
-        "--allow-identical-seeds",
-        action="store_true",
-        help="run even if the randomization section leaves every seed the same run",
-    )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument(
-        "--allow-failures",
-        action="store_true",
-        help="exit 0 even when runs failed (by default any failed run gives exit status 3)",
-    )
+    options.add_study_flags(p)
     return p
 
 
@@ -573,17 +544,8 @@ def main(argv: list[str] | None = None) -> int:
     specs = comparison_specs(args.scenario, blocks, seeds, args.duration, overrides, files)
     out = check_out_dir(args.out if args.out else default_out_dir(args.scenario))
     table_path, log_dir = out / "runs.csv", out / "runs"
-    table = ResultTable(table_path)
-    table.repair()
-    done = table.completed_run_ids()
-    todo = len({s.run_id for s in specs} - done)
-    where = (
-        "in this process"
-        if args.workers == 0
-        else f"on {args.scheduler}"
-        if args.scheduler
-        else "on a local Dask cluster"
-    )
+    table, todo = open_table(table_path, specs)
+    where = where_runs(args.workers, args.scheduler, "on a local Dask cluster")
     print(
         f"compare {args.scenario}: {len(controllers)} controllers x {len(seeds)} seeds = "
         f"{len(specs)} runs; {len(specs) - todo} already done in {out}/, {todo} to run "

@@ -18,7 +18,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from formation_drake import atomic_io, run_spec
-from formation_drake.errors import ArgumentParser, UserError, cli_entry, exit_process, say
+from formation_drake.errors import UserError, cli_entry, exit_process, say
+from formation_drake.options import add_duration, add_out, add_scenario, add_set, verb_parser
 from formation_drake.registry import add_block_arguments
 from formation_drake.run_spec import RunSpec
 
@@ -38,19 +39,39 @@ examples:
       --controller '{name: fsmc, params: {loop_gains: [5, 5, 5]}, label: fsmc_c5}'
 """
 
+# The switches of `run`: (flag, help).
+FLAGS = (
+    (
+        "--force",
+        "write into an --out folder that holds an earlier run (its files are replaced)",
+    ),
+    ("--no-meshcat", "no Meshcat server, no replay.html"),
+    (
+        "--no-wait",
+        "exit once the results are written; by default, with a terminal on stdin, "
+        "Meshcat keeps showing the recording until Enter, Ctrl-C or simulation.meshcat_wait s",
+    ),
+    ("--realtime", "pace the simulation at real time"),
+    (
+        "--movie",
+        "also write movie.mp4 and movie.gif of the top-down view from log.npz "
+        "(python -m formation_drake.movie; needs imageio-ffmpeg or an ffmpeg)",
+    ),
+    ("--interactive", "live tuning: Meshcat sliders for the gains and a stop button (real time)"),
+)
+
 
 def build_parser() -> argparse.ArgumentParser:
     """Command-line interface of `run` (README "The verbs")."""
-    p = ArgumentParser(
-        prog="python -m formation_drake.run",
-        description="Simulate one formation-control scenario on Drake, print the paper's "
+    p = verb_parser(
+        "run",
+        "Simulate one formation-control scenario on Drake, print the paper's "
         "metrics table and write figures, logs, the diagram and a Meshcat replay.",
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        EPILOG,
     )
-    p.add_argument("scenario", help="shipped scenario name (e.g. triangle_curve) or YAML path")
+    add_scenario(p)
     add_block_arguments(p)
-    p.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
+    add_duration(p)
     p.add_argument(
         "--seed",
         type=int,
@@ -58,40 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
         "disturbance phases, sensor noise): the run compare and sweep make at seed K "
         "(default: the nominal scenario)",
     )
-    p.add_argument(
-        "--out", type=Path, help="output folder (default runs/<scenario>-<controller>-<UTC>)"
-    )
-    p.add_argument(
-        "--force",
-        action="store_true",
-        help="write into an --out folder that holds an earlier run (its files are replaced)",
-    )
-    p.add_argument("--no-meshcat", action="store_true", help="no Meshcat server, no replay.html")
-    p.add_argument(
-        "--no-wait",
-        action="store_true",
-        help="exit once the results are written; by default, with a terminal on stdin, "
-        "Meshcat keeps showing the recording until Enter, Ctrl-C or simulation.meshcat_wait s",
-    )
-    p.add_argument("--realtime", action="store_true", help="pace the simulation at real time")
-    p.add_argument(
-        "--movie",
-        action="store_true",
-        help="also write movie.mp4 and movie.gif of the top-down view from log.npz "
-        "(python -m formation_drake.movie; needs imageio-ffmpeg or an ffmpeg)",
-    )
-    p.add_argument(
-        "--interactive",
-        action="store_true",
-        help="live tuning: Meshcat sliders for the gains and a stop button (real time)",
-    )
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field by dotted path (repeatable)",
-    )
+    add_out(p, "runs/<scenario>-<controller>-<UTC>")
+    for flag, text in FLAGS:
+        p.add_argument(flag, action="store_true", help=text)
+    add_set(p)
     return p
 
 
@@ -192,15 +183,9 @@ def execute_run(
         from formation_drake.report.movie import ffmpeg_exe
 
         ffmpeg_exe()
+    wait = pipeline.BROWSER_WAIT if browser_wait is None else browser_wait
     run = pipeline.start_run(
-        s,
-        Path(out_dir),
-        meshcat=meshcat,
-        interactive=interactive,
-        quiet=quiet,
-        browser_wait=pipeline.BROWSER_WAIT if browser_wait is None else browser_wait,
-        tuner_hook=tuner_hook,
-        keep_serving=keep_serving,
+        s, Path(out_dir), meshcat, interactive, quiet, wait, tuner_hook, keep_serving
     )
     result = pipeline.simulate_run(run, realtime=realtime or interactive)
     if not quiet:

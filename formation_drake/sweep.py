@@ -22,18 +22,11 @@ import math
 import sys
 from pathlib import Path
 
-from formation_drake import atomic_io
+from formation_drake import atomic_io, options
 from formation_drake.atomic_io import write_json, write_text
-from formation_drake.batch import (
-    STATUS_OK,
-    ResultTable,
-    RunSpec,
-    prepare_scenario,
-    run_many,
-    scenario_field_paths,
-)
+from formation_drake.batch import STATUS_OK, open_table, run_many, where_runs
 from formation_drake.blocks import BlockSpec
-from formation_drake.errors import EXIT_RUN_FAILED, ArgumentParser, UserError, cli_entry
+from formation_drake.errors import EXIT_RUN_FAILED, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.randomization import check_seeds_differ, describe
 from formation_drake.registry import (
@@ -42,6 +35,7 @@ from formation_drake.registry import (
     parse_block_spec,
     resolve_option,
 )
+from formation_drake.run_spec import RunSpec, prepare_scenario, scenario_field_paths
 from formation_drake.safety import safety_counts
 from formation_drake.scenario import load_scenario, moved_field_message
 
@@ -92,15 +86,14 @@ SUMMARY_METRICS = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Command-line interface of `sweep` (SPEC section 1)."""
-    p = ArgumentParser(
-        prog="python -m formation_drake.sweep",
-        description="Run the cartesian product of scenario overrides times seeds in "
+    """Command-line interface of `sweep` (README "The verbs")."""
+    p = options.verb_parser(
+        "sweep",
+        "Run the cartesian product of scenario overrides times seeds in "
         "parallel on Dask and collect one table of metrics (one row per run).",
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        EPILOG,
     )
-    p.add_argument("scenario", help="shipped scenario name (e.g. triangle_curve) or YAML path")
+    options.add_scenario(p)
     p.add_argument(
         "--grid",
         action="append",
@@ -111,33 +104,14 @@ def build_parser() -> argparse.ArgumentParser:
         "repeatable, the grids multiply",
     )
     p.add_argument("--seeds", type=int, default=1, metavar="K", help="seeds 0..K-1 (default 1)")
-    p.add_argument(
-        "--scheduler", metavar="ADDRESS", help="a running Dask scheduler (tcp://host:8786)"
-    )
-    p.add_argument(
-        "--workers",
-        type=int,
-        metavar="N",
-        help="worker processes of the local cluster (default: one per core); 0 = run "
-        "serially in this process",
-    )
-    p.add_argument("--duration", type=float, help="simulated seconds (default: scenario's)")
+    options.add_dask(p)
+    options.add_duration(p)
     add_block_arguments(p)
-    p.add_argument("--out", type=Path, help="output folder (default runs/sweep-<scenario>-<UTC>)")
+    options.add_out(p, "runs/sweep-<scenario>-<UTC>")
     p.add_argument(
         "--save-logs", action="store_true", help="also write <out>/logs/<run_id>/log.npz"
     )
-    p.add_argument(
-        "--allow-identical-seeds",
-        action="store_true",
-        help="run even if the randomization section leaves every seed the same run",
-    )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument(
-        "--allow-failures",
-        action="store_true",
-        help="exit 0 even when runs failed (by default any failed run gives exit status 3)",
-    )
+    options.add_study_flags(p)
     return p
 
 
@@ -405,17 +379,8 @@ def main(argv: list[str] | None = None) -> int:
     points, specs = make_specs(args)
     out = check_out_dir(args.out if args.out else default_out_dir(args.scenario))
     table_path = out / "results.csv"
-    table = ResultTable(table_path)
-    table.repair()
-    done = table.completed_run_ids()
-    todo = len({s.run_id for s in specs} - done)
-    where = (
-        "in this process"
-        if args.workers == 0
-        else f"on {args.scheduler}"
-        if args.scheduler
-        else "on a local cluster"
-    )
+    table, todo = open_table(table_path, specs)
+    where = where_runs(args.workers, args.scheduler, "on a local cluster")
     print(
         f"sweep {args.scenario}: {len(points)} grid point(s) x {args.seeds} seed(s) = "
         f"{len(specs)} runs; {len(specs) - todo} already done in {out}/, {todo} to run {where}"
