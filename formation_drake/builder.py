@@ -1,4 +1,6 @@
-"""Scenario + block names -> Drake Diagram: composes blocks by their contract (SPEC 2).
+"""Scenario + block names -> Drake Diagram: composes blocks by their contract.
+
+README "Architecture" and docs/visualization.md show the result.
 
 The diagram reads like the paper's Fig. 4 (three closed loops) and Fig. 6 (fuzzy
 sliding-mode structure):
@@ -268,30 +270,40 @@ def _connect(builder: DiagramBuilder, src: OutputPort, placed: PlacedBlock, port
         builder.Connect(src, dst)
 
 
-def build_diagram(
-    scenario: Scenario,
-    controller: str | None = None,
-    meshcat: Meshcat | None = None,
-    with_loggers: bool = True,
-    plant: str | None = None,
-) -> BuiltDiagram:
-    """Assemble the closed loop of Fig. 4/6 for `scenario` with its blocks.
+@dataclass
+class _Wiring:
+    """What the stages of `build_diagram` share: the builder and the run's sizes."""
 
-    Args:
-        scenario: a validated scenario.
-        controller: overrides scenario.controller.name (any block name, see
-            `formation_drake.registry`).
-        meshcat: if given, a FormationVisualizer publishes to it (and Drake's
-            MeshcatVisualizer, for a plant with a ``geometry_query`` port).
-        with_loggers: add the VectorLogSinks a simulation needs; the picture of the
-            diagram is drawn without them so that it reads like Fig. 4 and 6.
-        plant: overrides scenario.plant.name.
+    builder: DiagramBuilder
+    n: int  # robots
+    period: float  # control period [s]
+    systems: dict[str, object] = field(default_factory=dict)
+    tunables: dict[str, tuple] = field(default_factory=dict)
+
+
+@dataclass
+class _Controller:
+    """The controller stage's outputs: its placed block and the signals it provides."""
+
+    block: object  # the Block the registry made
+    config: object  # its config (params over defaults)
+    placed: PlacedBlock
+    commands: dict[str, OutputPort]  # v_c, w_c as logged
+    gains: dict[str, OutputPort]  # the switching gains q_v, q_w
+    scheduler: str | None = None
+    scheduler_config: object = None
+
+
+def _resolved_blocks(
+    s: Scenario, controller: str | None, plant: str | None
+) -> tuple[Scenario, Entry, Entry]:
+    """The scenario with the chosen blocks, and their registry entries.
+
+    Another block than the scenario's starts from its own defaults (its params belong to
+    the block the scenario names; `scenario.apply_block_spec`).
     """
-    s = scenario
     ctrl_spec = controller or s.controller.name
     plant_spec = plant or s.plant.name
-    # Another block than the scenario's starts from its own defaults (its params belong
-    # to the block the scenario names; `scenario.apply_block_spec`).
     ctrl_params = (
         s.controller.params if same_block("controller", s.controller.name, ctrl_spec) else {}
     )
@@ -305,192 +317,299 @@ def build_diagram(
         "--controller" if controller else "controller.name", "controller", ctrl_spec
     )
     plant_entry = resolve_option("--plant" if plant else "plant.name", "plant", plant_spec)
+    return s, ctrl_entry, plant_entry
+
+
+def _add_plant(w: _Wiring, s: Scenario, entry: Entry) -> tuple[Block, PlacedBlock]:
+    """The plant block (docs/equations.md "Plant"), from ``plant``."""
+    block, kind = make_block(entry, s, w.n, w.period, s.plant.params, "plant.params")
+    return block, place_block(w.builder, entry, block, kind, w.n)
+
+
+def _add_disturbance(w: _Wiring, robots: PlacedBlock, config: object, phases: np.ndarray) -> None:
+    """The disturbance source at the plant's ``disturbance`` input, from ``disturbance``."""
+    if "disturbance" in robots.inputs:
+        source = w.builder.AddNamedSystem(
+            "disturbance_source", make_disturbance_source(config, phases)
+        )
+        _connect(w.builder, source.get_output_port(0), robots, "disturbance")
+
+
+def _add_reference(
+    w: _Wiring, s: Scenario, state: OutputPort, slots: np.ndarray, targets: np.ndarray
+) -> tuple[TargetAllocator, VirtualLeader]:
+    """Allocation and virtual leader (docs/allocation.md; docs/equations.md "Virtual
+    leader and formation"), from ``allocation`` and ``leader``."""
+    b = w.builder
+    allocator = b.AddNamedSystem(
+        "target_allocator",
+        TargetAllocator(w.n, targets, s.allocation, s.robot.footprint_radius),
+    )
+    b.Connect(state, allocator.GetInputPort("initial_robot_state"))
+    sl = s.leader
+    leader = b.AddNamedSystem(
+        "virtual_leader",
+        VirtualLeader(slots, sl.start, sl.linear_speed, sl.angular_speed, w.n),
+    )
+    b.Connect(allocator.GetOutputPort("allocation"), leader.GetInputPort("allocation"))
+    return allocator, leader
+
+
+def _add_sensing(w: _Wiring, state: OutputPort, sensor_noise: object) -> OutputPort:
+    """What the controllers see: the true state, or the state plus seeded sensor noise
+    (``environment.sensor_noise``)."""
+    noise_std = np.tile(np.asarray(sensor_noise, dtype=float), w.n)
+    if not np.any(noise_std > 0):
+        return state
+    b, size = w.builder, 5 * w.n
+    noise = b.AddNamedSystem(
+        "sensor_noise", RandomSource(RandomDistribution.kGaussian, size, w.period)
+    )
+    scale = b.AddNamedSystem("sensor_noise_std", Gain(noise_std))
+    adder = b.AddNamedSystem("measured_state", Adder(2, size))
+    b.Connect(noise.get_output_port(0), scale.get_input_port())
+    b.Connect(state, adder.get_input_port(0))
+    b.Connect(scale.get_output_port(), adder.get_input_port(1))
+    return adder.get_output_port()
+
+
+def _add_gain_scheduler(
+    w: _Wiring, s: Scenario, ctrl_entry: Entry, block: Block, loops: PlacedBlock
+) -> tuple[dict[str, OutputPort], str, object]:
+    """The speed loops' gain scheduler block (docs/fuzzy_gain.md): its gains, name and
+    config."""
+    sched = block.gain_scheduler
+    sched = sched if isinstance(sched, BlockSpec) else BlockSpec(str(sched))
+    entry = resolve("gain_scheduler", sched.name)
+    made, sched_kind = make_block(
+        entry, s, w.n, w.period, dict(sched.params), f"{ctrl_entry.name}.gain_scheduler.params"
+    )
+    scheduler = place_block(w.builder, entry, made, sched_kind, w.n)
+    w.tunables.update(made.tunables)
+    config = block_config(entry, dict(sched.params), "gain_scheduler.params")
+    w.systems.update(scheduler.systems)
+    for port in SLIDING_VARIABLES:
+        if port in loops.outputs:
+            _connect(w.builder, loops.outputs[port], scheduler, port)
+        elif port in scheduler.inputs:
+            raise UserError(
+                f"block {scheduler.name!r}: needs input {port!r}, which the speed "
+                f"loops {loops.name!r} do not output"
+            )
+    return {k: scheduler.outputs[k] for k in SWITCHING_GAINS}, entry.name, config
+
+
+def _add_controller(
+    w: _Wiring, s: Scenario, entry: Entry, reference: OutputPort, measured: OutputPort
+) -> _Controller:
+    """The controller block (docs/controllers.md; docs/equations.md "Three closed
+    loops"), from ``controller``: a whole controller, or the paper's position loop with a
+    ``speed_loops`` block (and its gain scheduler) behind it."""
+    b, c = w.builder, s.controller
+    block, kind = make_block(entry, s, w.n, w.period, c.params, "controller.params")
+    config = block_config(entry, c.params, "controller.params")
+    commands: dict[str, OutputPort] = {}
+    sched_name, sched_config = None, None
+    if kind == "speed_loops":
+        gain, pl_config = position_loop_settings(config)
+        position = b.AddNamedSystem("position_loop", PositionLoop(w.n, w.period, gain, pl_config))
+        b.Connect(reference, position.GetInputPort("reference"))
+        b.Connect(measured, position.GetInputPort("robot_state"))
+        w.systems["position_loop"] = position
+        if pl_config.law == "smc":
+            w.tunables["C1"] = (
+                gain,
+                lambda root, v: position.set_gain(position.GetMyMutableContextFromRoot(root), v),
+            )
+        placed = place_block(b, entry, block, kind, w.n)
+        for port in ("linear_velocity_command", "angular_velocity_command"):
+            commands[port] = position.GetOutputPort(port)
+            _connect(b, commands[port], placed, port)
+        _connect(b, measured, placed, "robot_state")
+        gains = {k: placed.outputs[k] for k in SWITCHING_GAINS if k in placed.outputs}
+        needs = [k for k in SWITCHING_GAINS if k in placed.inputs]
+        if block.gain_scheduler is not None:
+            gains, sched_name, sched_config = _add_gain_scheduler(w, s, entry, block, placed)
+        for port in needs:
+            if port not in gains or port in placed.outputs:
+                raise UserError(
+                    f"block {placed.name!r}: input port {port!r} needs a gain scheduler "
+                    "(set Block(gain_scheduler=...))"
+                )
+            _connect(b, gains[port], placed, port)
+    else:
+        placed = place_block(b, entry, block, kind, w.n)
+        _connect(b, reference, placed, "reference")
+        _connect(b, measured, placed, "robot_state")
+        for port in ("linear_velocity_command", "angular_velocity_command"):
+            if port in placed.outputs:
+                commands[port] = placed.outputs[port]
+        gains = {k: placed.outputs[k] for k in SWITCHING_GAINS if k in placed.outputs}
+    w.systems.update(placed.systems)
+    return _Controller(block, config, placed, commands, gains, sched_name, sched_config)
+
+
+def _add_actuation(
+    w: _Wiring, ctrl: PlacedBlock, robots: PlacedBlock, environment: object
+) -> OutputPort:
+    """The wheel torques into the plant: the torque mix, then the actuation delay and
+    the torque limit of ``environment``; returns the applied torque."""
+    b, n = w.builder, w.n
+    if "wheel_torque" in ctrl.outputs:
+        torque = ctrl.outputs["wheel_torque"]
+    elif n <= DENSE_MIX_MAX_ROBOTS:
+        # u_R = (u_S + u_D)/2, u_L = (u_S - u_D)/2 (docs/equations.md "Three closed loops").
+        mux = b.AddNamedSystem("torque_sum_difference", Multiplexer([n, n]))
+        b.Connect(ctrl.outputs["torque_sum"], mux.get_input_port(0))
+        b.Connect(ctrl.outputs["torque_difference"], mux.get_input_port(1))
+        mix = b.AddNamedSystem("wheel_torque_mix", make_dense_mix(n))
+        b.Connect(mux.get_output_port(0), mix.get_input_port())
+        torque = mix.get_output_port()
+    else:
+        mix = b.AddNamedSystem("wheel_torque_mix", WheelTorqueMix(n))
+        b.Connect(ctrl.outputs["torque_sum"], mix.GetInputPort("torque_sum"))
+        b.Connect(ctrl.outputs["torque_difference"], mix.GetInputPort("torque_difference"))
+        torque = mix.GetOutputPort("wheel_torque")
+    if environment.actuation_delay:
+        delay = b.AddNamedSystem("actuation_delay", DiscreteTimeDelay(w.period, 1, 2 * n))
+        b.Connect(torque, delay.get_input_port())
+        torque = delay.get_output_port()
+    if environment.torque_limit > 0:
+        lim = environment.torque_limit
+        sat = b.AddNamedSystem(
+            "torque_limit", Saturation(np.full(2 * n, -lim), np.full(2 * n, lim))
+        )
+        b.Connect(torque, sat.get_input_port())
+        torque = sat.get_output_port()
+    _connect(b, torque, robots, "wheel_torque")
+    return torque
+
+
+def _control_signals(
+    torque: OutputPort, ctrl: _Controller, robots: PlacedBlock
+) -> list[tuple[str, OutputPort]]:
+    """The control-rate log's columns: the applied torque, then whichever of q_v, q_w,
+    s_v, s_w the blocks provide, then the blocks' own signals under their port names."""
+    placed = ctrl.placed
+    ports: list[tuple[str, OutputPort]] = [("torque", torque)]
+    for port, key in LOG_KEYS.items():
+        if port in ctrl.gains and port in SWITCHING_GAINS:
+            ports.append((key, ctrl.gains[port]))
+        elif port in placed.outputs and port in SLIDING_VARIABLES:
+            ports.append((key, placed.outputs[port]))
+    for block in (placed, robots):
+        for sig in block.block.signals:
+            if sig in RESERVED_LOG_KEYS or any(k == sig for k, _ in ports):
+                raise UserError(
+                    f"block {block.name!r}: signal {sig!r} clashes with a logged signal "
+                    "of the same name; rename the port"
+                )
+            ports.append((sig, block.outputs[sig]))
+    return ports
+
+
+def _add_logging(
+    w: _Wiring,
+    sim: object,
+    signals: dict[str, OutputPort],
+    control: list[tuple[str, OutputPort]],
+    commands: dict[str, OutputPort],
+) -> dict[str, VectorLogSink]:
+    """The VectorLogSinks of ``simulation.log_period`` and ``control_log_period``.
+
+    One sink at the control rate for all control signals: each sink is one more event
+    per control tick.
+    """
+    b = w.builder
+    stacked_control = _stack(b, "control_signals", [p for _, p in control])
+    loggers = {key: _log(b, port, sim.log_period, key) for key, port in signals.items()}
+    loggers["control"] = _log(b, stacked_control, sim.control_log_period, "control_signals")
+    if len(commands) == 2:
+        stacked = _stack(b, "velocity_commands", list(commands.values()))
+        loggers["commands"] = _log(b, stacked, sim.log_period, "velocity_commands")
+    return loggers
+
+
+def _add_visualization(
+    w: _Wiring,
+    meshcat: Meshcat,
+    period: float,
+    state: OutputPort,
+    reference: OutputPort,
+    leader: VirtualLeader,
+    robots: PlacedBlock,
+) -> None:
+    """The live Meshcat view (``simulation.meshcat_period``), and Drake's own
+    MeshcatVisualizer for a plant with a ``geometry_query`` port."""
+    b = w.builder
+    viz = b.AddNamedSystem("meshcat_visualizer", FormationVisualizer(meshcat, w.n, period))
+    b.Connect(state, viz.GetInputPort("robot_state"))
+    b.Connect(reference, viz.GetInputPort("reference"))
+    b.Connect(leader.GetOutputPort("leader_pose"), viz.GetInputPort("leader_pose"))
+    w.systems["meshcat_visualizer"] = viz
+    if "geometry_query" in robots.outputs:
+        from pydrake.geometry import MeshcatVisualizer
+
+        MeshcatVisualizer.AddToBuilder(b, robots.outputs["geometry_query"], meshcat)
+        viz.use_oblique_camera()  # 3-D robots: a view that can be orbited
+
+
+def build_diagram(
+    scenario: Scenario,
+    controller: str | None = None,
+    meshcat: Meshcat | None = None,
+    with_loggers: bool = True,
+    plant: str | None = None,
+) -> BuiltDiagram:
+    """Assemble the closed loop of Fig. 4/6 for `scenario` with its blocks.
+
+    One stage per part of the loop, each reading its own section of the scenario, in
+    the order that fixes the systems' order and the seeded draws: plant, disturbance,
+    reference, sensing, controller, actuation, logging, visualization.
+
+    Args:
+        scenario: a validated scenario.
+        controller: overrides scenario.controller.name (any block name, see
+            `formation_drake.registry`).
+        meshcat: if given, a FormationVisualizer publishes to it (and Drake's
+            MeshcatVisualizer, for a plant with a ``geometry_query`` port).
+        with_loggers: add the VectorLogSinks a simulation needs; the picture of the
+            diagram is drawn without them so that it reads like Fig. 4 and 6.
+        plant: overrides scenario.plant.name.
+    """
+    s, ctrl_entry, plant_entry = _resolved_blocks(scenario, controller, plant)
     rng = np.random.default_rng(s.simulation.seed)
     slots, targets = scenario_slots(s)
     n = s.formation.num_robots if s.formation.shape != "explicit" else len(s.formation.slots)
     if len(slots) < n:
         raise UserError(f"allocation: {len(slots)} target points for {n} robots")
     x0 = initial_state(s, targets, n, rng)
-    period = 1.0 / s.controller.rate_hz
-    c = s.controller
+    w = _Wiring(DiagramBuilder(), n, 1.0 / s.controller.rate_hz)
 
-    builder = DiagramBuilder()
-    plant_block, kind = make_block(plant_entry, s, n, period, s.plant.params, "plant.params")
-    robots = place_block(builder, plant_entry, plant_block, kind, n)
+    plant_block, robots = _add_plant(w, s, plant_entry)
     phases = disturbance_phases(s.disturbance, n, rng, randomization.random_phase(s))
-    if "disturbance" in robots.inputs:
-        disturbance = builder.AddNamedSystem(
-            "disturbance_source", make_disturbance_source(s.disturbance, phases)
-        )
-        _connect(builder, disturbance.get_output_port(0), robots, "disturbance")
+    _add_disturbance(w, robots, s.disturbance, phases)
     state = robots.outputs["state"]
-
-    allocator = builder.AddNamedSystem(
-        "target_allocator", TargetAllocator(n, targets, s.allocation, s.robot.footprint_radius)
-    )
-    builder.Connect(state, allocator.GetInputPort("initial_robot_state"))
-    leader = builder.AddNamedSystem(
-        "virtual_leader",
-        VirtualLeader(slots, s.leader.start, s.leader.linear_speed, s.leader.angular_speed, n),
-    )
-    builder.Connect(allocator.GetOutputPort("allocation"), leader.GetInputPort("allocation"))
+    allocator, leader = _add_reference(w, s, state, slots, targets)
     reference = leader.GetOutputPort("reference")
-
-    # What the controllers see: the true state, or the state plus seeded sensor noise.
-    measured = state
-    noise_std = np.tile(np.asarray(s.environment.sensor_noise, dtype=float), n)
-    if np.any(noise_std > 0):
-        noise = builder.AddNamedSystem(
-            "sensor_noise", RandomSource(RandomDistribution.kGaussian, 5 * n, period)
-        )
-        scale = builder.AddNamedSystem("sensor_noise_std", Gain(noise_std))
-        adder = builder.AddNamedSystem("measured_state", Adder(2, 5 * n))
-        builder.Connect(noise.get_output_port(0), scale.get_input_port())
-        builder.Connect(measured, adder.get_input_port(0))
-        builder.Connect(scale.get_output_port(), adder.get_input_port(1))
-        measured = adder.get_output_port()
-
-    systems: dict[str, object] = {}
-    ctrl_block, ctrl_kind = make_block(ctrl_entry, s, n, period, c.params, "controller.params")
-    ctrl_config = block_config(ctrl_entry, c.params, "controller.params")
-    tunables: dict[str, tuple] = {}
-    sched_name, sched_config = None, None
-    commands: dict[str, OutputPort] = {}  # v_c, w_c as logged
-    if ctrl_kind == "speed_loops":
-        gain, pl_config = position_loop_settings(ctrl_config)
-        position = builder.AddNamedSystem(
-            "position_loop", PositionLoop(n, period, gain, pl_config)
-        )
-        builder.Connect(reference, position.GetInputPort("reference"))
-        builder.Connect(measured, position.GetInputPort("robot_state"))
-        systems["position_loop"] = position
-        if pl_config.law == "smc":
-            tunables["C1"] = (
-                gain,
-                lambda root, v: position.set_gain(position.GetMyMutableContextFromRoot(root), v),
-            )
-        loops = place_block(builder, ctrl_entry, ctrl_block, ctrl_kind, n)
-        for port in ("linear_velocity_command", "angular_velocity_command"):
-            commands[port] = position.GetOutputPort(port)
-            _connect(builder, commands[port], loops, port)
-        _connect(builder, measured, loops, "robot_state")
-        gains = {k: loops.outputs[k] for k in SWITCHING_GAINS if k in loops.outputs}
-        needs = [k for k in SWITCHING_GAINS if k in loops.inputs]
-        if ctrl_block.gain_scheduler is not None:
-            sched = ctrl_block.gain_scheduler
-            sched = sched if isinstance(sched, BlockSpec) else BlockSpec(str(sched))
-            entry = resolve("gain_scheduler", sched.name)
-            made, sched_kind = make_block(
-                entry, s, n, period, dict(sched.params), f"{ctrl_entry.name}.gain_scheduler.params"
-            )
-            scheduler = place_block(builder, entry, made, sched_kind, n)
-            tunables.update(made.tunables)
-            sched_name = entry.name
-            sched_config = block_config(entry, dict(sched.params), "gain_scheduler.params")
-            systems.update(scheduler.systems)
-            for port in SLIDING_VARIABLES:
-                if port in loops.outputs:
-                    _connect(builder, loops.outputs[port], scheduler, port)
-                elif port in scheduler.inputs:
-                    raise UserError(
-                        f"block {scheduler.name!r}: needs input {port!r}, which the speed "
-                        f"loops {loops.name!r} do not output"
-                    )
-            gains = {k: scheduler.outputs[k] for k in SWITCHING_GAINS}
-        for port in needs:
-            if port not in gains or port in loops.outputs:
-                raise UserError(
-                    f"block {loops.name!r}: input port {port!r} needs a gain scheduler "
-                    "(set Block(gain_scheduler=...))"
-                )
-            _connect(builder, gains[port], loops, port)
-        ctrl = loops
-    else:
-        ctrl = place_block(builder, ctrl_entry, ctrl_block, ctrl_kind, n)
-        _connect(builder, reference, ctrl, "reference")
-        _connect(builder, measured, ctrl, "robot_state")
-        for port in ("linear_velocity_command", "angular_velocity_command"):
-            if port in ctrl.outputs:
-                commands[port] = ctrl.outputs[port]
-        gains = {k: ctrl.outputs[k] for k in SWITCHING_GAINS if k in ctrl.outputs}
-    systems.update(ctrl.systems)
-
-    if "wheel_torque" in ctrl.outputs:
-        torque = ctrl.outputs["wheel_torque"]
-    elif n <= DENSE_MIX_MAX_ROBOTS:
-        # u_R = (u_S + u_D)/2, u_L = (u_S - u_D)/2 (SPEC section 5).
-        mux = builder.AddNamedSystem("torque_sum_difference", Multiplexer([n, n]))
-        builder.Connect(ctrl.outputs["torque_sum"], mux.get_input_port(0))
-        builder.Connect(ctrl.outputs["torque_difference"], mux.get_input_port(1))
-        mix = builder.AddNamedSystem("wheel_torque_mix", make_dense_mix(n))
-        builder.Connect(mux.get_output_port(0), mix.get_input_port())
-        torque = mix.get_output_port()
-    else:
-        mix = builder.AddNamedSystem("wheel_torque_mix", WheelTorqueMix(n))
-        builder.Connect(ctrl.outputs["torque_sum"], mix.GetInputPort("torque_sum"))
-        builder.Connect(ctrl.outputs["torque_difference"], mix.GetInputPort("torque_difference"))
-        torque = mix.GetOutputPort("wheel_torque")
-    if s.environment.actuation_delay:
-        delay = builder.AddNamedSystem("actuation_delay", DiscreteTimeDelay(period, 1, 2 * n))
-        builder.Connect(torque, delay.get_input_port())
-        torque = delay.get_output_port()
-    if s.environment.torque_limit > 0:
-        lim = s.environment.torque_limit
-        sat = builder.AddNamedSystem(
-            "torque_limit", Saturation(np.full(2 * n, -lim), np.full(2 * n, lim))
-        )
-        builder.Connect(torque, sat.get_input_port())
-        torque = sat.get_output_port()
-    _connect(builder, torque, robots, "wheel_torque")
-
-    # The control-rate log: the applied torque, then whichever of q_v, q_w, s_v, s_w the
-    # blocks provide, then the blocks' own signals under their port names.
-    control_ports: list[tuple[str, OutputPort]] = [("torque", torque)]
-    for port, key in LOG_KEYS.items():
-        if port in gains and port in SWITCHING_GAINS:
-            control_ports.append((key, gains[port]))
-        elif port in ctrl.outputs and port in SLIDING_VARIABLES:
-            control_ports.append((key, ctrl.outputs[port]))
-    for placed in (ctrl, robots):
-        for sig in placed.block.signals:
-            if sig in RESERVED_LOG_KEYS or any(k == sig for k, _ in control_ports):
-                raise UserError(
-                    f"block {placed.name!r}: signal {sig!r} clashes with a logged signal "
-                    "of the same name; rename the port"
-                )
-            control_ports.append((sig, placed.outputs[sig]))
-    control_layout = tuple((key, port.size()) for key, port in control_ports)
-
-    sim = s.simulation
+    measured = _add_sensing(w, state, s.environment.sensor_noise)
+    ctrl = _add_controller(w, s, ctrl_entry, reference, measured)
+    torque = _add_actuation(w, ctrl.placed, robots, s.environment)
+    control_ports = _control_signals(torque, ctrl, robots)
     loggers: dict[str, VectorLogSink] = {}
     if with_loggers:
-        # One sink at the control rate for all control signals: each sink is one more
-        # event per control tick.
-        control = _stack(builder, "control_signals", [p for _, p in control_ports])
-        loggers = {
-            "state": _log(builder, state, sim.log_period, "state"),
-            "reference": _log(builder, reference, sim.log_period, "reference"),
-            "leader": _log(builder, leader.GetOutputPort("leader_pose"), sim.log_period, "leader"),
-            "control": _log(builder, control, sim.control_log_period, "control_signals"),
+        signals = {
+            "state": state,
+            "reference": reference,
+            "leader": leader.GetOutputPort("leader_pose"),
         }
-        if len(commands) == 2:
-            stacked = _stack(builder, "velocity_commands", list(commands.values()))
-            loggers["commands"] = _log(builder, stacked, sim.log_period, "velocity_commands")
+        loggers = _add_logging(w, s.simulation, signals, control_ports, ctrl.commands)
     if meshcat is not None:
-        viz = builder.AddNamedSystem(
-            "meshcat_visualizer", FormationVisualizer(meshcat, n, sim.meshcat_period)
+        _add_visualization(
+            w, meshcat, s.simulation.meshcat_period, state, reference, leader, robots
         )
-        builder.Connect(state, viz.GetInputPort("robot_state"))
-        builder.Connect(reference, viz.GetInputPort("reference"))
-        builder.Connect(leader.GetOutputPort("leader_pose"), viz.GetInputPort("leader_pose"))
-        systems["meshcat_visualizer"] = viz
-        if "geometry_query" in robots.outputs:
-            from pydrake.geometry import MeshcatVisualizer
 
-            MeshcatVisualizer.AddToBuilder(builder, robots.outputs["geometry_query"], meshcat)
-            viz.use_oblique_camera()  # 3-D robots: a view that can be orbited
-
-    diagram = builder.Build()
+    diagram = w.builder.Build()
     diagram.set_name(f"formation_{s.name}_{ctrl_entry.name}")
     (plant_system,) = robots.systems.values() if len(robots.systems) == 1 else (None,)
     return BuiltDiagram(
@@ -505,18 +624,18 @@ def build_diagram(
         allocator=allocator,
         leader=leader,
         loggers=loggers,
-        systems={k: v for k, v in systems.items() if v is not None},
+        systems={k: v for k, v in w.systems.items() if v is not None},
         controller_name=ctrl_entry.name,
         plant_name=plant_entry.name,
-        gain_scheduler=sched_name,
-        gain_scheduler_config=sched_config,
-        control_layout=control_layout,
+        gain_scheduler=ctrl.scheduler,
+        gain_scheduler_config=ctrl.scheduler_config,
+        control_layout=tuple((key, port.size()) for key, port in control_ports),
         plant_block=robots,
-        tunables={**tunables, **ctrl_block.tunables, **plant_block.tunables},
+        tunables={**w.tunables, **ctrl.block.tunables, **plant_block.tunables},
         user_blocks=tuple(e.name for e in (ctrl_entry, plant_entry) if not e.builtin),
-        controller_config=ctrl_config,
+        controller_config=ctrl.config,
         plant_config=block_config(plant_entry, s.plant.params, "plant.params"),
-        controller_block=ctrl,
+        controller_block=ctrl.placed,
     )
 
 
