@@ -13,11 +13,16 @@
 2. Where that time goes: the same run in a child process with timers around the imports
    and each step (build, simulate, logs, metrics, log.npz, each figure, diagram, page),
    with the figure workers off so that each figure's time is seen.
-3. The output stage alone (`write_outputs`: log.npz, three figures, diagram, metrics,
-   page) on one simulated result, with the figure workers on and off in alternation,
-   `--rounds` times each: wall, and CPU of the process plus its reaped workers.
+3. The output stage alone (`pipeline.save_results`, `render_outputs`: log.npz, metrics,
+   three figures, diagram, page) on one simulated result, with the figure workers on
+   and off in alternation, `--rounds` times each: wall, and CPU of the process plus its
+   reaped workers.
 4. With `--cold`: importing the kernels with an empty numba cache (what the first run
    after an install pays) and again with the filled cache.
+5. With `--cost`: what a run costs beyond its simulation, in CPU: the whole process
+   `run SCENARIO --no-meshcat --no-wait` (interpreter start, imports, figure workers
+   included) minus the CPU of its simulation stage, timed inside the process; `--code
+   DIR` measures another checkout of the package the same way (before/after).
 
 Writes JSON atomically to analysis/results/run_benchmark.json.
 """
@@ -41,17 +46,17 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # The steps of a run timed in the child: (module, function).
 STEPS = (
-    ("formation_drake.report.run_outputs", "build_diagram"),
-    ("formation_drake.report.run_outputs", "simulate"),
+    ("formation_drake.pipeline", "build_diagram"),
+    ("formation_drake.pipeline", "simulate"),
     ("formation_drake.simulate", "collect_logs"),
     ("formation_drake.simulate", "compute_run_metrics"),
-    ("formation_drake.run", "save_logs"),
+    ("formation_drake.pipeline", "save_logs"),
     ("formation_drake.report.run_outputs", "plot_trajectory"),
     ("formation_drake.report.run_outputs", "plot_velocity_errors"),
     ("formation_drake.report.run_outputs", "write_gain_figure"),
     ("formation_drake.report.run_outputs", "write_diagram"),
     ("formation_drake.report.run_outputs", "write_run_page"),
-    ("formation_drake.report.run_outputs", "write_outputs"),
+    ("formation_drake.report.run_outputs", "render_outputs"),
 )
 WORKERS_OFF = {"FORMATION_DRAKE_FIGURE_WORKERS": "0"}
 WORKERS_ON = {"FORMATION_DRAKE_FIGURE_WORKERS": "1"}  # whatever the load
@@ -106,7 +111,7 @@ def _child_breakdown(scenario: str, out_dir: str) -> dict:
     times["import formation_drake.run"] = [time.perf_counter() - w0, time.process_time() - c0]
     c1, w1 = time.process_time(), time.perf_counter()
     importlib.import_module("formation_drake.report.run_outputs")
-    times["import run_outputs (drake, kernels, matplotlib)"] = [
+    times["import run_outputs (the report)"] = [
         time.perf_counter() - w1,
         time.process_time() - c1,
     ]
@@ -148,13 +153,21 @@ def _child_outputs(scenario: str, out_dir: str, rounds: int) -> dict:
     """In a fresh process: simulate once, then time `write_outputs` with the workers on
     and off in alternation."""
     from formation_drake.builder import build_diagram
-    from formation_drake.report.run_outputs import write_outputs
+    from formation_drake.pipeline import Run, save_results
+    from formation_drake.report.run_outputs import render_outputs
     from formation_drake.run import build_parser, prepare_scenario
     from formation_drake.simulate import simulate
 
     s = prepare_scenario(build_parser().parse_args([scenario]))
     built = build_diagram(s)
     result = simulate(built)
+
+    def write_outputs(out_dir: Path) -> None:
+        out_dir.mkdir(parents=True)
+        run = Run(s, out_dir, built, quiet=True, result=result)
+        save_results(run)
+        render_outputs(run)
+
     times: dict[str, list[dict]] = {"on": [], "off": []}
     for k in range(rounds):
         for mode in ("on", "off"):
@@ -162,7 +175,7 @@ def _child_outputs(scenario: str, out_dir: str, rounds: int) -> dict:
             c0 = time.process_time()
             r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             w0 = time.perf_counter()
-            write_outputs(s, built, result, Path(out_dir) / f"{mode}{k}", None, quiet=True)
+            write_outputs(Path(out_dir) / f"{mode}{k}")
             wall = time.perf_counter() - w0
             r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
             workers = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
@@ -198,6 +211,55 @@ def kernel_start() -> dict:
     }
 
 
+# Run in the child: time the simulation stage (pipeline.simulate_run, or the older
+# run_outputs.simulate), then run the verb as `python -m formation_drake.run` would.
+_COST_CHILD = """
+import sys, time
+out = sys.argv[1]
+try:
+    import formation_drake.pipeline as stage
+    name = "simulate_run"
+except ImportError:
+    import formation_drake.report.run_outputs as stage
+    name = "simulate"
+inner = getattr(stage, name)
+def timed(*a, **k):
+    c = time.process_time()
+    try:
+        return inner(*a, **k)
+    finally:
+        open(out, "w").write(repr(time.process_time() - c))
+setattr(stage, name, timed)
+from formation_drake.run import main
+raise SystemExit(main(sys.argv[2:]))
+"""
+
+
+def run_cost(scenario: str, code: Path | None = None) -> dict:
+    """CPU of one whole `run --no-meshcat --no-wait` process and of its simulation stage.
+
+    Args:
+        scenario: the scenario to run.
+        code: the folder that holds the formation_drake to measure (default: this one).
+    """
+    env = _env()
+    if code is not None:
+        env["PYTHONPATH"] = str(code) + os.pathsep + env["PYTHONPATH"]
+    with tempfile.TemporaryDirectory() as tmp:
+        sim_file = Path(tmp) / "sim_cpu"
+        args = [scenario, "--no-meshcat", "--no-wait", "--out", str(Path(tmp) / "run")]
+        wall, cpu, _ = _timed_child([sys.executable, "-c", _COST_CHILD, str(sim_file), *args], env)
+        sim_cpu = float(sim_file.read_text())
+    return {
+        "code": str(code or ROOT),
+        "process_wall_s": wall,
+        "process_cpu_s": cpu,
+        "simulation_cpu_s": sim_cpu,
+        "process_minus_simulation_cpu_s": cpu - sim_cpu,
+        "load_average": [round(v, 2) for v in os.getloadavg()],
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m analysis.bench_run`."""
     from formation_drake.atomic_io import write_json
@@ -207,10 +269,35 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=2, help="whole-process runs")
     ap.add_argument("--rounds", type=int, default=3, help="output-stage rounds per mode")
     ap.add_argument("--cold", action="store_true", help="also time a cold kernel compile")
+    ap.add_argument(
+        "--cost",
+        action="store_true",
+        help="only measure the run's CPU beyond its simulation (item 5), --repeat times",
+    )
+    ap.add_argument(
+        "--code",
+        type=Path,
+        action="append",
+        default=[],
+        help="with --cost: also measure the package in this folder (repeatable)",
+    )
     add_machine_options(ap, DEFAULT_OUT)
     args = ap.parse_args(argv)
     wait_for_quiet(args.max_wait)
     out: dict = {"machine": machine_info(), "scenario": args.scenario}
+    if args.cost:
+        codes = [*args.code, None]
+        rows = [run_cost(args.scenario, code) for _ in range(args.repeat) for code in codes]
+        out["run_cost"] = rows
+        for r in rows:
+            print(
+                f"{r['code']}: process {r['process_cpu_s']:.2f} s CPU, simulation "
+                f"{r['simulation_cpu_s']:.2f} s CPU, the rest "
+                f"{r['process_minus_simulation_cpu_s']:.2f} s CPU (load {r['load_average']})"
+            )
+        write_json(args.out, out)
+        print(f"written {args.out}")
+        return 0
     if args.cold:
         out["kernel_start"] = ks = kernel_start()
         for key, v in ks.items():

@@ -17,7 +17,7 @@ from formation_drake.report.diagram_render import STYLES
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Command-line interface of `diagram` (SPEC section 1)."""
+    """Command-line interface of `diagram` (README "The verbs")."""
     p = ArgumentParser(
         prog="python -m formation_drake.diagram",
         description="Write the scenario's Drake diagram as <scenario>-<controller>.dot and, "

@@ -176,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    # Reference lines of the plot: the paper's robot and disturbance (SPEC section 3),
+    # Reference lines of the plot: the paper's robot and disturbance (docs/equations.md "Plant"),
     # or the scenario's.
     bounds = disturbance_bounds(20.0, 0.162, 0.1, 0.1, 0.135)
     if args.scenario:

@@ -1,4 +1,4 @@
-"""Checks before simulating: inputs that cannot be run safely are refused (SPEC section 10).
+"""Checks before simulating: inputs that cannot be run safely are refused (docs/failures.md).
 
 `check_scenario` refuses, with one `UserError` naming the field the user wrote, a
 scenario in which

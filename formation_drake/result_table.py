@@ -6,7 +6,7 @@ The table (`results.csv`) is an append-only log with one row per finished run:
   column per dotted scenario field), ``status`` ("ok" | "failed"), ``error``
   ("<ExceptionType>: message", empty if ok), ``wall_time``, ``realtime_factor``,
   ``num_robots``, ``init_time``, ``total_path``, ``longest_path``, then every metric as
-  ``mean.<name>``, ``formation.<name>`` and ``per_robot.<name>.<i>`` (SPEC section 9).
+  ``mean.<name>``, ``formation.<name>`` and ``per_robot.<name>.<i>`` (docs/equations.md "Metrics").
 * Each row is one physical line (newlines inside messages become spaces) written with a
   single ``write`` in append mode. A line without its final newline (a crash mid-write)
   is not a row: readers skip it and the next writer cuts it off before appending.

@@ -1,4 +1,7 @@
-"""Simulator set-up, logging and the divergence monitor -> a `RunResult` (SPEC 2, 10)."""
+"""Simulator set-up, logging and the divergence monitor -> a `RunResult`.
+
+README "Architecture" places it; docs/failures.md says what a divergence does.
+"""
 
 from __future__ import annotations
 
@@ -272,7 +275,10 @@ def _user_block_errors(built: BuiltDiagram, context) -> Iterator[None]:
 
 
 def collect_logs(built: BuiltDiagram, context) -> dict[str, np.ndarray]:
-    """The logged signals as arrays shaped by robot (SPEC section 9; saved as log.npz)."""
+    """The logged signals as arrays shaped by robot, saved as log.npz.
+
+    docs/equations.md "Metrics" names what each signal feeds.
+    """
     n = built.num_robots
     out: dict[str, np.ndarray] = {}
 
@@ -326,7 +332,7 @@ def logged_metrics(
 
 
 def compute_run_metrics(built: BuiltDiagram, result: RunResult) -> dict:
-    """Metrics of SPEC section 9 for a finished run, plus the steady-state means.
+    """The metrics (docs/equations.md "Metrics") of a finished run, plus the steady-state means.
 
     "steady" holds the robot means of the indices averaged from
     `metrics.steady_after` seconds after the tracking start, when the run lasts that long.

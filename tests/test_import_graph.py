@@ -18,7 +18,7 @@ The layers, lowest first; a module may import its own layer and the layers below
 3. blocks/registry: registry.py and the block families it registers (controllers/,
    plants/, gain_schedulers/), with scenario.py and randomization.py: a scenario names
    its blocks, and resolving their typed configs needs the registry.
-4. builder: builder.py (scenario -> Diagram).
+4. builder: builder.py (scenario -> Diagram) and block_placement.py (one block in).
 5. pipeline: pipeline.py (prepare -> build -> simulate -> save), run_spec.py,
    simulate.py, preflight.py, live_tuning.py, and the study executor (batch.py,
    result_table.py).
@@ -60,7 +60,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
         "blocks/registry",
         ("registry", "controllers", "plants", "gain_schedulers", "scenario", "randomization"),
     ),
-    ("builder", ("builder",)),
+    ("builder", ("builder", "block_placement")),
     (
         "pipeline",
         (
@@ -121,7 +121,11 @@ class _Imports(ast.NodeVisitor):
         self.generic_visit(node)
         self._depth -= 1
 
-    visit_FunctionDef = visit_AsyncFunctionDef = visit_Lambda = _function
+    def visit_FunctionDef(self, node: ast.FunctionDef) -> None:
+        self._function(node)
+
+    def visit_AsyncFunctionDef(self, node: ast.AsyncFunctionDef) -> None:
+        self._function(node)
 
     def visit_Import(self, node: ast.Import) -> None:
         for alias in node.names:

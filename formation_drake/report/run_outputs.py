@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +27,6 @@ from formation_drake.errors import UserError, say
 from formation_drake.pipeline import Run, allocation_text, min_slot_spacing, obstacle_ring_margin
 from formation_drake.report.diagram_render import write_diagram
 from formation_drake.report.figure_workers import run_concurrently
-from formation_drake.report.figures import plot_trajectory, plot_velocity_errors, robot_colors
 from formation_drake.report.page import write_run_page
 from formation_drake.report.tables import metrics_table
 from formation_drake.safety import safety_text, worst_cases
@@ -46,6 +46,9 @@ RUN_FILES = (
     "movie.gif",
     "index.html",
 )
+# The figure functions, imported at the figure stage (matplotlib is heavy, and a run
+# that fails before its figures, or a verb that only reads RUN_FILES, never needs it).
+_FIGURE_NAMES = ("plot_trajectory", "plot_velocity_errors", "robot_colors")
 # The fuzzy-gain figure draws at most this many robots (evenly spread over the indices).
 MAX_GAIN_ROBOTS = 8
 
@@ -60,6 +63,20 @@ def _logged_extent(s: Scenario, logs: dict[str, np.ndarray]) -> np.ndarray:
     if s.allocation.obstacles:
         pts.append(np.asarray(s.allocation.obstacles, dtype=float)[:, :2])
     return np.vstack(pts)
+
+
+def __getattr__(name: str) -> object:
+    if name in _FIGURE_NAMES:
+        from formation_drake.report import figures
+
+        value = globals()[name] = getattr(figures, name)
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _figure(name: str) -> Callable:
+    """A figure function of report/figures.py (a test may have replaced it here)."""
+    return globals()[name] if name in globals() else __getattr__(name)
 
 
 def summary_text(run: Run) -> str:
@@ -156,7 +173,7 @@ def write_gain_figure(
         config,
         path,
         robot_labels=[f"f{i + 1}" for i in idx],
-        robot_colors=[robot_colors(result.num_robots)[i] for i in idx],
+        robot_colors=[_figure("robot_colors")(result.num_robots)[i] for i in idx],
     )
     if len(idx) < result.num_robots:
         return (
@@ -169,7 +186,7 @@ def write_gain_figure(
 
 def _trajectory_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[str]:
     """trajectory.png (Fig. 7); returns its notes for the page (none)."""
-    plot_trajectory(
+    _figure("plot_trajectory")(
         result.logs,
         result.allocation,
         s.allocation.obstacles,
@@ -191,7 +208,7 @@ def _velocity_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[str]
                 result.metrics.get("mean", {}).get("settle_w", float("nan")),
             )
         }
-        plot_velocity_errors(
+        _figure("plot_velocity_errors")(
             {result.controller: result.logs},
             result.tracking_start,
             out_dir / "velocity_errors.png",
@@ -310,6 +327,11 @@ def render_outputs(run: Run, movie: bool = False) -> list[str]:
     # diagram and the replay (report/figure_workers.py; docs/performance.md).
     from formation_drake.report.figure_workers import FigureWorkerError
 
+    try:  # matplotlib once, here, before the workers fork
+        for name in _FIGURE_NAMES:
+            _figure(name)
+    except Exception:  # noqa: BLE001, S110 - each figure's own stage says what failed
+        pass
     try:
         drawn = run_concurrently(
             {

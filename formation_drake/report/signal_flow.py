@@ -47,8 +47,8 @@ STAGES = {
     3: "speed loops and gain scheduler",
     4: "torque mix, plant and disturbance",
 }
-# Port names of the plant contract (SPEC 2): the plant reads the wheel torques and the
-# disturbance and outputs the stacked robot state.
+# Port names of the plant contract (README "Architecture"): the plant reads the wheel
+# torques and the disturbance and outputs the stacked robot state.
 TORQUE_INPUT = "wheel_torque"
 STATE_OUTPUT = "state"
 # Drake's primitives name their ports u0, y0, ...: not worth printing on an edge.
