@@ -29,6 +29,8 @@ The layers, lowest first; a module may import its own layer and the layers below
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -289,3 +291,19 @@ def test_the_verbs_run_through_the_pipeline(verb: str, below: str) -> None:
             seen.add(m)
             todo.extend(graph.get(m, {}))
     assert f"formation_drake.{below}" in seen
+
+
+def test_a_run_imports_matplotlib_at_its_figure_stage_only() -> None:
+    """The verb, the report's module and a built diagram: no matplotlib yet."""
+    code = (
+        "import sys\n"
+        "import formation_drake.report.run_outputs, formation_drake.run\n"
+        "from formation_drake.run import build_parser, prepare_scenario\n"
+        "from formation_drake.builder import build_diagram\n"
+        "build_diagram(prepare_scenario(build_parser().parse_args(['triangle_curve'])))\n"
+        "print('matplotlib' in sys.modules)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300
+    )
+    assert out.stdout.strip().splitlines()[-1] == "False"
