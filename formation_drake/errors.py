@@ -72,8 +72,26 @@ class Terminated(KeyboardInterrupt):
     (temporary files removed, workers and clusters stopped) runs for it too."""
 
 
+# Set by the SIGTERM handler; read where a lost Terminated must still stop the verb.
+_terminated = False
+
+
 def _raise_terminated(signum: int, frame: object) -> None:
+    global _terminated
+    _terminated = True
     raise Terminated()
+
+
+def raise_if_terminated() -> None:
+    """Raise `Terminated` if SIGTERM arrived but its exception was lost on the way.
+
+    Python drops an exception raised inside some callbacks ("Exception ignored in": fork
+    hooks, finalizers, logging's lock release), so the handler's Terminated can die
+    there and the verb would go on and exit 0. The output stages call this between
+    stages, and `cli_entry` checks the same flag when the verb returns.
+    """
+    if _terminated:
+        raise Terminated()
 
 
 def handle_sigterm() -> object:
@@ -157,8 +175,9 @@ def cli_entry(main: F) -> Callable[..., int]:
 
     @functools.wraps(main)
     def wrapper(*args: object, **kwargs: object) -> int:
-        global _stdout_closed
+        global _stdout_closed, _terminated
         _stdout_closed = False
+        _terminated = False
         previous = handle_sigterm()
         try:
             return _run(*args, **kwargs)
@@ -189,6 +208,8 @@ def cli_entry(main: F) -> Callable[..., int]:
             if stop is None:
                 raise
             return _interrupted(stop)
+        if _terminated:  # signalled, but its Terminated was dropped in a callback
+            return _interrupted(Terminated())
         rc = EXIT_OK if rc is None else int(rc)
         try:  # what is still buffered: a reader gone now must not fail the exit
             sys.stdout.flush()

@@ -27,6 +27,7 @@ from formation_drake.errors import (
     EXIT_USER_ERROR,
     TERMINATED_LINE,
     UserError,
+    cli_entry,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -163,6 +164,30 @@ def test_sigterm_while_outputs_are_written_keeps_finished_files_only(tmp_path: P
     assert np.load(out / "log.npz")["t"].size > 0
     assert not (out / "index.html").exists()  # the page is the last file
 
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_sigterm_whose_exception_a_callback_dropped_still_exits_143(capsys) -> None:
+    # The handler's Terminated raised inside a finalizer is dropped by Python ("Exception
+    # ignored in"), as in a fork hook or logging's lock release; the verb must still stop.
+    class SignalsWhenFreed:
+        def __del__(self) -> None:
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(10_000):  # the handler runs here, inside __del__
+                pass
+
+    steps = []
+
+    @cli_entry
+    def verb() -> int:
+        obj = SignalsWhenFreed()
+        del obj
+        steps.append("went on")
+        return 0
+
+    assert verb() == EXIT_TERMINATED
+    assert steps == ["went on"]  # the exception really was dropped
+    assert capsys.readouterr().err.strip().splitlines()[-1] == TERMINATED_LINE
 
 # ------------------------------------------------------------------- a table that checks itself
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from formation_drake.atomic_io import atomic_path, write_json, write_text
 from formation_drake.builder import build_diagram
-from formation_drake.errors import UserError, say
+from formation_drake.errors import UserError, raise_if_terminated, say
 from formation_drake.report.diagram_render import write_diagram
 from formation_drake.report.figure_workers import run_concurrently
 from formation_drake.report.figures import plot_trajectory, plot_velocity_errors, robot_colors
@@ -413,8 +413,10 @@ def _write_replay(s: Scenario, built, result: RunResult, out_dir: Path, mc, tune
 def _optional(stage: str, work, warnings: list[str]):
     """Run one optional output stage; its failure becomes one line in `warnings`.
 
-    Only Exceptions: Ctrl-C and SIGTERM still stop the run (its files so far are kept).
+    Only Exceptions: Ctrl-C and SIGTERM still stop the run (its files so far are kept),
+    also a SIGTERM whose exception a callback dropped (`raise_if_terminated`).
     """
+    raise_if_terminated()
     try:
         return work()
     except Exception as e:  # noqa: BLE001 - an optional stage never loses the run
