@@ -165,7 +165,6 @@ def test_sigterm_while_outputs_are_written_keeps_finished_files_only(tmp_path: P
     assert not (out / "index.html").exists()  # the page is the last file
 
 
-
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_a_sigterm_whose_exception_a_callback_dropped_still_exits_143(capsys) -> None:
     # The handler's Terminated raised inside a finalizer is dropped by Python ("Exception
@@ -188,6 +187,7 @@ def test_a_sigterm_whose_exception_a_callback_dropped_still_exits_143(capsys) ->
     assert verb() == EXIT_TERMINATED
     assert steps == ["went on"]  # the exception really was dropped
     assert capsys.readouterr().err.strip().splitlines()[-1] == TERMINATED_LINE
+
 
 # ------------------------------------------------------------------- a table that checks itself
 
