@@ -253,6 +253,7 @@ class _Cluster:
         self._own_client = Client(self._cluster)
 
     def close(self) -> None:
+        """Close the client and the local cluster this object started (not a given one)."""
         if self._own_client is not None:
             self._own_client.close()
         if self._cluster is not None:

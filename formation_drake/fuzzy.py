@@ -126,6 +126,7 @@ def default_out_dir(args: argparse.Namespace) -> Path:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """Command-line interface of `fuzzy` (README "The verbs")."""
     parser = ArgumentParser(
         prog="python -m formation_drake.fuzzy",
         description=(
@@ -175,6 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of `python -m formation_drake.fuzzy`."""
     args = build_parser().parse_args(argv)
     # Reference lines of the plot: the paper's robot and disturbance (docs/equations.md "Plant"),
     # or the scenario's.
