@@ -571,14 +571,7 @@ def main(argv: list[str] | None = None) -> int:
             ],
         },
     )
-    rows = run_many(
-        specs,
-        table_path,
-        scheduler=args.scheduler,
-        workers=args.workers,
-        progress=not args.no_progress,
-        log_dir=str(log_dir),
-    )
+    rows = run_many(specs, table_path, log_dir=str(log_dir), **options.study_execution(args))
     comp = collect(out, controllers, specs, rows, log_dir)
     comp.test = args.test
     check_tracking(comp, args.duration)

@@ -80,3 +80,8 @@ def add_study_flags(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="exit 0 even when runs failed (by default any failed run gives exit status 3)",
     )
+
+
+def study_execution(args: argparse.Namespace) -> dict:
+    """`batch.run_many`'s keywords from the options of `add_dask` and `add_study_flags`."""
+    return {"scheduler": args.scheduler, "workers": args.workers, "progress": not args.no_progress}

@@ -400,14 +400,8 @@ def main(argv: list[str] | None = None) -> int:
             ],
         },
     )
-    rows = run_many(
-        specs,
-        table_path,
-        scheduler=args.scheduler,
-        workers=args.workers,
-        progress=not args.no_progress,
-        log_dir=str(out / "logs") if args.save_logs else None,
-    )
+    log_dir = str(out / "logs") if args.save_logs else None
+    rows = run_many(specs, table_path, log_dir=log_dir, **options.study_execution(args))
     notes = check_tracking(points, specs, rows, args.duration)
     text = "\n".join([summary_table(points, specs, rows), *notes])
     print(text)
