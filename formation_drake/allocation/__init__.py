@@ -23,7 +23,7 @@ from __future__ import annotations
 import sys
 import types
 
-from formation_drake.allocation import paths
+import formation_drake.allocation.paths as paths
 from formation_drake.allocation.allocate import (
     COLLISION_MODELS,
     ENUMERATE_MAX_ASSIGNMENTS,
