@@ -4,7 +4,7 @@
                                       [--runs DIR] [--report DIR]
 
 Three paired comparisons of triangle_curve with fsmc, smc and fagntsmc (the same seeds,
-start poses and disturbance phases): on the simple plant (`wheeled`, SPEC section 3),
+start poses and disturbance phases): on the simple plant (`wheeled`, docs/equations.md, "Plant"),
 on the multibody plant on a high-friction floor (mu = [1.0, 0.8]) and on a low-friction
 floor (mu = [0.3, 0.25]). Every run has the same 10 N m per-wheel torque limit
 (`environment.torque_limit`, the multibody plant's motor limit too), so that the plants

@@ -1,4 +1,7 @@
-"""Atomic file output: a run never leaves a half-written file that looks complete (SPEC 10)."""
+"""Atomic file output: a run never leaves a half-written file that looks complete.
+
+Why and where it matters: docs/failures.md and docs/equations.md, "Failure behaviour".
+"""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 The controllers keep their gains as numeric parameters in their contexts, so a slider
 can change them between two simulation chunks without rebuilding the diagram:
 
-* ``C1``: the outer position loop's gain (`PositionLoop.set_gain`; SPEC 5, Fig. 4);
+* ``C1``: the outer position loop's gain (`PositionLoop.set_gain`; Fig. 4, docs/equations.md);
 * ``C2``, ``C3``: the middle (linear) and inner (angular) speed loops' gain C of the
   reaching law s' = -C s - q sgn(s) (`LinearSpeedLoop` / `AngularSpeedLoop.set_gain`;
   Eq. (13)-(16));

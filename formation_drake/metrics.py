@@ -1,11 +1,14 @@
-"""Indices of Table 2, Table 3 and Fig. 8-11 from logged signals (SPEC section 9). Pure numpy.
+"""Indices of Table 2, Table 3 and Fig. 8-11 from logged signals. Pure numpy.
+
+The definitions, with the choices the paper leaves open: docs/equations.md, "Metrics".
 
 Definitions (all over the tracking phase t >= t0, t0 = end of initialization plus
 `skip_transient`; "time mean" is the mean over the uniformly logged samples):
 
 * ave_x, ave_y, ave_theta: time mean of |e_x|, |e_y|, |e_theta| (Eq. (10) errors) per robot.
 * ave_v, ave_w: time mean of |v_d - v|, |w_d - w|: velocity tracking errors of each robot
-  against its slot's admissible reference speeds (SPEC section 4).
+  against its slot's admissible reference speeds (docs/equations.md, "Virtual leader and
+  formation").
 * ave_sv, ave_sw: time mean of |v_c - v|, |w_c - w|: the speed loops' own sliding variables.
 * ave_c_pos = (ave_x + ave_y + ave_theta) / 3, ave_c_vel = (ave_v + ave_w) / 2 and
   ave_c = (ave_x + ave_y + ave_theta + ave_v + ave_w) / 5: the combined indices, adding
@@ -186,7 +189,7 @@ def compute_metrics(
     chatter_cutoff_hz: float = 5.0,
     skip_transient: float = 0.0,
 ) -> dict:
-    """All indices of SPEC section 9 for one run.
+    """All indices of docs/equations.md, "Metrics", for one run.
 
     Args:
         t: (T,) log times; state, reference: (T, N, 5); v_c, w_c: (T, N) commands, or

@@ -1,4 +1,4 @@
-"""Scenario dataclasses, YAML loading and validation with field names (SPEC sections 1, 10).
+"""Scenario dataclasses, YAML loading and validation with field names (docs/equations.md).
 
 A scenario is a shipped name (``triangle_curve``) or a path to a YAML file. Files are
 loaded with ``pydrake.common.yaml.yaml_load_typed`` into `Scenario`; before that, the raw
@@ -29,7 +29,7 @@ DETOURS = ("padded", "paper")
 
 @dataclass
 class LeaderConfig:
-    """The virtual leader's motion (Fig. 3; SPEC section 4)."""
+    """The virtual leader's motion (Fig. 3; docs/equations.md, "Virtual leader and formation")."""
 
     # Pose [x, y, theta] of the leader when tracking starts [m, m, rad].
     start: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -201,7 +201,7 @@ class SimulationConfig:
 
 @dataclass
 class MetricsConfig:
-    """How the indices of Table 2 and Fig. 8-11 are computed (SPEC section 9)."""
+    """How the indices of Table 2 and Fig. 8-11 are computed (docs/equations.md, "Metrics")."""
 
     # Seconds after the start of tracking that the averages skip (0: whole phase).
     skip_transient: float = 0.0
@@ -326,7 +326,7 @@ def load_scenario_text(text: str, source: str = "<string>") -> Scenario:
 
 
 def load_scenario(name_or_path: str) -> Scenario:
-    """Load a shipped scenario by name or a YAML file by path (SPEC section 1)."""
+    """Load a shipped scenario by name or a YAML file by path (README, "The verbs")."""
     path = resolve_scenario_path(name_or_path)
     scenario = load_scenario_text(path.read_text(), source=str(path))
     if scenario.name == "unnamed":

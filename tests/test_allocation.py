@@ -1,4 +1,4 @@
-"""Tests of the target-point allocation (Sec. 3.1, Eq. (1)-(3), Fig. 1; SPEC section 8)."""
+"""Tests of the target-point allocation (Sec. 3.1, Eq. (1)-(3), Fig. 1; docs/allocation.md)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Short closed-loop runs of the whole diagram (SPEC sections 2, 5, 10)."""
+"""Short closed-loop runs of the whole diagram (README "Architecture"; docs/equations.md)."""
 
 import json
 

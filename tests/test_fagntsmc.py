@@ -1,4 +1,4 @@
-"""Tests of the FAGNTSMC comparison controller ("F algorithm", SPEC section 7)."""
+"""Tests of the FAGNTSMC comparison controller ("F algorithm", docs/controllers.md)."""
 
 from __future__ import annotations
 

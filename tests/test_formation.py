@@ -1,4 +1,4 @@
-"""Virtual leader, slot references and follower-frame errors (SPEC section 4)."""
+"""Virtual leader, slot references and follower-frame errors (docs/equations.md)."""
 
 import math
 

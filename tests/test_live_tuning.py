@@ -39,7 +39,7 @@ def press(meshcat, button: str = STOP_BUTTON) -> None:
 
 @pytest.fixture(scope="module")
 def meshcat():
-    # Localhost only, first free port from 7000 (SPEC section 10).
+    # Localhost only, first free port from 7000 (docs/equations.md, "Failure behaviour").
     return start_meshcat()
 
 

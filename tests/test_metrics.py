@@ -1,4 +1,4 @@
-"""Metrics against hand-computed values on small synthetic logs (SPEC section 9)."""
+"""Metrics against hand-computed values on small synthetic logs (docs/equations.md, "Metrics")."""
 
 import math
 

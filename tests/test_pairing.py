@@ -1,4 +1,4 @@
-"""Pairing of `compare`: seed k gives every controller the same conditions (SPEC 1, 7, 10).
+"""Pairing of `compare`: seed k gives every controller the same conditions (docs/comparison.md).
 
 What must be identical across controllers at one seed: the start poses (jitter), the
 disturbance phases and the disturbance torques over time, the virtual leader's

@@ -1,4 +1,7 @@
-"""Scenario loading and validation: every user error names its field (SPEC section 10)."""
+"""Scenario loading and validation: every user error names its field.
+
+The behaviour on bad input: docs/equations.md, "Failure behaviour".
+"""
 
 import pytest
 

@@ -1,4 +1,4 @@
-"""Tests of the middle and inner sliding-mode speed loops (Eq. (13)-(16), SPEC section 5)."""
+"""Tests of the middle and inner sliding-mode speed loops (Eq. (13)-(16), docs/equations.md)."""
 
 from __future__ import annotations
 

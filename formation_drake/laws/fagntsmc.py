@@ -1,4 +1,4 @@
-"""FAGNTSMC, the paper's comparison controller ("F algorithm", Sec. 4; SPEC section 7).
+"""FAGNTSMC, the paper's comparison controller ("F algorithm", Sec. 4; docs/controllers.md).
 
 Fast adaptive-gain nonsingular terminal sliding-mode control of one speed channel
 
@@ -185,7 +185,9 @@ def matched_config(
 
 
 def validate_gains(gains: FagntsmcGains, prefix: str) -> None:
-    """Check one channel's gains; raise UserError naming the field (SPEC section 10).
+    """Check one channel's gains; raise UserError naming the field.
+
+    The messages follow docs/equations.md, "Failure behaviour".
 
     Args:
         gains: the gains to check.

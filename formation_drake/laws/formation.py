@@ -15,7 +15,8 @@ def leader_pose(
 ) -> tuple[float, float, float]:
     """Pose of the virtual leader (Fig. 3) at time t after it starts, constant v_L, w_L.
 
-    Closed-form integral of x' = v_L cos th, y' = v_L sin th, th' = w_L (SPEC section 4).
+    Closed-form integral of x' = v_L cos th, y' = v_L sin th, th' = w_L (docs/equations.md,
+    "Virtual leader and formation").
     """
     th = th0 + w_L * t
     if abs(w_L) < 1e-12:
@@ -31,7 +32,10 @@ def leader_pose(
 def slot_positions(
     x_L: float, y_L: float, th_L: float, p: np.ndarray, q: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Positions of the slots (p forward, q left in the leader frame): SPEC section 4."""
+    """Positions of the slots (p forward, q left in the leader frame).
+
+    The rotation of docs/equations.md, "Virtual leader and formation".
+    """
     c, s = np.cos(th_L), np.sin(th_L)
     return x_L + p * c - q * s, y_L + p * s + q * c
 
@@ -49,7 +53,8 @@ def slot_reference(
 
     A slot rigidly attached to a leader that turns at w_L moves with speed
     v_d = sqrt((v_L - w_L q)^2 + (w_L p)^2) along heading th_L + atan2(w_L p, v_L - w_L q);
-    using theta_d = th_L on a curve would ask for a non-holonomic violation (SPEC section 4).
+    using theta_d = th_L on a curve would ask for a non-holonomic violation
+    (docs/equations.md, "Virtual leader and formation").
     """
     x_d, y_d = slot_positions(x_L, y_L, th_L, p, q)
     vx = v_L - w_L * q

@@ -1,7 +1,8 @@
 """Fuzzy switching gain q(t) of the speed loops: the rule base as data, Mamdani inference.
 
 Implements the gain q(t) of Eq. (16) and the fuzzy block of Fig. 6 of the paper: the
-switching gain of the first-order sliding-mode speed loops (SPEC sections 5, 6)
+switching gain of the first-order sliding-mode speed loops (docs/equations.md, "Three
+closed loops"; docs/fuzzy_gain.md)
 
     u = (1/a) [cmd' + f x + C s + q(t) sgn(s)],   s = cmd - x,
 
@@ -172,7 +173,7 @@ def _angular_channel() -> FuzzyChannel:
 class FuzzyGainConfig:
     """The fuzzy switching gain of both speed loops (Eq. (16), Fig. 6).
 
-    Defaults for the paper's robot (SPEC section 3; M = 20 kg, I = 0.162 kg m^2,
+    Defaults for the paper's robot (docs/equations.md, "Plant"; M = 20 kg, I = 0.162 kg m^2,
     J = 0.1 kg m^2, r = 0.1 m, b = 0.135 m) and disturbance (d_R = sin t + cos t,
     d_L = sin t - cos t):
 
@@ -244,7 +245,9 @@ def disturbance_bounds(
     torque_sum_max: float = 2.0,
     torque_diff_max: float = 2.0,
 ) -> tuple[float, float]:
-    """Bounds of the disturbance in the s_v' and s_w' dynamics (SPEC sections 3, 5).
+    """Bounds of the disturbance in the s_v' and s_w' dynamics.
+
+    The derivation: docs/fuzzy_gain.md, "Why q_min and q_max".
 
     Args:
         mass, inertia, wheel_inertia, wheel_radius, half_wheelbase: M, I, J, r, b.
@@ -333,7 +336,9 @@ def _validate_variable(var: FuzzyVariable, path: str) -> None:
 def validate_rule_base(
     rb: FuzzyRuleBase, prefix: str = "controller.params.fuzzy.rule_base"
 ) -> None:
-    """Check a rule base; raise UserError naming the field (SPEC section 10).
+    """Check a rule base; raise UserError naming the field.
+
+    The messages follow docs/equations.md, "Failure behaviour".
 
     Checks universes, membership parameters, rule antecedent counts and term names, the
     table and output resolutions, and that some rule fires everywhere on the inputs'

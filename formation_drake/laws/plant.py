@@ -15,7 +15,10 @@ WHEELS = 2  # right, left
 
 @dataclass
 class RobotParams:
-    """Physical parameters of one robot (paper Sec. 4 values as defaults, SPEC section 3)."""
+    """Physical parameters of one robot (paper Sec. 4 values as defaults).
+
+    The model they enter: docs/equations.md, "Plant".
+    """
 
     # M: robot mass [kg].
     mass: float = 20.0
@@ -41,12 +44,18 @@ class RobotParams:
 
 
 def effective_mass(p: RobotParams) -> float:
-    """m_e = M + 2 J / r^2, the translational inertia seen by the wheels (SPEC section 3)."""
+    """m_e = M + 2 J / r^2, the translational inertia seen by the wheels (Eq. (7)-(8)).
+
+    Derived in docs/equations.md, "Plant".
+    """
     return p.mass + 2.0 * p.wheel_inertia / p.wheel_radius**2
 
 
 def effective_inertia(p: RobotParams) -> float:
-    """I_e = I + 2 J b^2 / r^2, the rotational inertia seen by the wheels (SPEC section 3)."""
+    """I_e = I + 2 J b^2 / r^2, the rotational inertia seen by the wheels (Eq. (7)-(8)).
+
+    Derived in docs/equations.md, "Plant".
+    """
     return p.inertia + 2.0 * p.wheel_inertia * p.half_wheelbase**2 / p.wheel_radius**2
 
 
@@ -55,7 +64,7 @@ class PlantCoefficients:
     """Constants of v' = a_v u_S - f_v v + g_v d_S and w' = a_w u_D - f_w w + g_w d_D.
 
     u_S = u_R + u_L, u_D = u_R - u_L and likewise d_S, d_D for the disturbance torques
-    (eliminating the wheel forces F_i from Eq. (7)-(8), SPEC section 3).
+    (eliminating the wheel forces F_i from Eq. (7)-(8), docs/equations.md, "Plant").
     """
 
     a_v: float
@@ -67,7 +76,10 @@ class PlantCoefficients:
 
 
 def plant_coefficients(p: RobotParams) -> PlantCoefficients:
-    """Coefficients of the reduced speed dynamics derived from Eq. (7)-(8) (SPEC section 3)."""
+    """Coefficients of the reduced speed dynamics derived from Eq. (7)-(8).
+
+    Derived in docs/equations.md, "Plant".
+    """
     r, b = p.wheel_radius, p.half_wheelbase
     m_e, i_e = effective_mass(p), effective_inertia(p)
     return PlantCoefficients(

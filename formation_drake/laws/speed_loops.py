@@ -26,7 +26,9 @@ def channel_coefficients(
     motor_gain: float,
     damping: float,
 ) -> tuple[float, float, float, float]:
-    """Coefficients (a_v, f_v, a_w, f_w) of the two speed channels (SPEC sections 3, 5).
+    """Coefficients (a_v, f_v, a_w, f_w) of the two speed channels (Eq. (13)-(16)).
+
+    Defined in docs/equations.md, "Plant" and "Three closed loops".
 
     From Eq. (7)-(8) with the wheel forces eliminated:
     m_e = M + 2J/r^2, a_v = k/(r m_e), f_v = 2c/(r^2 m_e);

@@ -1,4 +1,4 @@
-"""Tables and figures of a paired controller comparison (Table 2/3, Fig. 8-11; SPEC 1, 9).
+"""Tables and figures of a paired controller comparison (Table 2/3, Fig. 8-11; docs/comparison.md).
 
 Pure given the batch rows and the logs: no simulation here. `compare` (and
 `analysis/reproduce.py`) run the paired batch, then call `write_comparison`, which

@@ -2,7 +2,7 @@
 
 The page opens from the file system with no server and no network: its style is inline,
 every link is relative to the folder (figures, the diagram, the Meshcat replay), and
-nothing is fetched from a CDN. `write_run_page` writes the page of `run` (SPEC 1):
+nothing is fetched from a CDN. `write_run_page` writes the page of `run` (README, "The verbs"):
 scenario, controller, allocation, the Table-2 style metrics table, every figure, the
 diagram and the recorded Meshcat replay (linked and embedded). `write_comparison_page`
 is the same frame for `compare`: a title, a Markdown (or HTML) table and figures.

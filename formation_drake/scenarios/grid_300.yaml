@@ -2,7 +2,7 @@
 # the scaling scenario of docs/scaling.md at N = 300.
 #
 # Why w_L = 0.05 rad/s and not the paper's 0.6: a slot (p, q) of a leader turning at w_L
-# moves at v_d = sqrt((v_L - w_L q)^2 + (w_L p)^2) (SPEC section 4). The block spans
+# moves at v_d = sqrt((v_L - w_L q)^2 + (w_L p)^2) (docs/equations.md). The block spans
 # |q| <= 8.6 m and |p| <= 8.2 m, so at w_L = 0.6 (turning radius v_L/w_L = 1.7 m) its
 # inner columns would have to drive backwards. At w_L = 0.05 the turning radius is 20 m,
 # 2.3 times the half-width, and every slot's speed stays in [0.57, 1.46] m/s.

@@ -2,7 +2,7 @@
 # curve: the largest scaling scenario of docs/scaling.md (analysis/bench_simulation.py).
 #
 # Why w_L = 0.002 rad/s: a slot (p, q) of a leader turning at w_L moves at
-# v_d = sqrt((v_L - w_L q)^2 + (w_L p)^2) (SPEC section 4). This wedge spans |q| <= 177 m
+# v_d = sqrt((v_L - w_L q)^2 + (w_L p)^2) (docs/equations.md). This wedge spans |q| <= 177 m
 # and |p| <= 88 m; keeping every slot's speed inside [0.64, 1.37] m/s needs a turning
 # radius v_L/w_L = 500 m, 2.8 times the half-span. (A 1000-robot formation that turns
 # like the paper's curve, radius 1.7 m, does not exist: its inner robots would reverse.)

@@ -2,7 +2,7 @@
 # of docs/scaling.md at N = 30, with the paper's robot, disturbance and controller.
 #
 # Why w_L = 0.05 rad/s and not the paper's 0.6: a slot (p, q) of a leader turning at w_L
-# moves at v_d = sqrt((v_L - w_L q)^2 + (w_L p)^2) (SPEC section 4). The wedge spans
+# moves at v_d = sqrt((v_L - w_L q)^2 + (w_L p)^2) (docs/equations.md). The wedge spans
 # |q| <= 8.2 m and |p| <= 4.2 m, so at w_L = 0.6 (turning radius v_L/w_L = 1.7 m) the
 # inner arm would have to drive backwards. At w_L = 0.05 the turning radius is 20 m,
 # 2.4 times the half-span, and every slot's speed stays in [0.59, 1.43] m/s, well inside

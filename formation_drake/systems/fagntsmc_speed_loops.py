@@ -14,7 +14,7 @@ from formation_drake.systems.sampled_speed_loop import ANGULAR, LINEAR, SampledS
 
 
 class _FagntsmcSpeedLoop(SampledSpeedLoop):
-    """Fast adaptive-gain nonsingular terminal SMC of one speed channel (SPEC section 7).
+    """Fast adaptive-gain nonsingular terminal SMC of one speed channel (docs/controllers.md).
 
     Same ports as the SMC speed loops except that the switching gain is adapted inside
     (and exposed on `switching_gain` for logging) instead of read from an input. The

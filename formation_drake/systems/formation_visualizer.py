@@ -123,7 +123,7 @@ def trail_pieces(num_frames: int, num_robots: int) -> list[tuple[int, int]]:
 
 
 def start_meshcat(port: int | None = None) -> Meshcat:
-    """A Meshcat server bound to localhost only (SPEC section 10).
+    """A Meshcat server bound to localhost only (docs/equations.md, "Failure behaviour").
 
     Args:
         port: a fixed port; by default the first free one from 7000.

@@ -19,7 +19,8 @@ class PositionLoop(LeafSystem, KeptViews):
     """Outer position loop of the three closed loops, sampled every `period` seconds.
 
     Implements Fig. 4 (outer loop) with the follower-frame errors of Eq. (10) and the
-    kinematic sliding-mode law of SPEC section 5 (or the Kanayama law). A sample runs the
+    kinematic sliding-mode law of docs/equations.md, "Three closed loops" (or the Kanayama
+    law). A sample runs the
     compiled `formation_drake.kernels.position_loop.position_loop_step` on views of the
     inputs and the state (`drake_views`); `commands` runs its plain-Python reference.
 

@@ -18,7 +18,8 @@ REFERENCE_SIZE = 5  # x_d, y_d, theta_d, v_d, w_d
 class VirtualLeader(LeafSystem, KeptViews):
     """Reference (x_d, y_d, theta_d, v_d, w_d) of every robot at the current time.
 
-    Implements Fig. 3 and Eq. (5)-(6), (10) of the paper (SPEC section 4): while
+    Implements Fig. 3 and Eq. (5)-(6), (10) of the paper (docs/equations.md, "Virtual leader
+    and formation"): while
     t < init_time each robot's reference moves along its allocated initialization path
     (Sec. 3.1); afterwards the leader moves with constant v_L, w_L from `leader_start`
     and robot i tracks slot ``assignment[i]``. The output port runs the compiled

@@ -15,7 +15,9 @@ DENSE_MIX_MAX_ROBOTS = 32
 
 
 class WheelTorqueMix(LeafSystem, KeptViews):
-    """u_R = (u_S + u_D)/2, u_L = (u_S - u_D)/2, interleaved robot-major (SPEC section 5).
+    """u_R = (u_S + u_D)/2, u_L = (u_S - u_D)/2, interleaved robot-major.
+
+    The wheel mix of Eq. (13)-(16), docs/equations.md, "Three closed loops".
 
     Ports:
         torque_sum (input, N), torque_difference (input, N);

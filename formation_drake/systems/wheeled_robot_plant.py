@@ -29,7 +29,8 @@ from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view
 class WheeledRobotPlant(LeafSystem, KeptViews):
     """N wheeled robots with wheel torques and disturbance torques as inputs.
 
-    Implements the corrected Eq. (4), (7)-(9) of the paper (SPEC section 3); the numerics
+    Implements the corrected Eq. (4), (7)-(9) of the paper (docs/equations.md, "Plant"); the
+    numerics
     are the kernel `formation_drake.kernels.plant.plant_derivatives_step` (run on views
     of the state, the inputs and the derivative buffer, `drake_views`).
 
