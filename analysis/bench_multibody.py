@@ -1,4 +1,4 @@
-"""Wall and CPU time of the multibody plant against the paper's simple plant (issue 15).
+"""Wall and CPU time of the multibody plant against the paper's simple plant.
 
     python -m analysis.bench_multibody [--duration 30] [--profile] [--out FILE]
 
@@ -6,8 +6,8 @@ triangle_curve (N = 3), fsmc, no Meshcat, `duration` simulated seconds, once on 
 plant (`wheeled`, RK2 at 1 ms) and on the multibody plant (`multibody`: discrete
 MultibodyPlant at its `time_step`, by default 1 ms, and at 2 ms). Timed as `simulate`
 reports it (`RunResult.wall_time`), plus the CPU time of the call, which on a machine
-shared with other jobs estimates the wall time of a quiet one. Target (issue 15): the
-multibody run within 4x the simple plant's wall time. `--profile` runs cProfile (CPU time)
+shared with other jobs estimates the wall time of a quiet one. Target (docs/multibody.md, "Speed"):
+the multibody run within 4x the simple plant's wall time. `--profile` runs cProfile (CPU time)
 on the multibody run and stores the top functions by own time: the share of
 ``AdvanceTo`` is Drake's C++ (the MultibodyPlant's contact solve and the framework), the
 rest is the Python systems. Writes JSON atomically to

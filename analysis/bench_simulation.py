@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 SCENARIOS = {3: "triangle_curve", 30: "wedge_30", 300: "grid_300", 1000: "wedge_1000"}
-# Wall-time targets for 30 s simulated (issue #12; the first release aimed at 2, 10, 30 s).
+# Wall-time targets for 30 s simulated (docs/performance.md).
 TARGETS_S = {3: 1.5, 300: 6.0, 1000: 16.0}
 RESULTS = Path(__file__).parent / "results"
 DEFAULT_OUT = RESULTS / "simulation_benchmark.json"

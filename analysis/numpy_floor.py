@@ -61,7 +61,7 @@ from formation_drake.systems.target_allocator import TargetAllocator
 
 SCENARIOS = {3: "triangle_curve", 30: "wedge_30", 300: "grid_300", 1000: "wedge_1000"}
 RESULTS = Path(__file__).parent / "results"
-# Targets of issue #12 for Drake / numpy (wall time of 30 s simulated).
+# Targets for Drake / numpy (docs/performance.md) (wall time of 30 s simulated).
 RATIO_TARGETS = {3: 0.5, 300: 1.0}
 DEFAULT_OUT = RESULTS / "simulation_benchmark.json"
 

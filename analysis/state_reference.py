@@ -3,7 +3,7 @@
     python -m analysis.state_reference save  [--out FILE]   # on the reference commit
     python -m analysis.state_reference check [--ref FILE]   # on the commit under test
 
-The runs: triangle_curve and grid_300 for 30 s with fsmc (the targets of issue #12),
+The runs: triangle_curve and grid_300 for 30 s with fsmc (the benchmark cases),
 and short runs with every other built-in controller, the Kanayama outer loop, the
 two-input fuzzy rule base, the command filter, torque limits, the centre-of-mass offset,
 sensor noise and the actuation delay, so that every compiled block is exercised against
@@ -116,8 +116,8 @@ def _run(scenario: str, duration: float, modify) -> dict[str, np.ndarray]:
     from formation_drake.simulate import simulate
 
     s = load_scenario(scenario)
-    # The references were saved before issue 11 padded the Eq. (2) detours by default;
-    # pin the allocation they were saved with.
+    # The references hold the paper-literal allocation (docs/allocation.md, "Padded
+    # detours"), so that they check the loop, not the choice of detour.
     s.allocation.detour = "paper"
     if modify is not None:
         modify(s)

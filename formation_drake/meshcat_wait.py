@@ -1,4 +1,4 @@
-"""After `run` has written its results: keep Meshcat serving the recording (issue 16).
+"""After `run` has written its results: keep Meshcat serving the recording (docs/visualization.md).
 
 A Meshcat server lives only as long as its process. So that the URL that `run` prints
 can still be opened once the run is over, `run` (with Meshcat on and a terminal on

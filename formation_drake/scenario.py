@@ -153,7 +153,7 @@ class RandomizationConfig:
     to `run` without --seed only where the scenario file sets `enabled: true`. Not
     applied (the nominal run): the start poses as given, the paper's disturbance phases
     and, if environment.sensor_noise is on, the noise sequence of generator seed 0.
-    The defaults are what `compare` applied before this section existed.
+    The defaults randomise every factor, so that a study's seeds differ in all of them.
     """
 
     # Apply this section to the run. compare, sweep and run --seed set it; a scenario

@@ -1,6 +1,6 @@
 """`python -m formation_drake.run` with a pseudo-terminal on stdin, as a user's shell runs it.
 
-Used by tests/test_run_cli.py and tests/test_browser.py (issue 16: the Meshcat URL can be
+Used by tests/test_run_cli.py and tests/test_browser.py (the Meshcat URL can be
 opened while `run` waits). stdout is a pipe that the test reads; stdin is the slave side
 of a pty, so `run` sees a terminal; writing to the master side types into it.
 """

@@ -262,7 +262,7 @@ def test_live_sliders_and_stop_button_in_the_browser(browser) -> None:
 
 
 def test_live_url_shows_the_recording_while_run_waits(browser, tmp_path: Path) -> None:
-    """Issue 16: the URL that `run` prints still shows the run once the results are written."""
+    """The URL that `run` prints still shows the run once the results are written."""
     from terminal_run import WAIT_RE, TerminalRun
 
     live = 2.0  # s of initialization: the robots drive towards their targets at 2 m/s
@@ -412,7 +412,7 @@ CAMERA_PROBE = """() => {
 
 
 def test_multibody_replay_shows_3d_robots_with_turning_wheels(tmp_path: Path, browser) -> None:
-    """`--plant multibody` records Drake's MeshcatVisualizer (issue 15): three robot models
+    """`--plant multibody` records Drake's MeshcatVisualizer: three robot models
     in the replay, their chassis move and their wheels turn with the animation time."""
     from formation_drake.report.run_outputs import execute_run
     from formation_drake.scenario import load_scenario

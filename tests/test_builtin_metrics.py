@@ -22,11 +22,11 @@ from formation_drake.builder import build_diagram
 from formation_drake.simulate import simulate
 
 DATA = json.loads((Path(__file__).parent / "data" / "builtin_metrics.json").read_text())
-# Issue 11 pads the Eq. (2) detours by default, which changes the triangles' paths on
-# purpose; the values were recorded with the paper-literal allocation, pinned here.
-# Issue 13: a batch seed now applies the scenario's randomization section (start jitter,
-# random phases) as compare always did; the values were recorded from the nominal runs, so
-# the section's factors are switched off here (the sensor noise keeps generator seed 0).
+# The values are recorded with the paper-literal allocation (the default pads the Eq. (2)
+# detours, docs/allocation.md), pinned here. A batch seed applies the scenario's
+# randomization section (start jitter, random phases); the values are those of the
+# nominal runs, so the section's factors are switched off here (the sensor noise keeps
+# generator seed 0).
 PAPER_DETOUR = (
     ("allocation.detour", "paper"),
     ("randomization.start_jitter", "[0, 0, 0]"),
@@ -58,7 +58,7 @@ def test_builtin_metrics_unchanged(case: str, controller: str) -> None:
     scenario, overrides = CASES[case]
     spec = RunSpec(scenario, overrides, DATA["seed"], controller, DATA["duration"])
     result = simulate(build_diagram(prepare_scenario(spec)))
-    # The groups recorded; issue 11's "safety" group came later and is not compared here.
+    # The groups recorded; the "safety" group (docs/safety.md) is not among them.
     got = {k: v for k, v in flatten_metrics(result.metrics).items() if not k.startswith("safety.")}
     want = DATA["metrics"][case][controller]
     assert sorted(got) == sorted(want)

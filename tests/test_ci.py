@@ -1,4 +1,4 @@
-"""`.ci/run` runs exactly the README's two commands (issue 9: a fresh machine passes)."""
+"""`.ci/run` runs exactly the README's two commands, so a fresh machine passes."""
 
 import subprocess
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""`run` waiting with Meshcat after the results are written (issue 16), on a pseudo-terminal."""
+"""`run` waiting with Meshcat after the results are written, on a pseudo-terminal."""
 
 from __future__ import annotations
 

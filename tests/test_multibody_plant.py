@@ -1,4 +1,4 @@
-"""MultibodyWheeledPlant: the same robot as the simple plant, on Drake physics (issue 15).
+"""MultibodyWheeledPlant: the same robot as the simple plant, on Drake physics.
 
 Consistency: on a high-friction floor at low speed the multibody robot's forward speed and
 yaw rate under a torque step follow the simple plant's closed-form response. Tolerance

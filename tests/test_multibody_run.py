@@ -1,4 +1,4 @@
-"""`--plant multibody`: the registered block, its parameters and its 3-D robots (issue 15)."""
+"""`--plant multibody`: the registered block, its parameters and its 3-D robots."""
 
 from __future__ import annotations
 

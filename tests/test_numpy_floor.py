@@ -1,9 +1,9 @@
 """The numpy floor of the benchmarks is the same closed loop as the Drake diagram.
 
-`analysis/numpy_floor.py` is the yardstick of issue 12's "Drake / numpy" ratios, so it
+`analysis/numpy_floor.py` is the yardstick of the "Drake / numpy" ratios, so it
 must simulate what the diagram simulates: the same allocation (padded Eq. (2) detours
-included), the same loop. Its own copy of the allocation call once fell behind the
-allocator's and the two runs parted by 0.8 m; this keeps them together.
+included), the same loop. A copy of the allocation call that differs from the
+allocator's parts the two runs (by 0.8 m for a missed padding); this keeps them together.
 """
 
 from analysis.numpy_floor import compare

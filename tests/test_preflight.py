@@ -1,4 +1,4 @@
-"""Unsafe inputs are refused before simulating, with one line naming the field (issue 11)."""
+"""Unsafe inputs are refused before simulating, with one line naming the field (docs/safety.md)."""
 
 from __future__ import annotations
 

@@ -207,9 +207,9 @@ def test_detour_collision_sees_a_meeting_on_the_semicircle() -> None:
         )
 
 
-# ------------------------------------------------------- the 5-robot case of the issue
+# ------------------------------------------------- a 5-robot circle behind an obstacle
 
-# Issue 11: a 5-robot circle starts behind an obstacle of influence radius 0.4 m; robot
+# A 5-robot circle starts behind an obstacle of influence radius 0.4 m; robot
 # f5's straight path runs through the obstacle's centre, so its Eq. (2) semicircle keeps
 # exactly 0.400 m from the centre, and the tracking controller cuts the corners.
 CIRCLE5 = """

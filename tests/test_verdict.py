@@ -46,7 +46,7 @@ def test_the_multibody_plants_own_limit_is_in_force_and_named(multibody) -> None
     finally:
         s.environment.torque_limit = 0.0
     torque = applied_torque({"torque": np.zeros((1, 6))}, torque_limits(s, built.plant), 0.0)
-    assert _environment_text(s, torque) == MOTOR  # no longer "ideal (no ... torque limit)"
+    assert _environment_text(s, torque) == MOTOR  # not "ideal (no ... torque limit)"
 
 
 def test_applied_torque_is_the_command_clipped_to_the_plants_limit() -> None:

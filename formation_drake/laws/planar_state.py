@@ -1,4 +1,4 @@
-"""The simple plant's state [x, y, theta, v, w] of free-floating robot chassis (issue 15).
+"""The simple plant's state [x, y, theta, v, w] of free-floating robot chassis.
 
 Pure numpy; the Drake wrapper is `formation_drake.systems.planar_robot_state`. Drake's
 free body has positions [q_w, q_x, q_y, q_z, p_x, p_y, p_z] (the unit quaternion of its

@@ -1,4 +1,4 @@
-"""The differential-drive robot of RobotParams as an SDFormat model (issue 15).
+"""The differential-drive robot of RobotParams as an SDFormat model (docs/multibody.md).
 
 Pure Python: the mass distribution that makes the multibody robot the same robot as the
 simple plant of `formation_drake.laws.plant`, and the SDFormat text rendered from the

@@ -1,4 +1,4 @@
-"""multibody: the paper's robots on Drake physics, with wheel contact (issue 15).
+"""multibody: the paper's robots on Drake physics, with wheel contact (docs/multibody.md).
 
 A plant block over `MultibodyWheeledPlant` (docs/multibody.md): the scenario's robot
 section gives the physical parameters, `plant.params` the multibody ones (friction,

@@ -1,4 +1,4 @@
-"""Numpy views of the vectors Drake hands to a system's callbacks (issue #12).
+"""Numpy views of the vectors Drake hands to a system's callbacks (docs/performance.md).
 
 A Python callback pays for every call into Drake (1-5 us each). The systems of this
 package therefore fetch a numpy *view* of each vector they read or write once, keep it,

@@ -1,6 +1,6 @@
 """MultibodyWheeledPlant: N differential-drive robots on Drake physics with wheel contact.
 
-The swappable alternative to `WheeledRobotPlant` (issue 15): the same ports, but the
+The swappable alternative to `WheeledRobotPlant` (docs/multibody.md): the same ports, but the
 robots are rigid bodies (chassis, two wheels on revolute joints, two ball casters) in
 one discrete-time MultibodyPlant with SceneGraph, rolling on a floor through frictional
 contact, so that wheels can slip and the chassis can pitch. Models are rendered from
