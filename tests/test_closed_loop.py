@@ -12,7 +12,7 @@ from formation_drake.builder import build_diagram
 from formation_drake.errors import DivergenceError, UserError
 from formation_drake.metrics import tracking_errors
 from formation_drake.report.diagram_render import diagram_dot
-from formation_drake.scenario import apply_block_spec, load_scenario
+from formation_drake.scenario import apply_block_spec
 from formation_drake.simulate import simulate
 
 COMPONENTS = (
@@ -27,17 +27,12 @@ COMPONENTS = (
 )
 
 
-def _short(name: str = "triangle_curve"):
-    s = load_scenario(name)
-    s.allocation.enabled = False  # start near the slots: robot i takes slot i
-    s.initial.poses = []
-    return s
-
-
 @pytest.mark.parametrize("controller", ["fsmc", "smc", "smc_sat", "fagntsmc"])
-def test_every_controller_converges_on_the_curve(controller):
+def test_every_controller_converges_on_the_curve(controller, short_scenario):
     # From 0.36 m off the slots, 3 s later every error is small and still shrinking.
-    r = simulate(build_diagram(_short(), controller), duration=3.0)
+    r = simulate(
+        build_diagram(short_scenario("triangle_curve", on_slots=True), controller), duration=3.0
+    )
     e = np.abs(tracking_errors(r.logs["state"], r.logs["reference"]))
     first, last = e[:10].max(axis=(0, 1)), e[-50:].max(axis=(0, 1))
     assert first[0] > 0.1  # it really started off its slot
@@ -45,15 +40,15 @@ def test_every_controller_converges_on_the_curve(controller):
     assert last[3] < 1e-2 and last[4] < 5e-2, last
 
 
-def test_fuzzy_gain_chatters_less_than_constant_gain():
-    s = _short("triangle_line")
+def test_fuzzy_gain_chatters_less_than_constant_gain(short_scenario):
+    s = short_scenario("triangle_line", on_slots=True)
     fsmc = simulate(build_diagram(s, "fsmc"), duration=3.0).metrics["mean"]["tv_torque"]
     smc = simulate(build_diagram(s, "smc"), duration=3.0).metrics["mean"]["tv_torque"]
     assert fsmc < 0.7 * smc
 
 
-def test_same_seed_same_numbers_with_noise_and_random_phases():
-    s = _short("triangle_line")
+def test_same_seed_same_numbers_with_noise_and_random_phases(short_scenario):
+    s = short_scenario("triangle_line", on_slots=True)
     s.environment.sensor_noise = [0.002, 0.002, 0.002, 0.005, 0.005]
     s.randomization.enabled = True
     s.randomization.start_jitter = [0.1, 0.1, 0.05]
@@ -68,10 +63,10 @@ def test_same_seed_same_numbers_with_noise_and_random_phases():
 
 
 @pytest.mark.parametrize("max_step", [1e-3, 4e-4])
-def test_fixed_step_integration_hits_the_control_ticks(max_step):
+def test_fixed_step_integration_hits_the_control_ticks(max_step, short_scenario):
     """Every integrator step ends on or before the next 1 kHz tick, never across one, and
     the wheel torque that the plant integrates is held constant between two ticks."""
-    s = _short("triangle_line")
+    s = short_scenario("triangle_line", on_slots=True)
     s.simulation.max_step = max_step
     built = build_diagram(s)
     simulator = Simulator(built.diagram)
@@ -118,22 +113,33 @@ def test_fixed_step_integration_hits_the_control_ticks(max_step):
     assert (np.abs(np.diff(firsts, axis=0)).max(axis=1) > 0).mean() > 0.9
 
 
-def test_diagram_names_every_component_of_fig4_and_fig6():
+def test_diagram_names_every_component_of_fig4_and_fig6(short_scenario):
     # Drake's own view names every system; the paper view keeps each one's name as its
     # tooltip (tests/test_diagram_view.py checks the paper layout itself).
-    dot = diagram_dot(build_diagram(_short(), "fsmc").diagram, style="drake")
-    paper = diagram_dot(build_diagram(_short(), "fsmc").diagram)
+    dot = diagram_dot(
+        build_diagram(short_scenario("triangle_curve", on_slots=True), "fsmc").diagram,
+        style="drake",
+    )
+    paper = diagram_dot(
+        build_diagram(short_scenario("triangle_curve", on_slots=True), "fsmc").diagram
+    )
     for name in COMPONENTS:
         assert f"name={name}" in dot, name
         assert f'tooltip="{name}"' in paper, name
-    smc = diagram_dot(build_diagram(_short(), "smc").diagram, style="drake")
+    smc = diagram_dot(
+        build_diagram(short_scenario("triangle_curve", on_slots=True), "smc").diagram,
+        style="drake",
+    )
     assert "fuzzy_gain_scheduler" not in smc and "constant_linear_switching_gain" in smc
-    fag = diagram_dot(build_diagram(_short(), "fagntsmc").diagram, style="drake")
+    fag = diagram_dot(
+        build_diagram(short_scenario("triangle_curve", on_slots=True), "fagntsmc").diagram,
+        style="drake",
+    )
     assert "fagntsmc_linear_speed_loop" in fag and "name=linear_speed_loop" not in fag
 
 
-def test_a_diverging_run_stops_with_time_and_robot():
-    s = _short("triangle_line")
+def test_a_diverging_run_stops_with_time_and_robot(short_scenario):
+    s = short_scenario("triangle_line", on_slots=True)
     # C2 T = 5 > 2: the discrete loop blows up.
     apply_block_spec(s, "controller", BlockSpec("smc", {"loop_gains": [10.0, 5000.0, 10.0]}))
     with pytest.raises(DivergenceError) as err:
@@ -143,6 +149,6 @@ def test_a_diverging_run_stops_with_time_and_robot():
     assert str(err.value).startswith(f"simulation diverged at t = {err.value.time:.4f} s, robot")
 
 
-def test_unknown_controller_is_a_user_error():
+def test_unknown_controller_is_a_user_error(short_scenario):
     with pytest.raises(UserError, match=r"^--controller: controller block 'pd': unknown name"):
-        build_diagram(_short(), "pd")
+        build_diagram(short_scenario("triangle_curve", on_slots=True), "pd")

@@ -430,14 +430,33 @@ def test_python_m_compare_unknown_controller_real_process():
     )
 
 
-def test_help_states_the_pairing_defaults(capsys):
+def test_help_states_the_defaults_that_the_code_applies(capsys):
+    # The pairing defaults and the --actual-environment settings that --help prints are
+    # the values a seeded run and comparison_overrides actually use.
+    import yaml
+
+    from formation_drake.compare import ACTUAL_ENVIRONMENT
+    from formation_drake.scenario import RandomizationConfig
+
     with pytest.raises(SystemExit) as exc:
         main(["--help"])
     assert exc.value.code == 0
     text = capsys.readouterr().out
-    assert "randomization.start_jitter=[0.2, 0.2, 0.1]" in text
-    assert "randomization.disturbance_phase=true" in text
-    assert "environment.torque_limit=30" in text
+
+    def shown(key: str):
+        found = re.search(rf"^\s+{re.escape(key)}=(\[[^\]]*\]|\S+)", text, re.MULTILINE)
+        assert found, f"--help does not state {key}"
+        return yaml.safe_load(found.group(1))
+
+    r = RandomizationConfig()
+    assert shown("randomization.start_jitter") == r.start_jitter == [0.2, 0.2, 0.1]
+    assert shown("randomization.disturbance_phase") is r.disturbance_phase is True
+    assert shown("randomization.sensor_noise") is r.sensor_noise is True
+    for key, value in ACTUAL_ENVIRONMENT:
+        assert shown(key) == yaml.safe_load(value), key
+    assert shown("environment.torque_limit") == 30
+    # triangle_line sets none of them itself, so all of them apply.
+    assert comparison_overrides("triangle_line", actual_environment=True) == ACTUAL_ENVIRONMENT
 
 
 def test_parse_sets_and_overrides_order():

@@ -13,7 +13,6 @@ from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
 from formation_drake.builder import build_diagram
 from formation_drake.report.diagram_render import diagram_dot
 from formation_drake.report.signal_flow import signal_flow
-from formation_drake.scenario import load_scenario
 
 NODE = re.compile(r'^\s+(b\d+) \[label=.*tooltip="([^"]+)"', re.M)
 EDGE = re.compile(r"^  (\w+)(?::\w)? -> (\w+)(?::\w)? \[(.*)\];$", re.M)
@@ -34,14 +33,10 @@ def parse(dot: str) -> tuple[list[tuple[int, list[str]]], list[tuple[str, str, s
     return clusters, edges
 
 
-def _scenario():
-    s = load_scenario("triangle_curve")
-    s.simulation.duration = 1.0
-    return s
-
-
-def test_fsmc_reads_like_fig4_and_fig6_stage_by_stage() -> None:
-    built = build_diagram(_scenario(), "fsmc", with_loggers=True)
+def test_fsmc_reads_like_fig4_and_fig6_stage_by_stage(short_scenario) -> None:
+    built = build_diagram(
+        short_scenario("triangle_curve", duration=1.0), "fsmc", with_loggers=True
+    )
     dot = diagram_dot(built.diagram)
     clusters, edges = parse(dot)
     assert clusters == [
@@ -53,7 +48,11 @@ def test_fsmc_reads_like_fig4_and_fig6_stage_by_stage() -> None:
     ]  # fmt: skip
     # The log sinks (and their muxes) are hidden: the view equals the one built without.
     assert "log_" not in dot
-    assert dot == diagram_dot(build_diagram(_scenario(), "fsmc", with_loggers=False).diagram)
+    assert dot == diagram_dot(
+        build_diagram(
+            short_scenario("triangle_curve", duration=1.0), "fsmc", with_loggers=False
+        ).diagram
+    )
     # Forward edges in signal order, the main line first to last, then the feedback.
     pairs = [(a, b) for a, b, _ in edges]
     main_line = [
@@ -94,14 +93,20 @@ def test_fsmc_reads_like_fig4_and_fig6_stage_by_stage() -> None:
         ("fagntsmc", ["fagntsmc_linear_speed_loop", "fagntsmc_angular_speed_loop"]),
     ],
 )  # fmt: skip
-def test_other_controllers_keep_the_four_stages(controller: str, stage3: list[str]) -> None:
-    clusters, _ = parse(diagram_dot(build_diagram(_scenario(), controller).diagram))
+def test_other_controllers_keep_the_four_stages(
+    controller: str, stage3: list[str], short_scenario
+) -> None:
+    clusters, _ = parse(
+        diagram_dot(
+            build_diagram(short_scenario("triangle_curve", duration=1.0), controller).diagram
+        )
+    )
     assert [k for k, _ in clusters] == [1, 2, 3, 4]
     assert sorted(dict(clusters)[3]) == sorted(stage3)
 
 
-def test_noise_delay_and_torque_limit_land_on_the_plant_side() -> None:
-    s = _scenario()
+def test_noise_delay_and_torque_limit_land_on_the_plant_side(short_scenario) -> None:
+    s = short_scenario("triangle_curve", duration=1.0)
     s.environment.sensor_noise = [0.01, 0.01, 0.0, 0.0, 0.0]
     s.environment.actuation_delay = True
     s.environment.torque_limit = 5.0

@@ -38,18 +38,6 @@ def _env(**extra: str) -> dict[str, str]:
     return dict(os.environ, PYTHONUNBUFFERED="1", **extra)
 
 
-def _run(*args: str, env: dict | None = None, cwd: Path = REPO, timeout: float = 180):
-    return subprocess.run(
-        [sys.executable, "-m", "formation_drake.run", *args],
-        cwd=cwd,
-        stdin=subprocess.DEVNULL,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=env or _env(),
-    )
-
-
 def _last_line(text: str) -> str:
     return text.strip().splitlines()[-1]
 
@@ -61,7 +49,9 @@ def _temporaries(folder: Path) -> list[str]:
 # ----------------------------------------------------------- results first, decorations after
 
 
-def test_a_failing_dot_is_one_warning_and_the_run_keeps_its_results(tmp_path: Path) -> None:
+def test_a_failing_dot_is_one_warning_and_the_run_keeps_its_results(
+    tmp_path: Path, run_verb
+) -> None:
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     fake = bin_dir / "dot"
@@ -69,7 +59,7 @@ def test_a_failing_dot_is_one_warning_and_the_run_keeps_its_results(tmp_path: Pa
     fake.chmod(0o755)
     out = tmp_path / "run"
     env = _env(PATH=f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
-    proc = _run(*SHORT, "--duration", "2", "--out", str(out), env=env)
+    proc = run_verb("run", *SHORT, "--duration", "2", "--out", str(out), env=env)
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
     warning = (
@@ -221,17 +211,6 @@ def test_a_table_whose_header_is_not_a_results_header_is_one_error(tmp_path: Pat
         ResultTable(path).repair()
 
 
-def _sweep(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "formation_drake.sweep", "triangle_line", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        env=_env(),
-        timeout=300,
-    )
-
-
 SWEEP = (
     "--grid",
     "allocation.enabled=false",
@@ -247,10 +226,12 @@ SWEEP = (
 )
 
 
-def test_sweep_resume_redoes_a_corrupted_row_and_a_failed_run_is_exit_3(tmp_path: Path) -> None:
+def test_sweep_resume_redoes_a_corrupted_row_and_a_failed_run_is_exit_3(
+    tmp_path: Path, run_verb
+) -> None:
     out = tmp_path / "sweep"
     grid = ("--grid", f"controller.name=fsmc,{FAILING_BLOCK}")
-    proc = _sweep(*SWEEP, *grid, "--duration", "1", "--out", str(out))
+    proc = run_verb("sweep", "triangle_line", *SWEEP, *grid, "--duration", "1", "--out", str(out))
     assert proc.returncode == EXIT_RUN_FAILED, proc.stderr
     assert "1 ok, 1 failed" in proc.stdout
     assert _last_line(proc.stderr) == (
@@ -262,7 +243,10 @@ def test_sweep_resume_redoes_a_corrupted_row_and_a_failed_run_is_exit_3(tmp_path
     ok_line = next(i for i, ln in enumerate(lines) if b",ok," in ln)
     lines[ok_line] = lines[ok_line][: len(lines[ok_line]) // 2]  # cut, closed with a newline
     table.write_bytes(b"\n".join(lines) + b"\n")
-    again = _sweep(*SWEEP, *grid, "--duration", "1", "--out", str(out), "--allow-failures")
+    again = run_verb(
+        "sweep", "triangle_line", *SWEEP, *grid, "--duration", "1", "--out", str(out),
+        "--allow-failures",
+    )  # fmt: skip
     assert again.returncode == 0, again.stderr
     assert (
         f"warning: results.csv line {ok_line + 1}: malformed, it will be run again "
@@ -322,10 +306,10 @@ def test_an_unwritable_cwd_without_out_is_one_error_line(
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a mode-555 folder anyway")
-def test_an_unwritable_cwd_for_real(tmp_path: Path) -> None:
+def test_an_unwritable_cwd_for_real(tmp_path: Path, run_verb) -> None:
     tmp_path.chmod(0o555)
     try:
-        proc = _run(*SHORT, "--duration", "1", cwd=tmp_path)
+        proc = run_verb("run", *SHORT, "--duration", "1", cwd=tmp_path)
     finally:
         tmp_path.chmod(0o755)
     assert proc.returncode == EXIT_USER_ERROR

@@ -157,7 +157,7 @@ def test_write_npz_that_fails_leaves_no_file(tmp_path: Path) -> None:
 
 @fork_only
 def test_a_failing_figure_in_a_run_is_one_warning_line_and_the_page_says_so(
-    tmp_path: Path, monkeypatch, capsys
+    tmp_path: Path, monkeypatch, capsys, assert_drawn_png
 ) -> None:
     from formation_drake import run
     from formation_drake.report import run_outputs
@@ -178,7 +178,7 @@ def test_a_failing_figure_in_a_run_is_one_warning_line_and_the_page_says_so(
     )
     assert not (out / "trajectory.png").exists()
     assert "trajectory.png: not written" in (out / "index.html").read_text()
-    assert (out / "velocity_errors.png").stat().st_size > 0
+    assert_drawn_png(out / "velocity_errors.png")
     with np.load(out / "log.npz") as z:
         assert z["t"][-1] == pytest.approx(0.3)
     assert not [p.name for p in out.iterdir() if p.name.startswith(".")]  # no temp file

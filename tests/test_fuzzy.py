@@ -3,9 +3,6 @@ lookup table against exact inference, invariants, validation messages, YAML, the
 
 import copy
 import dataclasses
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -429,11 +426,11 @@ def test_load_file_errors_name_the_field(tmp_path):
         assert message in str(info.value)
 
 
-def test_verb_writes_figure_and_prints_path(tmp_path, capsys):
+def test_verb_writes_figure_and_prints_path(tmp_path, capsys, assert_drawn_png):
     assert main(["--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out.strip()
     assert out == str(tmp_path / "fuzzy_rule_base.png")
-    assert Path(out).stat().st_size > 10_000
+    assert_drawn_png(out)
     rule_file = tmp_path / "rules.yaml"
     rule_file.write_text(YAML)
     assert main(["--rule-base", str(rule_file), "--out", str(tmp_path / "sub")]) == 0
@@ -460,25 +457,23 @@ def test_verb_dump_yaml_is_a_valid_rule_base_file(tmp_path, capsys):
     assert load_fuzzy_config_file(f) == FuzzyGainConfig(rule_base=two_input_rule_base())
 
 
-def test_verb_help():
-    r = subprocess.run(
-        [sys.executable, "-m", "formation_drake.fuzzy", "--help"],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert r.returncode == 0
-    assert "--rule-base" in r.stdout and "Eq. (16)" in r.stdout
+def test_verb_as_a_module_prints_the_rule_base_as_data(tmp_path, run_verb):
+    # `python -m formation_drake.fuzzy` is the verb itself: its YAML is the example rule base.
+    r = run_verb("fuzzy", "--example", "two_input", "--dump-yaml")
+    assert r.returncode == 0, r.stderr
+    f = tmp_path / "two.yaml"
+    f.write_text(r.stdout)
+    assert load_fuzzy_config_file(f) == FuzzyGainConfig(rule_base=two_input_rule_base())
 
 
-def test_plot_rule_base_two_input(tmp_path):
+def test_plot_rule_base_two_input(tmp_path, assert_drawn_png):
     cfg = FuzzyGainConfig(rule_base=two_input_rule_base())
     path = plot_rule_base(cfg, tmp_path / "two.png")
-    assert path.stat().st_size > 10_000
+    assert_drawn_png(path)
 
 
 @pytest.mark.parametrize("n", [3, 20])
-def test_plot_gain_history(tmp_path, n):
+def test_plot_gain_history(tmp_path, n, assert_drawn_png):
     cfg = FuzzyGainConfig(rule_base=two_input_rule_base() if n == 3 else default_rule_base())
     t = np.linspace(0.0, 2.0, 401)
     s_v = 0.3 * np.exp(-3 * t)[:, None] * np.linspace(0.5, 1.5, n)[None, :]
@@ -488,7 +483,7 @@ def test_plot_gain_history(tmp_path, n):
     q_v = np.stack([switching_gain(cfg.linear, table, s_v[k], sd_v[k]) for k in range(t.size)])
     q_w = np.stack([switching_gain(cfg.angular, table, s_w[k], sd_w[k]) for k in range(t.size)])
     path = plot_gain_history(t, s_v, q_v, s_w, q_w, cfg, tmp_path / "hist.png")
-    assert path.stat().st_size > 10_000
+    assert_drawn_png(path)
 
 
 def test_config_is_plain_data():

@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
-import subprocess
-import sys
 import urllib.request
 from html.parser import HTMLParser
 from pathlib import Path
@@ -16,7 +13,6 @@ import numpy as np
 import pytest
 from terminal_run import WAIT_RE, TerminalRun
 
-REPO = Path(__file__).resolve().parents[1]
 FILES = (
     "metrics.json",
     "log.npz",
@@ -36,20 +32,6 @@ INERT_REPLAY_URLS = (
     "https://beej.us/",
     "http://www.w3.org/",
 )
-
-
-def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    """`run` as a script runs it: no terminal on stdin (even when pytest has one)."""
-    env = dict(os.environ, PYTHONWARNINGS="error::DeprecationWarning:formation_drake")
-    return subprocess.run(
-        [sys.executable, "-m", "formation_drake.run", *args],
-        cwd=REPO,
-        stdin=subprocess.DEVNULL,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=env,
-    )
 
 
 class _Links(HTMLParser):
@@ -84,20 +66,27 @@ def check_page(out: Path) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def plain_run(tmp_path_factory):
+def plain_run(tmp_path_factory, run_verb):
     """The literal command: 2 s is still inside the 5.35 s initialization phase (padded
     Eq. (2) detours, docs/allocation.md; 5.03 s with allocation.detour=paper)."""
     out = tmp_path_factory.mktemp("cli") / "run"
-    proc = run_cli("triangle_line", "--duration", "2", "--no-meshcat", "--out", str(out))
+    proc = run_verb("run", "triangle_line", "--duration", "2", "--no-meshcat", "--out", str(out))
     return proc, out
 
 
 @pytest.fixture(scope="module")
-def tracking_run(tmp_path_factory):
+def tracking_run(tmp_path_factory, run_verb):
     """Allocation off, Meshcat on: tracking from t = 0, so there are metrics and a replay."""
     out = tmp_path_factory.mktemp("cli") / "run"
-    proc = run_cli(
-        "triangle_line", "--duration", "2", "--set", "allocation.enabled=false", "--out", str(out)
+    proc = run_verb(
+        "run",
+        "triangle_line",
+        "--duration",
+        "2",
+        "--set",
+        "allocation.enabled=false",
+        "--out",
+        str(out),
     )
     return proc, out
 
@@ -217,7 +206,7 @@ def test_replay_is_self_contained(tracking_run) -> None:
 
 def test_without_a_terminal_run_does_not_wait(tracking_run) -> None:
     # Meshcat was on and stdin was /dev/null: the run exited as soon as it had written
-    # its files (run_cli's timeout would have failed a wait of simulation.meshcat_wait).
+    # its files (run_verb's timeout would have failed a wait of simulation.meshcat_wait).
     proc, out = tracking_run
     assert proc.returncode == 0, proc.stderr
     assert "Meshcat (localhost only): http://localhost:" in proc.stdout
@@ -276,8 +265,10 @@ def test_no_wait_option_reaches_execute_run(flag: list[str], keep: bool, monkeyp
         (["triangle_line", "--set", "simulation.meshcat_wait=-1"], "simulation.meshcat_wait"),
     ],
 )
-def test_bad_input_is_one_error_line(args: list[str], field: str, tmp_path: Path) -> None:
-    proc = run_cli(*args, "--no-meshcat", "--out", str(tmp_path / "out"))
+def test_bad_input_is_one_error_line(
+    args: list[str], field: str, tmp_path: Path, run_verb
+) -> None:
+    proc = run_verb("run", *args, "--no-meshcat", "--out", str(tmp_path / "out"))
     assert proc.returncode == 2, (proc.returncode, proc.stderr)
     assert "Traceback" not in proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
@@ -286,10 +277,10 @@ def test_bad_input_is_one_error_line(args: list[str], field: str, tmp_path: Path
     assert not (tmp_path / "out" / "index.html").exists()
 
 
-def test_misspelled_yaml_key_is_one_error_line(tmp_path: Path) -> None:
+def test_misspelled_yaml_key_is_one_error_line(tmp_path: Path, run_verb) -> None:
     bad = tmp_path / "typo.yaml"
     bad.write_text("name: typo\nrobot:\n  mas: 20.0\nsimulation:\n  duration: 1.0\n")
-    proc = run_cli(str(bad), "--no-meshcat", "--out", str(tmp_path / "out"))
+    proc = run_verb("run", str(bad), "--no-meshcat", "--out", str(tmp_path / "out"))
     assert proc.returncode == 2, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
@@ -298,13 +289,9 @@ def test_misspelled_yaml_key_is_one_error_line(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("verb", ["run", "compare", "sweep", "diagram", "fuzzy"])
-def test_every_verb_reports_a_bad_option_in_one_line(verb: str) -> None:
+def test_every_verb_reports_a_bad_option_in_one_line(verb: str, run_verb) -> None:
     # The error contract holds for argparse's own errors too, in every verb.
-    proc = subprocess.run(
-        [sys.executable, "-m", f"formation_drake.{verb}", "--no-such-option"],
-        capture_output=True,
-        text=True,
-    )
+    proc = run_verb(verb, "--no-such-option")
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -26,16 +24,6 @@ from formation_drake.safety import (
 from formation_drake.systems.formation_visualizer import ROBOT_BODY
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "formation_drake.run", *args],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
 
 
 # Two robots, three samples 0.1 s apart, tracking from t = 0.15 s. Robot 0 drives through
@@ -245,12 +233,12 @@ def test_paper_literal_detour_grazes_the_obstacle_edge() -> None:
     assert np.hypot(xy[:, 0] + 1.737, xy[:, 1] + 1.809).min() == pytest.approx(0.4, abs=2e-3)
 
 
-def test_paper_literal_mode_reports_the_violation(tmp_path) -> None:
+def test_paper_literal_mode_reports_the_violation(tmp_path, run_verb) -> None:
     path = tmp_path / "circle5.yaml"
     path.write_text(CIRCLE5)
     out = tmp_path / "run"
-    proc = run_cli(
-        str(path), "--set", "allocation.detour=paper", "--duration", "2.5", "--no-meshcat",
+    proc = run_verb(
+        "run", str(path), "--set", "allocation.detour=paper", "--duration", "2.5", "--no-meshcat",
         "--out", str(out),
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr

@@ -1,8 +1,6 @@
 """`sweep` on a real 2-process Dask cluster: rows equal serial runs, failures, reruns, CLI."""
 
 import re
-import subprocess
-import sys
 
 import distributed
 import numpy as np
@@ -85,15 +83,6 @@ def test_sweep_on_a_cluster_equals_serial_runs_and_reruns_nothing(tmp_path, clie
     assert all(line in after for line in ok_lines)
 
 
-def _sweep(*args, cwd=None):
-    return subprocess.run(
-        [sys.executable, "-m", "formation_drake.sweep", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-    )
-
-
 @pytest.mark.parametrize(
     ("grid", "message"),
     [
@@ -114,19 +103,19 @@ def _sweep(*args, cwd=None):
         ),
     ],
 )
-def test_bad_grid_is_one_line_and_exit_2(tmp_path, grid, message):
-    proc = _sweep("triangle_line", "--grid", grid, "--out", str(tmp_path / "out"))
+def test_bad_grid_is_one_line_and_exit_2(tmp_path, grid, message, run_verb):
+    proc = run_verb("sweep", "triangle_line", "--grid", grid, "--out", str(tmp_path / "out"))
     assert proc.returncode == 2
     assert proc.stderr == message + "\n"
     assert "Traceback" not in proc.stdout + proc.stderr
     assert not (tmp_path / "out").exists()  # validated before anything starts
 
 
-def test_sweep_cli_end_to_end_on_its_own_local_cluster(tmp_path):
+def test_sweep_cli_end_to_end_on_its_own_local_cluster(tmp_path, run_verb):
     out = tmp_path / "sweep"
     args = ["triangle_line", *[a for k, v in BASE for a in ("--grid", f"{k}={v}")]]
     args += ["--grid", "controller.name=fsmc,smc", "--duration", "0.3", "--workers", "2"]
-    proc = _sweep(*args, "--out", str(out), "--no-progress")
+    proc = run_verb("sweep", *args, "--out", str(out), "--no-progress")
     assert proc.returncode == 0, proc.stderr
     rows = read_table(out / "results.csv")
     assert sorted(r["controller.name"] for r in rows) == ["fsmc", "smc"]
@@ -134,7 +123,7 @@ def test_sweep_cli_end_to_end_on_its_own_local_cluster(tmp_path):
     assert "every point: allocation.enabled=false" in proc.stdout
     assert "controller.name=smc" in proc.stdout and "2 ok, 0 failed" in proc.stdout
     assert (out / "summary.txt").read_text().startswith("every point:")
-    rerun = _sweep(*args, "--out", str(out), "--no-progress")
+    rerun = run_verb("sweep", *args, "--out", str(out), "--no-progress")
     assert "2 already done" in rerun.stdout and "0 to run" in rerun.stdout
 
 
