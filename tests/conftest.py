@@ -18,6 +18,15 @@ import pytest
 from formation_drake.scenario import Scenario, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
+# The groups of pyproject.toml's markers that are slow as a whole.
+SLOW_GROUPS = ("dask", "browser", "multibody")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A test of a slow group is slow: `-m "not slow"` leaves out every group at once."""
+    for item in items:
+        if any(item.get_closest_marker(group) for group in SLOW_GROUPS):
+            item.add_marker(pytest.mark.slow)
 
 
 def verb_env(**extra: str) -> dict[str, str]:

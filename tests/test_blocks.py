@@ -59,6 +59,7 @@ def scenario_with(controller: str | None = None, plant: str | None = None, durat
     return s
 
 
+@pytest.mark.slow
 def test_examples_run_and_log_what_they_have() -> None:
     pi = simulate(build_diagram(scenario_with(str(EXAMPLES / "pi_speed_loops.py"))))
     assert pi.controller == "pi"
@@ -308,6 +309,7 @@ def test_diagram_and_sweep_take_a_file_block(tmp_path: Path, capsys) -> None:
     assert len(rows) == 3 and all(",pi," in r for r in rows[1:])
 
 
+@pytest.mark.dask
 def test_compare_file_block_on_a_local_cluster(tmp_path: Path, capsys) -> None:
     """Two Dask worker processes load the block from its file (shipped by absolute path)."""
     from formation_drake.compare import main

@@ -19,11 +19,14 @@ from playwright.sync_api import sync_playwright
 CHROMIUM = shutil.which("chromium")
 # playwright is a declared dev dependency (imported, never skipped); Chromium is a system
 # package that .ci/run installs, so only its absence skips, and says so.
-pytestmark = pytest.mark.skipif(
-    CHROMIUM is None,
-    reason="Chromium is not installed (no `chromium` on PATH; install Debian's chromium: "
-    "`apt-get install chromium`)",
-)
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(
+        CHROMIUM is None,
+        reason="Chromium is not installed (no `chromium` on PATH; install Debian's chromium: "
+        "`apt-get install chromium`)",
+    ),
+]
 
 # Headless Chromium without GPU, network or background services (WebGL by SwiftShader).
 CHROMIUM_ARGS = [
@@ -411,6 +414,7 @@ CAMERA_PROBE = """() => {
 }"""
 
 
+@pytest.mark.multibody
 def test_multibody_replay_shows_3d_robots_with_turning_wheels(tmp_path: Path, browser) -> None:
     """`--plant multibody` records Drake's MeshcatVisualizer: three robot models
     in the replay, their chassis move and their wheels turn with the animation time."""

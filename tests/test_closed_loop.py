@@ -28,6 +28,7 @@ COMPONENTS = (
 
 
 @pytest.mark.parametrize("controller", ["fsmc", "smc", "smc_sat", "fagntsmc"])
+@pytest.mark.slow
 def test_every_controller_converges_on_the_curve(controller, short_scenario):
     # From 0.36 m off the slots, 3 s later every error is small and still shrinking.
     r = simulate(
@@ -47,6 +48,7 @@ def test_fuzzy_gain_chatters_less_than_constant_gain(short_scenario):
     assert fsmc < 0.7 * smc
 
 
+@pytest.mark.slow
 def test_same_seed_same_numbers_with_noise_and_random_phases(short_scenario):
     s = short_scenario("triangle_line", on_slots=True)
     s.environment.sensor_noise = [0.002, 0.002, 0.002, 0.005, 0.005]

@@ -240,6 +240,7 @@ OUTPUTS = (
 )
 
 
+@pytest.mark.slow
 def test_cli_end_to_end_files_and_identical_numbers_on_rerun(tmp_path, capsys):
     a, b = tmp_path / "a", tmp_path / "b"
     assert main([*TINY, "--out", str(a)]) == 0
@@ -405,6 +406,7 @@ def test_duration_shorter_than_initialization_is_explained(tmp_path, capsys):
     )
 
 
+@pytest.mark.slow
 def test_python_m_compare_unknown_controller_real_process():
     root = Path(__file__).resolve().parents[1]
     proc = subprocess.run(

@@ -7,6 +7,9 @@ from pathlib import Path
 
 import pytest
 
+# Each test runs a verb in a subprocess.
+pytestmark = pytest.mark.slow
+
 VERBS = {
     "run": ["triangle_line", "--no-meshcat", "--duration", "0.3"],
     "compare": ["triangle_line", "--controllers", "fsmc", "smc", "--seeds", "1",

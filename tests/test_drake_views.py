@@ -29,6 +29,7 @@ def test_numpy_view_refuses_a_copy() -> None:
 
 
 @pytest.mark.parametrize("controller", ["fsmc", "fagntsmc"])
+@pytest.mark.slow
 def test_same_diagram_simulated_twice_gives_the_same_numbers(controller) -> None:
     s = load_scenario("triangle_curve")
     built = build_diagram(s, controller)

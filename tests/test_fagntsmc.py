@@ -174,6 +174,7 @@ CASES = {
 
 @pytest.mark.parametrize("case", sorted(CASES))
 @pytest.mark.parametrize("disturbed", [False, True])
+@pytest.mark.slow
 def test_simulated_channel_converges(case, disturbed):
     gains, a, f, cmd_fn, x0 = CASES[case]
     bound = PAPER_LINEAR_DISTURBANCE_BOUND if a == A_V else PAPER_ANGULAR_DISTURBANCE_BOUND

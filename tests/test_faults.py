@@ -29,6 +29,9 @@ from formation_drake.errors import (
     UserError,
 )
 
+# Each test runs a verb in a subprocess and signals, fills or cuts it.
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[1]
 FAILING_BLOCK = REPO / "tests" / "data" / "raises_at_half_second.py"
 SHORT = ("triangle_line", "--set", "allocation.enabled=false", "--no-meshcat", "--no-wait")
@@ -406,6 +409,7 @@ def test_a_run_that_does_not_settle_says_so(tmp_path: Path, capsys) -> None:
         (signal.SIGTERM, 6.0, EXIT_TERMINATED, TERMINATED_LINE),
     ],
 )
+@pytest.mark.dask
 def test_a_signalled_sweep_on_dask_is_one_line_without_a_dask_traceback(
     tmp_path: Path, signum: int, delay: float, status: int, line: str
 ) -> None:

@@ -126,6 +126,7 @@ def _gauss_output_base() -> FuzzyRuleBase:
     [default_rule_base(), _gauss_output_base()],
     ids=["default", "gauss_output"],
 )
+@pytest.mark.slow
 def test_one_input_matches_skfuzzy(rb):
     rng = np.random.default_rng(3)
     X = np.concatenate([np.linspace(0.0, 1.0, 201), rng.uniform(0.0, 1.0, 100), [1.4]])[:, None]
@@ -136,6 +137,7 @@ def test_one_input_matches_skfuzzy(rb):
 
 
 @SKFUZZY_WARNINGS
+@pytest.mark.slow
 def test_two_input_matches_skfuzzy():
     rb = two_input_rule_base()
     rng = np.random.default_rng(4)
@@ -426,6 +428,7 @@ def test_load_file_errors_name_the_field(tmp_path):
         assert message in str(info.value)
 
 
+@pytest.mark.slow
 def test_verb_writes_figure_and_prints_path(tmp_path, capsys, assert_drawn_png):
     assert main(["--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out.strip()
@@ -457,6 +460,7 @@ def test_verb_dump_yaml_is_a_valid_rule_base_file(tmp_path, capsys):
     assert load_fuzzy_config_file(f) == FuzzyGainConfig(rule_base=two_input_rule_base())
 
 
+@pytest.mark.slow
 def test_verb_as_a_module_prints_the_rule_base_as_data(tmp_path, run_verb):
     # `python -m formation_drake.fuzzy` is the verb itself: its YAML is the example rule base.
     r = run_verb("fuzzy", "--example", "two_input", "--dump-yaml")
@@ -466,6 +470,7 @@ def test_verb_as_a_module_prints_the_rule_base_as_data(tmp_path, run_verb):
     assert load_fuzzy_config_file(f) == FuzzyGainConfig(rule_base=two_input_rule_base())
 
 
+@pytest.mark.slow
 def test_plot_rule_base_two_input(tmp_path, assert_drawn_png):
     cfg = FuzzyGainConfig(rule_base=two_input_rule_base())
     path = plot_rule_base(cfg, tmp_path / "two.png")
@@ -473,6 +478,7 @@ def test_plot_rule_base_two_input(tmp_path, assert_drawn_png):
 
 
 @pytest.mark.parametrize("n", [3, 20])
+@pytest.mark.slow
 def test_plot_gain_history(tmp_path, n, assert_drawn_png):
     cfg = FuzzyGainConfig(rule_base=two_input_rule_base() if n == 3 else default_rule_base())
     t = np.linspace(0.0, 2.0, 401)

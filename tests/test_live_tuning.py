@@ -211,6 +211,7 @@ def test_stop_button_ends_the_run_early(fsmc, meshcat) -> None:
     assert result.logs["t"][-1] == pytest.approx(0.2, abs=0.011)
 
 
+@pytest.mark.slow
 def test_interactive_run_writes_everything_when_stopped(tmp_path, capsys) -> None:
     from formation_drake.report.run_outputs import execute_run
 

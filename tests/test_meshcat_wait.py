@@ -12,6 +12,9 @@ import pytest
 
 from formation_drake.meshcat_wait import WAIT_LINE, can_wait, wait_for_exit
 
+# Each test runs `run` on a pseudo-terminal and waits for Meshcat.
+pytestmark = pytest.mark.slow
+
 URL = "http://localhost:7000"
 
 

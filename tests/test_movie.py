@@ -37,6 +37,7 @@ def test_frame_times_are_real_time_or_capped() -> None:
     assert len(capped) == 50 and capped[0] == 0.0 and capped[-1] == 30.0
 
 
+@pytest.mark.slow
 def test_movie_has_one_frame_per_tick_at_its_size_and_a_gif(tmp_path: Path) -> None:
     import imageio_ffmpeg
     from PIL import Image

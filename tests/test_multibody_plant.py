@@ -30,6 +30,9 @@ from formation_drake.systems.multibody_wheeled_plant import (
     multibody_params,
 )
 
+# Drake's MultibodyPlant with wheel contact.
+pytestmark = pytest.mark.multibody
+
 ROBOT = RobotParams()
 # Consistency tolerances (docs/multibody.md): once the chassis rests on its caster,
 # |error| <= ATOL + RTOL |value| for v [m/s] and w [rad/s]; before (t < SETTLED s),

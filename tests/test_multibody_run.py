@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from formation_drake.builder import build_diagram
 from formation_drake.scenario import load_scenario
 from formation_drake.simulate import simulate
+
+# Drake's MultibodyPlant with wheel contact.
+pytestmark = pytest.mark.multibody
 
 
 def _scenario(duration: float = 0.5, **params: float):

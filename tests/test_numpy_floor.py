@@ -6,9 +6,12 @@ included), the same loop. A copy of the allocation call that differs from the
 allocator's parts the two runs (by 0.8 m for a missed padding); this keeps them together.
 """
 
+import pytest
+
 from analysis.numpy_floor import compare
 
 
+@pytest.mark.slow
 def test_numpy_floor_follows_the_drake_diagram_through_allocation_and_tracking():
     r = compare(3, 6.0)  # triangle_curve: initialization ends at 5.355 s, then tracking
     assert r["same_assignment"]

@@ -169,6 +169,7 @@ def seen_noise(scenario, steps: int = 25) -> np.ndarray:
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_sensor_noise_sequence_identical_across_controllers_for_a_seed():
     noise = {c: seen_noise(paired_scenario(4, c, actual=True)) for c in CONTROLLERS}
     ref = noise["fsmc"]

@@ -111,6 +111,7 @@ def _run(scenario: str, integrator: str, duration: float, **changes):
     return simulate(build_diagram(s))
 
 
+@pytest.mark.slow
 def test_fused_rk2_agrees_with_runge_kutta2_over_30_s():
     """The fused plant takes Drake's RK2 step itself, with the torque and the disturbance
     sampled at the same instants: the two modes agree to 1e-12 in state over 30 s."""
@@ -124,6 +125,7 @@ def test_fused_rk2_agrees_with_runge_kutta2_over_30_s():
     assert np.abs(a["state"][-1] - a["state"][0]).max() > 10.0  # the robots did travel
 
 
+@pytest.mark.slow
 def test_fused_rk2_with_com_offset_torque_limit_and_noise():
     # The disturbance enters both stages, the saturated torque is held, the noise is
     # sampled at the control instants: all as under runge_kutta2.

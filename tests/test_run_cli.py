@@ -91,6 +91,7 @@ def tracking_run(tmp_path_factory, run_verb):
     return proc, out
 
 
+@pytest.mark.slow
 def test_run_writes_every_file(plain_run) -> None:
     proc, out = plain_run
     assert proc.returncode == 0, proc.stderr
@@ -107,6 +108,7 @@ def test_run_writes_every_file(plain_run) -> None:
     assert "tracking starts at t = 5.355 s" in proc.stdout
 
 
+@pytest.mark.slow
 def test_metrics_json_and_log_npz(plain_run) -> None:
     _, out = plain_run
     m = json.loads((out / "metrics.json").read_text())
@@ -150,6 +152,7 @@ def test_metrics_json_and_log_npz(plain_run) -> None:
         assert np.abs(log["state"][-1, :, 3]).max() == pytest.approx(2.0, abs=0.1)
 
 
+@pytest.mark.slow
 def test_page_links_exist_and_are_offline(plain_run) -> None:
     _, out = plain_run
     links = check_page(out)
@@ -162,6 +165,7 @@ def test_page_links_exist_and_are_offline(plain_run) -> None:
         assert "<pre>digraph" not in text and "renders with <code>dot -Tsvg" in text
 
 
+@pytest.mark.slow
 def test_tracking_run_prints_the_metrics_table(tracking_run) -> None:
     proc, out = tracking_run
     assert proc.returncode == 0, proc.stderr
@@ -192,6 +196,7 @@ def test_tracking_run_prints_the_metrics_table(tracking_run) -> None:
     assert "replay.html" in links and '<iframe class="replay" src="replay.html"' in text
 
 
+@pytest.mark.slow
 def test_replay_is_self_contained(tracking_run) -> None:
     """Drake's StaticHtml inlines the viewer's JavaScript and the recording (data: URL)."""
     _, out = tracking_run
@@ -204,6 +209,7 @@ def test_replay_is_self_contained(tracking_run) -> None:
     assert not unexpected, unexpected
 
 
+@pytest.mark.slow
 def test_without_a_terminal_run_does_not_wait(tracking_run) -> None:
     # Meshcat was on and stdin was /dev/null: the run exited as soon as it had written
     # its files (run_verb's timeout would have failed a wait of simulation.meshcat_wait).
@@ -221,6 +227,7 @@ def test_without_a_terminal_run_does_not_wait(tracking_run) -> None:
     assert re.search(r"Torque energy > 5 Hz .*\| [0-9.]+ \(fraction\)", proc.stdout)
 
 
+@pytest.mark.slow
 def test_on_a_terminal_run_serves_the_recording_until_enter(tmp_path: Path) -> None:
     out = tmp_path / "run"
     with TerminalRun("triangle_line", "--duration", "1", "--out", str(out)) as run:
@@ -265,6 +272,7 @@ def test_no_wait_option_reaches_execute_run(flag: list[str], keep: bool, monkeyp
         (["triangle_line", "--set", "simulation.meshcat_wait=-1"], "simulation.meshcat_wait"),
     ],
 )
+@pytest.mark.slow
 def test_bad_input_is_one_error_line(
     args: list[str], field: str, tmp_path: Path, run_verb
 ) -> None:
@@ -277,6 +285,7 @@ def test_bad_input_is_one_error_line(
     assert not (tmp_path / "out" / "index.html").exists()
 
 
+@pytest.mark.slow
 def test_misspelled_yaml_key_is_one_error_line(tmp_path: Path, run_verb) -> None:
     bad = tmp_path / "typo.yaml"
     bad.write_text("name: typo\nrobot:\n  mas: 20.0\nsimulation:\n  duration: 1.0\n")
@@ -289,6 +298,7 @@ def test_misspelled_yaml_key_is_one_error_line(tmp_path: Path, run_verb) -> None
 
 
 @pytest.mark.parametrize("verb", ["run", "compare", "sweep", "diagram", "fuzzy"])
+@pytest.mark.slow
 def test_every_verb_reports_a_bad_option_in_one_line(verb: str, run_verb) -> None:
     # The error contract holds for argparse's own errors too, in every verb.
     proc = run_verb(verb, "--no-such-option")

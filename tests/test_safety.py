@@ -172,6 +172,7 @@ def _arc_distance(phi: np.ndarray) -> np.ndarray:
     return np.hypot(4.0 + phi - (5.0 - np.cos(phi)), 1.6 - np.sin(phi))
 
 
+@pytest.mark.slow
 def test_detour_collision_sees_a_meeting_on_the_semicircle() -> None:
     starts, targets = [[0.0, 0.0], [0.0, 1.6]], [[10.0, 0.0], [10.0, 1.6]]
     a = allocate(starts, targets, speed=1.0, safety_distance=1.0, obstacles=[(5, 0, 1)])
@@ -233,6 +234,7 @@ def test_paper_literal_detour_grazes_the_obstacle_edge() -> None:
     assert np.hypot(xy[:, 0] + 1.737, xy[:, 1] + 1.809).min() == pytest.approx(0.4, abs=2e-3)
 
 
+@pytest.mark.slow
 def test_paper_literal_mode_reports_the_violation(tmp_path, run_verb) -> None:
     path = tmp_path / "circle5.yaml"
     path.write_text(CIRCLE5)
@@ -260,6 +262,7 @@ def test_paper_literal_mode_reports_the_violation(tmp_path, run_verb) -> None:
     assert "Warning:" in (out / "index.html").read_text()
 
 
+@pytest.mark.slow
 def test_padded_detours_make_the_case_collision_free() -> None:
     from formation_drake.builder import build_diagram
     from formation_drake.simulate import simulate

@@ -52,6 +52,7 @@ def client():
     cluster.close()
 
 
+@pytest.mark.dask
 def test_sweep_on_a_cluster_equals_serial_runs_and_reruns_nothing(tmp_path, client):
     path = tmp_path / "results.csv"
     specs = [OK_SPECS[0], FAILING, *OK_SPECS[1:]]
@@ -103,6 +104,7 @@ def test_sweep_on_a_cluster_equals_serial_runs_and_reruns_nothing(tmp_path, clie
         ),
     ],
 )
+@pytest.mark.slow
 def test_bad_grid_is_one_line_and_exit_2(tmp_path, grid, message, run_verb):
     proc = run_verb("sweep", "triangle_line", "--grid", grid, "--out", str(tmp_path / "out"))
     assert proc.returncode == 2
@@ -111,6 +113,7 @@ def test_bad_grid_is_one_line_and_exit_2(tmp_path, grid, message, run_verb):
     assert not (tmp_path / "out").exists()  # validated before anything starts
 
 
+@pytest.mark.dask
 def test_sweep_cli_end_to_end_on_its_own_local_cluster(tmp_path, run_verb):
     out = tmp_path / "sweep"
     args = ["triangle_line", *[a for k, v in BASE for a in ("--grid", f"{k}={v}")]]
@@ -214,6 +217,7 @@ def test_sweep_duration_before_tracking_is_refused_like_compare(tmp_path, capsys
     assert len(read_table(tmp_path / "results.csv")) == 1  # the run is kept
 
 
+@pytest.mark.slow
 def test_sweep_of_two_controllers_and_five_seeds_has_spread_and_equals_compare(tmp_path, capsys):
     """The issue's done-when: seeds differ in sweep, and sweep seed k is compare seed k."""
     from formation_drake.compare import main as compare_main

@@ -136,6 +136,7 @@ def test_config_types_and_search_ranges() -> None:
     assert all("search" in f.metadata for f in dataclasses.fields(kanayama))
 
 
+@pytest.mark.slow
 def test_registry_imports_no_block_at_import() -> None:
     code = (
         "import sys, formation_drake.registry as r\n"
@@ -247,6 +248,7 @@ def test_old_key_in_set_names_its_new_place(capsys, tmp_path) -> None:
     ]
 
 
+@pytest.mark.slow
 def test_same_block_twice_is_two_experiments_on_the_same_seed() -> None:
     a = RunSpec("triangle_curve", (), 1, BlockSpec("fsmc", {"loop_gains": [5, 5, 5]}, "c5"), 0.5)
     b = RunSpec("triangle_curve", (), 1, BlockSpec("fsmc", {}, None), 0.5)
