@@ -7,7 +7,7 @@ The runs: triangle_curve and grid_300 for 30 s with fsmc (the benchmark cases),
 and short runs with every other built-in controller, the Kanayama outer loop, the
 two-input fuzzy rule base, the command filter, torque limits, the centre-of-mass offset,
 sensor noise and the actuation delay, so that every compiled block is exercised against
-the code it replaced. `check` prints the largest absolute difference of the
+the saved states. `check` prints the largest absolute difference of the
 final state (5N values) and of the logged control signals per run and exits 1 if a state
 differs by more than 1e-12.
 """

@@ -239,7 +239,7 @@ class Scenario:
 MOVED_FIELDS = {
     "initial.jitter": "randomization.start_jitter",
     "disturbance.random_phase": "randomization.disturbance_phase",
-    # The built-in controllers' settings are their own config types now.
+    # The built-in controllers' settings live in their own config types (controller.params).
     "controller.loop_gains": "controller.params.loop_gains",
     "controller.position": "controller.params.position",
     "controller.constant_gain": "controller.params.constant_gain",
