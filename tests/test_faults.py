@@ -335,7 +335,11 @@ def test_stdout_closed_early_exits_quietly_and_writes_everything(tmp_path: Path)
     err = proc.stderr.read().decode()
     proc.stderr.close()
     proc.wait(timeout=120)
-    assert first.startswith(b"triangle_line with fsmc:")
+    # The summary line, with the params the scenario file gives (triangle_line's gains).
+    assert first.startswith(
+        b"triangle_line with fsmc (loop_gains = [10, 10, 10]) on wheeled: 3 robots, "
+        b"1 s simulated in "
+    )
     assert proc.returncode == EXIT_BROKEN_PIPE, err
     assert "Traceback" not in err and "BrokenPipe" not in err
     assert (out / "metrics.json").is_file() and (out / "index.html").is_file()
