@@ -39,7 +39,7 @@ def press(meshcat, button: str = STOP_BUTTON) -> None:
 
 @pytest.fixture(scope="module")
 def meshcat():
-    # Localhost only, first free port from 7000 (SPEC section 10).
+    # Localhost only, first free port from 7000 (docs/equations.md, "Failure behaviour").
     return start_meshcat()
 
 
@@ -211,6 +211,7 @@ def test_stop_button_ends_the_run_early(fsmc, meshcat) -> None:
     assert result.logs["t"][-1] == pytest.approx(0.2, abs=0.011)
 
 
+@pytest.mark.slow
 def test_interactive_run_writes_everything_when_stopped(tmp_path, capsys) -> None:
     from formation_drake.report.run_outputs import execute_run
 

@@ -1,4 +1,4 @@
-"""`run` waiting with Meshcat after the results are written (issue 16), on a pseudo-terminal."""
+"""`run` waiting with Meshcat after the results are written, on a pseudo-terminal."""
 
 from __future__ import annotations
 
@@ -11,6 +11,9 @@ import time
 import pytest
 
 from formation_drake.meshcat_wait import WAIT_LINE, can_wait, wait_for_exit
+
+# Each test runs `run` on a pseudo-terminal and waits for Meshcat.
+pytestmark = pytest.mark.slow
 
 URL = "http://localhost:7000"
 

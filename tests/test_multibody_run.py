@@ -1,12 +1,16 @@
-"""`--plant multibody`: the registered block, its parameters and its 3-D robots (issue 15)."""
+"""`--plant multibody`: the registered block, its parameters and its 3-D robots."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from formation_drake.builder import build_diagram
 from formation_drake.scenario import load_scenario
 from formation_drake.simulate import simulate
+
+# Drake's MultibodyPlant with wheel contact.
+pytestmark = pytest.mark.multibody
 
 
 def _scenario(duration: float = 0.5, **params: float):

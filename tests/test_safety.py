@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -26,16 +24,6 @@ from formation_drake.safety import (
 from formation_drake.systems.formation_visualizer import ROBOT_BODY
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "formation_drake.run", *args],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
 
 
 # Two robots, three samples 0.1 s apart, tracking from t = 0.15 s. Robot 0 drives through
@@ -184,6 +172,7 @@ def _arc_distance(phi: np.ndarray) -> np.ndarray:
     return np.hypot(4.0 + phi - (5.0 - np.cos(phi)), 1.6 - np.sin(phi))
 
 
+@pytest.mark.slow
 def test_detour_collision_sees_a_meeting_on_the_semicircle() -> None:
     starts, targets = [[0.0, 0.0], [0.0, 1.6]], [[10.0, 0.0], [10.0, 1.6]]
     a = allocate(starts, targets, speed=1.0, safety_distance=1.0, obstacles=[(5, 0, 1)])
@@ -207,9 +196,9 @@ def test_detour_collision_sees_a_meeting_on_the_semicircle() -> None:
         )
 
 
-# ------------------------------------------------------- the 5-robot case of the issue
+# ------------------------------------------------- a 5-robot circle behind an obstacle
 
-# Issue 11: a 5-robot circle starts behind an obstacle of influence radius 0.4 m; robot
+# A 5-robot circle starts behind an obstacle of influence radius 0.4 m; robot
 # f5's straight path runs through the obstacle's centre, so its Eq. (2) semicircle keeps
 # exactly 0.400 m from the centre, and the tracking controller cuts the corners.
 CIRCLE5 = """
@@ -245,12 +234,13 @@ def test_paper_literal_detour_grazes_the_obstacle_edge() -> None:
     assert np.hypot(xy[:, 0] + 1.737, xy[:, 1] + 1.809).min() == pytest.approx(0.4, abs=2e-3)
 
 
-def test_paper_literal_mode_reports_the_violation(tmp_path) -> None:
+@pytest.mark.slow
+def test_paper_literal_mode_reports_the_violation(tmp_path, run_verb) -> None:
     path = tmp_path / "circle5.yaml"
     path.write_text(CIRCLE5)
     out = tmp_path / "run"
-    proc = run_cli(
-        str(path), "--set", "allocation.detour=paper", "--duration", "2.5", "--no-meshcat",
+    proc = run_verb(
+        "run", str(path), "--set", "allocation.detour=paper", "--duration", "2.5", "--no-meshcat",
         "--out", str(out),
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -272,6 +262,7 @@ def test_paper_literal_mode_reports_the_violation(tmp_path) -> None:
     assert "Warning:" in (out / "index.html").read_text()
 
 
+@pytest.mark.slow
 def test_padded_detours_make_the_case_collision_free() -> None:
     from formation_drake.builder import build_diagram
     from formation_drake.simulate import simulate
