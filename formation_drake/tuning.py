@@ -500,7 +500,7 @@ class Constraint:
 def parse_constraint(text: str, option: str = "--constraint") -> Constraint:
     """``'tv_torque<=3000'`` -> a `Constraint`; UserError naming `option` if it does not parse."""
     m = _CONSTRAINT.match(text.strip())
-    if m is None:
+    if m is None or re.search(r"[<>=!]", m.group("lhs")):
         raise UserError(
             f"{option}: cannot parse {text!r}: expected EXPR OP NUMBER with OP one of "
             "<=, >=, <, >, == (e.g. 'tv_torque<=3000', 'safety.violation==0')"
