@@ -168,6 +168,34 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run even if the randomization section leaves every seed the same run",
     )
+    p.add_argument(
+        "--tune-budget",
+        type=int,
+        metavar="T",
+        help="first tune every controller with T trials (the same training seeds and "
+        "objective for each; docs/tuning.md), then compare the tuned controllers",
+    )
+    p.add_argument(
+        "--tune-seeds",
+        type=int,
+        default=3,
+        metavar="K",
+        help="training seeds of each study (default 3)",
+    )
+    p.add_argument(
+        "--tune-first-seed",
+        type=int,
+        default=1000,
+        metavar="S",
+        help="first training seed (default 1000; must not overlap the compared seeds)",
+    )
+    p.add_argument(
+        "--tune-objective",
+        action="append",
+        default=[],
+        metavar="METRIC",
+        help="the studies' objective (repeatable; default mean.ave_c)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -446,6 +474,52 @@ def check_tracking(comp: Comparison, duration: float | None) -> None:
     )
 
 
+def tune_controllers(
+    args: argparse.Namespace, setups: Sequence, seeds: Sequence[int], out: Path, cluster
+) -> tuple[list[RunSpec], dict[str, dict], list[str]]:
+    """Tune every controller with the same budget (`formation_drake.tune.run_study`),
+    each study in ``<out>/tune-<controller>/``; then the paired runs of the tuned
+    controllers on `seeds`, the tuned parameters by controller and the settings lines
+    that say what each controller got."""
+    from formation_drake import tune
+
+    client = cluster.client if cluster is not None else None
+    tuned: dict[str, dict] = {}
+    lines = [
+        f"tuning: every controller tuned with the same budget, {args.tune_budget} trials "
+        f"on training seeds {setups[0].train_seeds[0]}..{setups[0].train_seeds[-1]} "
+        f"(objective {', '.join(o.text for o in setups[0].objectives)}; the compared "
+        "seeds held out; docs/tuning.md)",
+    ]
+    for setup in setups:
+        where = out / f"tune-{setup.name}"
+        result = tune.run_study(
+            setup,
+            where,
+            f"sqlite:///{where / 'study.db'}",
+            args.tune_budget,
+            tune.batch_evaluator(where, args.workers, client),
+            progress=not args.no_progress,
+            held_out=False,
+        )
+        values = result.best_values() if result.best is not None else setup.default_values()
+        tuned[setup.name] = {
+            "trial": result.best.number if result.best is not None else None,
+            "params": tune._plain(values),
+            "study": str(where),
+        }
+        got = tune.params_text(setup, values)
+        if result.best is None:
+            got = f"no trial completed, defaults kept: {got}"
+        lines.append(f"tuned {setup.name} (trial {tuned[setup.name]['trial']}): {got}")
+    specs = [
+        tune.run_spec(setup, tuned[setup.name]["params"], seed)
+        for seed in seeds
+        for setup in setups
+    ]
+    return specs, tuned, lines
+
+
 def default_out_dir(scenario: str) -> Path:
     """runs/compare-<scenario>-<UTC time>/"""
     return atomic_io.default_out_dir("compare", Path(scenario).stem)
@@ -482,6 +556,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.plant:
         files += file_texts("plant", [args.plant])
     specs = comparison_specs(args.scenario, blocks, seeds, args.duration, overrides, files)
+    setups = None
+    if args.tune_budget is not None:
+        from formation_drake.tune import setups_for_compare
+
+        setups = setups_for_compare(args, args.controllers, seeds)
     out = check_out_dir(args.out) if args.out else default_out_dir(args.scenario)
     table_path, log_dir = out / "runs.csv", out / "runs"
     done = ResultTable(table_path).completed_run_ids()
@@ -502,6 +581,19 @@ def main(argv: list[str] | None = None) -> int:
     settings = settings_lines(
         args.scenario, controllers, seeds, args.duration, overrides, args.actual_environment
     )
+    cluster = None
+    tuned: dict[str, dict] = {}
+    if setups is not None:
+        from formation_drake.batch import _Cluster as Cluster
+
+        cluster = None if args.workers == 0 else Cluster(args.scheduler, args.workers, None)
+        try:
+            specs, tuned, lines = tune_controllers(args, setups, seeds, out, cluster)
+        except BaseException:
+            if cluster is not None:
+                cluster.close()
+            raise
+        settings += lines
     write_json(
         out / "compare.json",
         {
@@ -512,19 +604,25 @@ def main(argv: list[str] | None = None) -> int:
             "actual_environment": args.actual_environment,
             "test": args.test,
             "overrides": [list(o) for o in overrides],
+            "tuned": tuned,
             "runs": [
                 {"run_id": s.run_id, "controller": s.controller, "seed": s.seed} for s in specs
             ],
         },
     )
-    rows = run_many(
-        specs,
-        table_path,
-        scheduler=args.scheduler,
-        workers=args.workers,
-        progress=not args.no_progress,
-        log_dir=str(log_dir),
-    )
+    try:
+        rows = run_many(
+            specs,
+            table_path,
+            scheduler=None if cluster else args.scheduler,
+            workers=None if cluster else args.workers,
+            progress=not args.no_progress,
+            log_dir=str(log_dir),
+            client=cluster.client if cluster else None,
+        )
+    finally:
+        if cluster is not None:
+            cluster.close()
     comp = collect(out, controllers, specs, rows, log_dir)
     comp.test = args.test
     check_tracking(comp, args.duration)

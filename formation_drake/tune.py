@@ -255,13 +255,10 @@ def block_config(option: str, controller: str) -> tuple[str, str, type, dict, di
 
 def run_spec(setup: TuneSetup, values: dict[str, object], seed: int) -> RunSpec:
     """The run of one seed with the searched parameters at `values` (path -> value)."""
-    tree = params_tree(values, setup.defaults)
     extra = tuple(
-        (f"controller.params.{key}", yaml.safe_dump(value, default_flow_style=True).strip())
-        for key, value in sorted(tree.items())
+        (f"controller.params.{path}", _yaml_value(value))
+        for path, value in _dotted(params_tree(values, setup.defaults))
     )
-    # yaml.safe_dump of a scalar ends with a document marker ("...").
-    extra = tuple((k, v.removesuffix("...").strip()) for k, v in extra)
     return RunSpec(
         setup.scenario,
         setup.overrides + extra,
@@ -270,6 +267,23 @@ def run_spec(setup: TuneSetup, values: dict[str, object], seed: int) -> RunSpec:
         setup.duration,
         setup.block_files,
     )
+
+
+def _dotted(tree: dict, prefix: str = "") -> list[tuple[str, object]]:
+    """A nested params mapping as (dotted path, value) pairs; lists stay whole."""
+    out: list[tuple[str, object]] = []
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out += _dotted(value, f"{prefix}{key}.")
+        else:
+            out.append((f"{prefix}{key}", value))
+    return out
+
+
+def _yaml_value(value: object) -> str:
+    """A value as one line of YAML (what a scenario override parses back exactly)."""
+    text = yaml.safe_dump(_plain(value), default_flow_style=True, width=10**6).strip()
+    return text.removesuffix("...").strip()  # a scalar's document end marker
 
 
 def block_spec_text(setup: TuneSetup, values: dict[str, object], label: str = "") -> str:
@@ -831,6 +845,124 @@ def _where(args: argparse.Namespace) -> str:
     return f"on {args.scheduler}" if args.scheduler else "on a local Dask cluster"
 
 
+@dataclass
+class StudyResult:
+    """A finished study: the study, the selected trial (None if none completed), its
+    held-out evaluation and tune.json's content."""
+
+    study: object
+    best: object
+    held: HeldOut | None
+    info: dict
+
+    def best_values(self) -> dict[str, object]:
+        """The selected trial's params (path -> value)."""
+        return dict(self.best.params) if self.best is not None else {}
+
+
+def run_study(
+    setup: TuneSetup,
+    out: Path,
+    url: str,
+    trials: int,
+    evaluate: Evaluator,
+    sampler_seed: int = 0,
+    progress: bool = True,
+    where: str = "",
+    held_out: bool = True,
+) -> StudyResult:
+    """Open (or resume) the study, run it to `trials`, evaluate the selection on the
+    held-out seeds (unless not `held_out`: a caller that runs them itself) and write
+    every output into `out`.
+
+    Ctrl-C keeps the finished trials in the storage, writes trials.csv and re-raises.
+    """
+    study, resumed = open_study(setup, url, sampler_seed, trials)
+    again = recover_interrupted(study)
+    done = sum(counted(t) for t in study.get_trials(deepcopy=False))
+    print(
+        f"tune {setup.scenario} --controller {setup.name}: {len(setup.parameters)} "
+        f"parameter(s), {len(setup.objectives)} objective(s); {trials} trials x "
+        f"{len(setup.train_seeds)} training seed(s){' ' + where if where else ''}; study "
+        f"{'resumed' if resumed else 'created'} in {url} ({done} done"
+        + (f", {again} interrupted trial(s) queued again" if again else "")
+        + ")",
+        file=sys.stderr,
+    )
+    try:
+        optimize(setup, study, trials, evaluate, progress=progress)
+    except KeyboardInterrupt:
+        write_trials_csv(out / "trials.csv", trial_rows(setup, study))
+        raise
+    best = select_best(setup, study)
+    held = None
+    if best is not None and held_out:
+        held = evaluate_held_out(setup, dict(best.params), evaluate)
+    info = write_outputs(setup, study, out, best, held)
+    return StudyResult(study, best, held, info)
+
+
+# compare --tune-* options -> the tune options they stand for, for error messages.
+COMPARE_OPTIONS = {
+    "--trials": "--tune-budget",
+    "--seeds": "--tune-seeds",
+    "--first-seed": "--tune-first-seed",
+    "--objective": "--tune-objective",
+    "--test-seeds": "--seeds",
+    "--first-test-seed": "--first-seed",
+}
+
+
+def setups_for_compare(
+    args: argparse.Namespace, controllers: Sequence[str], seeds: Sequence[int]
+) -> list[TuneSetup]:
+    """One `TuneSetup` per controller of ``compare --tune-budget``: the same budget,
+    training seeds, objective and runs, the comparison's seeds held out.
+
+    Raises:
+        UserError: naming the compare option (``--tune-budget: ...``).
+    """
+    argv_common = [
+        "--trials",
+        str(args.tune_budget),
+        "--seeds",
+        str(args.tune_seeds),
+        "--first-seed",
+        str(args.tune_first_seed),
+        "--test-seeds",
+        str(len(seeds)),
+        "--first-test-seed",
+        str(seeds[0]),
+    ]
+    for o in args.tune_objective or []:
+        argv_common += ["--objective", o]
+    if args.duration is not None:
+        argv_common += ["--duration", repr(args.duration)]
+    for item in args.set:
+        argv_common += ["--set", item]
+    if args.actual_environment:
+        argv_common.append("--actual-environment")
+    if args.plant:
+        argv_common += ["--plant", args.plant]
+    setups = []
+    for c in controllers:
+        argv = [args.scenario, "--controller", c, *argv_common]
+        try:
+            setups.append(prepare(build_parser().parse_args(argv), ""))
+        except UserError as e:
+            text = str(e)
+            option, sep, rest = text.partition(":")
+            if sep and option in COMPARE_OPTIONS:
+                text = f"{COMPARE_OPTIONS[option]}:{rest}"
+            raise UserError(text) from None
+    return setups
+
+
+def params_text(setup: TuneSetup, values: dict[str, object]) -> str:
+    """``loop_gains[0] = 12.3, ...``: the tuned parameters of one controller."""
+    return ", ".join(f"{k} = {_value_text(v)}" for k, v in values.items()) or "none"
+
+
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.tune`."""
@@ -844,37 +976,28 @@ def main(argv: list[str] | None = None) -> int:
     url = args.storage or f"sqlite:///{out / 'study.db'}"
     cluster = None if args.workers == 0 else Cluster(args.scheduler, args.workers, None)
     try:
-        study, resumed = open_study(setup, url, args.sampler_seed, args.trials)
-        again = recover_interrupted(study)
-        done = sum(counted(t) for t in study.get_trials(deepcopy=False))
-        print(
-            f"tune {args.scenario} --controller {setup.name}: {len(setup.parameters)} "
-            f"parameter(s), {len(setup.objectives)} objective(s); {args.trials} trials x "
-            f"{len(setup.train_seeds)} training seed(s) {_where(args)}; study "
-            f"{'resumed' if resumed else 'created'} in {url} ({done} done"
-            + (f", {again} interrupted trial(s) queued again" if again else "")
-            + ")",
-            file=sys.stderr,
-        )
         evaluate = batch_evaluator(out, args.workers, cluster.client if cluster else None)
-        optimize(setup, study, args.trials, evaluate, progress=not args.no_progress)
-        best = select_best(setup, study)
-        held = None
-        if best is not None:
-            values = {p.path: best.params[p.path] for p in setup.parameters}
-            held = evaluate_held_out(setup, values, evaluate)
+        result = run_study(
+            setup,
+            out,
+            url,
+            args.trials,
+            evaluate,
+            args.sampler_seed,
+            progress=not args.no_progress,
+            where=_where(args),
+        )
     finally:
         if cluster is not None:
             cluster.close()
-    info = write_outputs(setup, study, out, best, held)
-    if best is None:
-        counts = ", ".join(f"{v} {k.lower()}" for k, v in info["trials"].items())
+    if result.best is None:
+        counts = ", ".join(f"{v} {k.lower()}" for k, v in result.info["trials"].items())
         print(
             f"error: no trial completed ({counts}); reasons in {out / 'trials.csv'}",
             file=sys.stderr,
         )
         return EXIT_NO_TRIAL
-    print(held_out_text(setup, best, held))
+    print(held_out_text(setup, result.best, result.held))
     print(f"best parameters: {out / 'best.yaml'}; page: {out / 'index.html'}", file=sys.stderr)
     return 0
 
