@@ -1009,7 +1009,7 @@ def write_report(
         "",
     ]
     text = "\n".join(lines + summary_bullets(body) + body) + "\n"
-    mismatch = model_mismatch_section(out)
+    mismatch = model_mismatch_section(out) + equal_effort_section(out)
     if mismatch:
         head, sep, files = text.partition("\n## Files")
         text = head + "\n" + "\n".join(mismatch) + sep + files
@@ -1020,6 +1020,13 @@ def write_report(
 def model_mismatch_section(out: Path) -> list[str]:
     """REPORT.md's model-mismatch section: `analysis.model_mismatch`'s Markdown, if it ran."""
     path = out / "model_mismatch.md"
+    return [path.read_text().rstrip("\n"), ""] if path.is_file() else []
+
+
+def equal_effort_section(out: Path) -> list[str]:
+    """REPORT.md's section "At equal tuning effort": `analysis.equal_effort`'s Markdown,
+    if it ran (its studies take longer than a reproduction, so it runs on its own)."""
+    path = out / "equal_effort.md"
     return [path.read_text().rstrip("\n"), ""] if path.is_file() else []
 
 
