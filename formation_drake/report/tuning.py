@@ -48,6 +48,13 @@ def _close(fig) -> None:
     plt.close(fig)
 
 
+def _auto_log(set_scale, values) -> None:
+    """A log axis when the values are positive and span more than a factor of 30."""
+    v = [x for x in values if x is not None and math.isfinite(x)]
+    if v and min(v) > 0 and max(v) / min(v) > 30:
+        set_scale("log")
+
+
 def _objective_label(setup, k: int = 0) -> str:
     o = setup.objectives[k]
     return f"{o.text} ({'max' if o.maximize else 'min'}; SI units)"
@@ -78,6 +85,7 @@ def history_figure(setup, study, path: Path) -> None:
         bad = [t.number for t in trials if t.state == state]
         if bad:
             ax.plot(bad, [top] * len(bad), marker, color="tab:gray", label=label)
+    _auto_log(ax.set_yscale, ys)
     ax.set_xlabel("trial number [-]")
     ax.set_ylabel(_objective_label(setup))
     ax.set_title(f"{setup.name} on {Path(setup.scenario).stem}: optimization history")
@@ -135,7 +143,11 @@ def slices_figure(setup, study, path: Path, best=None) -> bool:
         if best is not None:
             ax.plot([best.params[p.path]], [best.values[0]], "r*", markersize=12, label="selected")
         if p.range.log:
+            from matplotlib.ticker import NullFormatter
+
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())  # labelled minor ticks overlap
+        _auto_log(ax.set_yscale, ys)
         ax.set_xlabel(f"{p.path} [block units]")
         ax.set_ylabel(setup.objectives[0].text)
         ax.legend(loc="best", fontsize=7)
@@ -164,6 +176,8 @@ def pareto_figure(setup, study, path: Path, best=None) -> bool:
     ax.plot([p[0] for p in fp], [p[1] for p in fp], "o-", color="tab:blue", label="Pareto front")
     if best is not None:
         ax.plot([best.values[0]], [best.values[1]], "r*", markersize=14, label="selected")
+    _auto_log(ax.set_xscale, [p[0] for p in pts])
+    _auto_log(ax.set_yscale, [p[1] for p in pts])
     ax.set_xlabel(_objective_label(setup, 0))
     ax.set_ylabel(_objective_label(setup, 1))
     ax.set_title(f"{setup.name} on {Path(setup.scenario).stem}: Pareto front")
