@@ -32,7 +32,7 @@ DEFAULT_OUT = RESULTS / "tune_benchmark.json"
 
 def measure(args: argparse.Namespace, workers: int) -> dict:
     """One study of `args.trials` trials on a fresh LocalCluster of `workers` workers."""
-    from formation_drake import tune
+    from formation_drake import tune, tuner
     from formation_drake.batch import _Cluster as Cluster
     from formation_drake.batch import run_many
 
@@ -58,15 +58,15 @@ def measure(args: argparse.Namespace, workers: int) -> dict:
         startup = time.perf_counter() - t0
         try:
             warm = [
-                tune.run_spec(setup, setup.default_values(), 10_000 + k) for k in range(workers)
+                tuner.run_spec(setup, setup.default_values(), 10_000 + k) for k in range(workers)
             ]
             t0 = time.perf_counter()
             run_many(warm, out / "warm.csv", client=cluster.client, progress=False)
             warmup = time.perf_counter() - t0
-            study, _ = tune.open_study(setup, f"sqlite:///{out / 'study.db'}", 0, args.trials)
-            evaluate = tune.batch_evaluator(out, workers, cluster.client)
+            study, _ = tuner.open_study(setup, f"sqlite:///{out / 'study.db'}", 0, args.trials)
+            evaluate = tuner.batch_evaluator(out, workers, cluster.client)
             cpu0, t0 = os.times(), time.perf_counter()
-            tune.optimize(setup, study, args.trials, evaluate, progress=False)
+            tuner.optimize(setup, study, args.trials, evaluate, progress=False)
             wall = time.perf_counter() - t0
             cpu1 = os.times()
         finally:

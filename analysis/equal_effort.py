@@ -115,7 +115,7 @@ def tune_setting(
 ) -> Outcome:
     """Tune every controller of `setting` with the same budget, then run the tuned and the
     default controllers on the held-out seeds (one batch, logs kept for the figures)."""
-    from formation_drake import tune
+    from formation_drake import tune, tuner
     from formation_drake.batch import run_many
 
     t0 = time.perf_counter()
@@ -141,12 +141,12 @@ def tune_setting(
         command = "python -m formation_drake.tune " + " ".join(argv)
         setup = tune.prepare(tune.build_parser().parse_args(argv), command)
         where = folder / c
-        result = tune.run_study(
+        result = tuner.run_study(
             setup,
             where,
             f"sqlite:///{where / 'study.db'}",
             args.budget,
-            tune.batch_evaluator(folder, None, client),
+            tuner.batch_evaluator(folder, None, client),
             progress=False,
             where=f"[{setting.key}]",
             held_out=False,
@@ -155,18 +155,18 @@ def tune_setting(
         setups[c] = setup
         tuned[c] = {
             "trial": result.best.number if result.best is not None else None,
-            "params": tune._plain(values),
+            "params": tuner.plain(values),
             "states": result.info["trials"],
             "training_value": result.best.values[0] if result.best is not None else None,
         }
         print(f"[{setting.key}] {c}: trial {tuned[c]['trial']}, {tuned[c]['states']}", flush=True)
     tuned_specs = [
-        tune.run_spec(setups[c], tuned[c]["params"], s)
+        tuner.run_spec(setups[c], tuned[c]["params"], s)
         for s in test_seeds
         for c in setting.controllers
     ]
     default_specs = [
-        tune.run_spec(setups[c], setups[c].default_values(), s)
+        tuner.run_spec(setups[c], setups[c].default_values(), s)
         for s in test_seeds
         for c in setting.controllers
     ]
@@ -195,7 +195,7 @@ def write_comparison(
 ) -> None:
     """The tuned controllers' paired comparison (`compare`'s table and figures)."""
     from formation_drake.compare import collect, write_outputs
-    from formation_drake.tune import params_text
+    from formation_drake.tuner import params_text
 
     s = outcome.setting
     comp = collect(
@@ -375,7 +375,7 @@ def markdown(outcomes: list[Outcome], args, test_seeds: list[int], wall: float) 
         lines += table + [""]
         lines.append("Tuned parameters:")
         lines.append("")
-        from formation_drake.tune import params_text
+        from formation_drake.tuner import params_text
 
         for c, t in o.tuned.items():
             lines.append(f"- {c}: {params_text(o.setups[c], t['params'])}")

@@ -477,11 +477,11 @@ def check_tracking(comp: Comparison, duration: float | None) -> None:
 def tune_controllers(
     args: argparse.Namespace, setups: Sequence, seeds: Sequence[int], out: Path, cluster
 ) -> tuple[list[RunSpec], dict[str, dict], list[str]]:
-    """Tune every controller with the same budget (`formation_drake.tune.run_study`),
+    """Tune every controller with the same budget (`formation_drake.tuner.run_study`),
     each study in ``<out>/tune-<controller>/``; then the paired runs of the tuned
     controllers on `seeds`, the tuned parameters by controller and the settings lines
     that say what each controller got."""
-    from formation_drake import tune
+    from formation_drake import tuner
 
     client = cluster.client if cluster is not None else None
     tuned: dict[str, dict] = {}
@@ -493,27 +493,27 @@ def tune_controllers(
     ]
     for setup in setups:
         where = out / f"tune-{setup.name}"
-        result = tune.run_study(
+        result = tuner.run_study(
             setup,
             where,
             f"sqlite:///{where / 'study.db'}",
             args.tune_budget,
-            tune.batch_evaluator(where, args.workers, client),
+            tuner.batch_evaluator(where, args.workers, client),
             progress=not args.no_progress,
             held_out=False,
         )
         values = result.best_values() if result.best is not None else setup.default_values()
         tuned[setup.name] = {
             "trial": result.best.number if result.best is not None else None,
-            "params": tune._plain(values),
+            "params": tuner.plain(values),
             "study": str(where),
         }
-        got = tune.params_text(setup, values)
+        got = tuner.params_text(setup, values)
         if result.best is None:
             got = f"no trial completed, defaults kept: {got}"
         lines.append(f"tuned {setup.name} (trial {tuned[setup.name]['trial']}): {got}")
     specs = [
-        tune.run_spec(setup, tuned[setup.name]["params"], seed)
+        tuner.run_spec(setup, tuned[setup.name]["params"], seed)
         for seed in seeds
         for setup in setups
     ]

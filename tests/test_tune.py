@@ -6,7 +6,7 @@ from pathlib import Path
 import optuna
 import pytest
 
-from formation_drake import tune
+from formation_drake import tune, tuner
 from formation_drake.batch import read_table
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -155,7 +155,7 @@ def test_resume_interrupt_and_held_out_seeds(tmp_path, space, capsys, monkeypatc
     assert len(read_table(out / "runs.csv")) == 2 * 2 + 2  # 2 trials x 2 seeds + held-out
 
     # Ctrl-C during the fourth trial's runs: the third is kept, the fourth is marked.
-    real = tune.run_many
+    real = tuner.run_many
     calls = []
 
     def interrupt_on_second(*args, **kwargs):
@@ -164,7 +164,7 @@ def test_resume_interrupt_and_held_out_seeds(tmp_path, space, capsys, monkeypatc
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(tune, "run_many", interrupt_on_second)
+    monkeypatch.setattr(tuner, "run_many", interrupt_on_second)
     assert tune.main(_argv(out, space, trials="5")) == 130
     study = _study(out)
     states = [t.state.name for t in study.trials]
@@ -173,7 +173,7 @@ def test_resume_interrupt_and_held_out_seeds(tmp_path, space, capsys, monkeypatc
     interrupted = dict(study.trials[3].params)
 
     # The same command resumes: the interrupted trial's params run again, first.
-    monkeypatch.setattr(tune, "run_many", real)
+    monkeypatch.setattr(tuner, "run_many", real)
     capsys.readouterr()
     assert tune.main(_argv(out, space, trials="5")) == 0
     assert "study resumed" in capsys.readouterr().err

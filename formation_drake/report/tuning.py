@@ -244,7 +244,7 @@ def write_tuning_page(setup, study, out: Path, best, held, figures: list[str]) -
         ]
         body = _table(["parameter", "selected", "default", "searched"], rows)
         body += f"<p>Selected trial {best.number}; block spec (best.yaml):</p>"
-        from formation_drake.tune import block_spec_text
+        from formation_drake.tuner import block_spec_text
 
         spec = block_spec_text(
             setup, {p.path: best.params[p.path] for p in setup.parameters}, f"{setup.name}_tuned"
