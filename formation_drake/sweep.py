@@ -32,7 +32,7 @@ from formation_drake.batch import (
     run_many,
     scenario_field_paths,
 )
-from formation_drake.errors import ArgumentParser, UserError, cli_entry
+from formation_drake.errors import EXIT_RUN_FAILED, ArgumentParser, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.randomization import check_seeds_differ, describe
 from formation_drake.registry import add_block_arguments, file_texts, resolve_option
@@ -66,8 +66,9 @@ Rerunning the same command with the same --out skips the runs that finished (fai
 runs are tried again). Rows of results.csv: run_id, scenario, controller, seed,
 duration, one column per grid key, status, error, wall_time, realtime_factor,
 num_robots, init_time, total_path, longest_path, mean.<metric>, formation.<metric>,
-per_robot.<metric>.<i>, safety.<name> (docs/safety.md). The summary counts the runs with
-a safety violation per grid point.
+per_robot.<metric>.<i>, safety.<name> (docs/safety.md), row_check (a row that fails it
+is set aside and run again: docs/failures.md). The summary counts the runs with a safety
+violation per grid point. Exit status 3 if any run failed, unless --allow-failures.
 """
 
 # Printed per grid point: (column, label, scale into the printed unit).
@@ -122,6 +123,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="run even if the randomization section leaves every seed the same run",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--allow-failures",
+        action="store_true",
+        help="exit 0 even when runs failed (by default any failed run gives exit status 3)",
+    )
     return p
 
 
@@ -385,9 +391,11 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.sweep`."""
     args = build_parser().parse_args(argv)
     points, specs = make_specs(args)
-    out = check_out_dir(args.out) if args.out else default_out_dir(args.scenario)
+    out = check_out_dir(args.out if args.out else default_out_dir(args.scenario))
     table_path = out / "results.csv"
-    done = ResultTable(table_path).completed_run_ids()
+    table = ResultTable(table_path)
+    table.repair()
+    done = table.completed_run_ids()
     todo = len({s.run_id for s in specs} - done)
     where = (
         "in this process"
@@ -429,6 +437,13 @@ def main(argv: list[str] | None = None) -> int:
     write_text(out / "summary.txt", text + "\n")
     failed = sum(r["status"] != STATUS_OK for r in rows)
     print(f"{len(rows) - failed} ok, {failed} failed; table: {table_path}")
+    if failed and not args.allow_failures:
+        print(
+            f"error: {failed} of {len(rows)} runs failed (their errors are in {table_path}; "
+            "--allow-failures exits 0)",
+            file=sys.stderr,
+        )
+        return EXIT_RUN_FAILED
     return 0
 
 

@@ -26,7 +26,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from formation_drake.batch import prepare_scenario
-from formation_drake.errors import ArgumentParser, UserError, cli_entry, exit_process
+from formation_drake.errors import (
+    EXIT_RUN_FAILED,
+    ArgumentParser,
+    UserError,
+    cli_entry,
+    exit_process,
+)
 from formation_drake.tuner import (
     HeldOut,
     TuneSetup,
@@ -47,7 +53,7 @@ from formation_drake.tuning import (
 )
 
 # Exit status of a study in which no trial completed (every run failed or was unsafe).
-EXIT_NO_TRIAL = 3
+EXIT_NO_TRIAL = EXIT_RUN_FAILED
 DEFAULT_OBJECTIVE = "mean.ave_c"
 # Training seeds start here unless --first-seed: far from compare's 0.., so that the
 # held-out seeds can be the seeds every other study reports.
