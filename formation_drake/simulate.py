@@ -39,6 +39,9 @@ class RunResult:
     metrics: dict = field(default_factory=dict)
     plant: str = "wheeled"  # the plant block's name
     gain_scheduler: str | None = None  # the speed loops' gain scheduler block, if any
+    gain_scheduler_config: object = None  # its config dataclass instance
+    controller_config: object = None  # the controller block's config (params over defaults)
+    plant_config: object = None  # the plant block's config
 
     @property
     def realtime_factor(self) -> float:
@@ -65,6 +68,53 @@ def _check_divergence(t: np.ndarray, x: np.ndarray, speed_bound: float) -> None:
     else:
         detail = f"|v| = {abs(sample[3]):.3g} m/s, |w| = {abs(sample[4]):.3g} rad/s"
     raise DivergenceError(float(t[k]), int(robot), detail)
+
+
+class NonFiniteOutputError(DivergenceError):
+    """A block's output went non-finite (NaN or inf): names the block and its port.
+
+    A `DivergenceError` (exit status 3); the message reads
+    ``block 'X': output 'wheel_torque' is not finite at t = 1.2340 s``.
+    """
+
+    def __init__(self, block: str, port: str, time: float, robot: int) -> None:
+        super().__init__(time, robot, f"output {port!r} of block {block!r} is not finite")
+        self.block, self.port = block, port
+        self.args = (f"block {block!r}: output {port!r} is not finite at t = {time:.4f} s",)
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
+    """Raise NonFiniteOutputError when the controller's torque went non-finite first.
+
+    The control log holds the applied torque at the control rate: a non-finite torque
+    at or before the first non-finite state is the controller's output. Otherwise (a
+    finite torque that grew until the state overflowed) the caller's DivergenceError
+    stands.
+    """
+    n = built.num_robots
+    log = built.loggers["control"].FindLog(context)
+    torque = log.data()[: 2 * n].T
+    bad = ~np.isfinite(torque).all(axis=1)
+    placed = built.controller_block
+    if bad.any() and log.sample_times()[np.argmax(bad)] <= error.time + 1e-12:
+        k = int(np.argmax(bad))
+        robot = int(np.argwhere(~np.isfinite(torque[k]))[0][0] // 2)
+        port = "wheel_torque"
+        outputs = getattr(placed, "outputs", {})
+        if "wheel_torque" not in outputs:
+            port = "torque_sum"
+            for name in ("torque_sum", "torque_difference"):
+                if name in outputs:
+                    port_ctx = outputs[name].get_system().GetMyContextFromRoot(context)
+                    if not np.isfinite(outputs[name].Eval(port_ctx)).all():
+                        port = name
+                        break
+        raise NonFiniteOutputError(
+            built.controller_name, port, float(log.sample_times()[k]), robot
+        ) from None
 
 
 def simulate(
@@ -134,7 +184,12 @@ def simulate(
                 simulator.AdvanceTo(t)
             log = state_log.FindLog(context)
             fresh = log.data()[:, checked:].T.reshape(-1, n, 5)
-            _check_divergence(log.sample_times()[checked:], fresh, sim.divergence_speed)
+            try:
+                _check_divergence(log.sample_times()[checked:], fresh, sim.divergence_speed)
+            except DivergenceError as e:
+                if not np.isfinite(fresh).all():
+                    _blame_block(built, context, e)
+                raise
             checked += len(fresh)
             if progress is not None:
                 progress(t, duration)
@@ -157,6 +212,9 @@ def simulate(
         wall_time=wall,
         plant=built.plant_name,
         gain_scheduler=built.gain_scheduler,
+        gain_scheduler_config=built.gain_scheduler_config,
+        controller_config=built.controller_config,
+        plant_config=built.plant_config,
     )
     result.metrics = compute_run_metrics(built, result)
     result.metrics["safety"] = safety_metrics(s, logs, result.tracking_start)
