@@ -1,6 +1,6 @@
 """Tuning throughput: trials per hour at N = 3 on a LocalCluster of 1 and of 2 workers.
 
-    python -m analysis.bench_tune [--trials 8] [--seeds 2] [--duration 5]
+    python -m analysis.bench_tune [--trials 6] [--seeds 3] [--duration 12]
                                   [--controller fsmc] [--workers 1 2] [--out FILE]
 
 Each trial of `formation_drake.tune` runs its training seeds as one Dask batch, so a
@@ -90,9 +90,9 @@ def measure(args: argparse.Namespace, workers: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m analysis.bench_tune`."""
     p = argparse.ArgumentParser(prog="python -m analysis.bench_tune", description=__doc__)
-    p.add_argument("--trials", type=int, default=8)
-    p.add_argument("--seeds", type=int, default=2)
-    p.add_argument("--duration", type=float, default=5.0)
+    p.add_argument("--trials", type=int, default=6)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--duration", type=float, default=12.0)
     p.add_argument("--controller", default="fsmc")
     p.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)

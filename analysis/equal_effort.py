@@ -53,6 +53,9 @@ SECTION_TITLE = "## At equal tuning effort"
 SCENARIO = "triangle_curve"
 OBJECTIVE = "mean.ave_c"
 PAPER_CONTROLLERS = ("fsmc", "fagntsmc", "smc", "smc_sat")
+# Left out of every controller's declared space alike: the Kanayama gains of the shared
+# position-loop config act only with position.law = kanayama, not the paper's smc law.
+SPACE = "position.kanayama_gains: false\n"
 MULTIBODY_CONTROLLERS = ("fsmc", "smc", "fagntsmc")
 
 
@@ -74,7 +77,7 @@ SETTINGS = (
         "paper's model, actual environment (Table 3)",
         PAPER_CONTROLLERS,
         "actual",
-        ["--actual-environment"],
+        ["--actual-environment", "--allow-unsafe"],
     ),
     Setting(
         "multibody",
@@ -82,6 +85,7 @@ SETTINGS = (
         MULTIBODY_CONTROLLERS,
         "multibody",
         [
+            "--allow-unsafe",
             "--plant",
             "multibody",
             "--set",
@@ -110,6 +114,16 @@ class Outcome:
     comparison: object = None
 
 
+def _states(study) -> dict[str, int]:
+    """Trials by what happened: COMPLETE, PRUNED (unsafe or a constraint), REFUSED (the
+    config refused the combination; no run, not counted) and FAIL."""
+    out: dict[str, int] = {}
+    for t in study.get_trials(deepcopy=False):
+        key = "REFUSED" if t.user_attrs.get("invalid") else t.state.name
+        out[key] = out.get(key, 0) + 1
+    return out
+
+
 def tune_setting(
     setting: Setting, args: argparse.Namespace, work: Path, client, test_seeds: list[int]
 ) -> Outcome:
@@ -120,6 +134,8 @@ def tune_setting(
 
     t0 = time.perf_counter()
     folder = work / setting.key
+    space = work / "space.yaml"
+    write_text(space, SPACE)
     setups, tuned = {}, {}
     for c in setting.controllers:
         argv = [
@@ -136,6 +152,8 @@ def tune_setting(
             OBJECTIVE,
             "--duration",
             repr(args.duration),
+            "--space",
+            str(space),
             *setting.extra,
         ]
         command = "python -m formation_drake.tune " + " ".join(argv)
@@ -156,7 +174,7 @@ def tune_setting(
         tuned[c] = {
             "trial": result.best.number if result.best is not None else None,
             "params": tuner.plain(values),
-            "states": result.info["trials"],
+            "states": _states(result.study),
             "training_value": result.best.values[0] if result.best is not None else None,
         }
         print(f"[{setting.key}] {c}: trial {tuned[c]['trial']}, {tuned[c]['states']}", flush=True)
@@ -238,8 +256,9 @@ def _mean_std(values: list[float], scale: float = 1.0) -> str:
 def tuned_vs_default(outcome: Outcome) -> tuple[list[str], list[dict]]:
     """Per controller: the objective on the held-out seeds, defaults against tuned."""
     lines = [
-        "| controller | tuned trial | trials (complete / pruned / failed) | Ave_c defaults "
-        "[10^-3] | Ave_c tuned [10^-3] | tuned / defaults | paired p |",
+        "| controller | tuned trial | trials (complete / pruned / failed; refused) | "
+        "Ave_c defaults [10^-3 (m + m/s)] | Ave_c tuned [10^-3 (m + m/s)] | tuned / defaults "
+        "| paired p |",
         "|---|---|---|---|---|---|---|",
     ]
     data = []
@@ -267,6 +286,7 @@ def tuned_vs_default(outcome: Outcome) -> tuple[list[str], list[dict]]:
         )
         states = outcome.tuned[c]["states"]
         counts = " / ".join(str(states.get(k, 0)) for k in ("COMPLETE", "PRUNED", "FAIL"))
+        counts += f"; {states.get('REFUSED', 0)}"
         lines.append(
             f"| {c} | {outcome.tuned[c]['trial']} | {counts} | {_mean_std(d, 1e3)} | "
             f"{_mean_std(t, 1e3)} | {_fmt(ratio)} | {_fmt(p)} |"
@@ -278,7 +298,8 @@ def tuned_vs_default(outcome: Outcome) -> tuple[list[str], list[dict]]:
 def _ctrl(spec) -> str:
     from formation_drake.registry import block_name
 
-    return block_name("controller", spec.controller)
+    c = spec.controller
+    return block_name("controller", c if isinstance(c, str) else c.name)
 
 
 def spin_outs(specs: list, rows: list[dict], log_dir: Path, controller: str) -> tuple[int, int]:
@@ -333,13 +354,16 @@ def multibody_section(outcome: Outcome, work: Path) -> list[str]:
             f"{sd[0]}/{sd[1]} | {st[0]}/{st[1]} |"
         )
     best = max(recovery, key=lambda k: recovery[k] if math.isfinite(recovery[k]) else -1)
+    most = (
+        f"**{best}** ({_fmt(recovery[best])}x)"
+        if math.isfinite(recovery[best]) and recovery[best] > 1
+        else "**none** (no controller's Ave_x fell)"
+    )
     lines += [
         "",
-        f"- Back to their slots (no robot of the held-out runs spun out once tuned): "
+        "- No robot of the held-out runs spun out once tuned: "
         f"**{', '.join(back) or 'none'}**. Recovers most (defaults' Ave_x / tuned Ave_x): "
-        f"**{best}** ({_fmt(recovery[best])}x); "
-        + ", ".join(f"{c} {_fmt(v)}x" for c, v in recovery.items())
-        + ".",
+        f"{most}; " + ", ".join(f"{c} {_fmt(v)}x" for c, v in recovery.items()) + ".",
     ]
     return lines
 
@@ -355,8 +379,14 @@ def markdown(outcomes: list[Outcome], args, test_seeds: list[int], wall: float) 
         f"(TPE, sampler seed 0; trial 0 = the defaults), the same training seeds "
         f"{train[0]}..{train[-1]}, the same objective `{OBJECTIVE}` (Ave_c, the mean of "
         "the five tracking indices over the robots, averaged over the training seeds) and "
-        "the search space each controller's config declares (docs/tuning.md). A run that "
-        "fails or diverges fails its trial; a safety violation prunes it. Then the tuned "
+        "the search space each controller's config declares (docs/tuning.md; the position "
+        "loop's Kanayama gains left out for all, as the paper's position law does not use "
+        "them). A run that fails or diverges fails its trial; a combination a controller's "
+        "config refuses (q_min above q_max, say) is pruned without a run and does not count. "
+        "A safety violation prunes a trial in the ideal environment; in the actual "
+        "environment and on the multibody plant it is allowed (`--allow-unsafe`), since "
+        "there the defaults of every controller already graze obstacle 0 during the "
+        "allocation phase (compare's safety tables count every violation). Then the tuned "
         f"controllers are compared on the held-out seeds {test_seeds[0]}..{test_seeds[-1]} "
         "(paired, as `compare`), which no trial saw, beside their defaults on the same "
         f"seeds; {SCENARIO}, {args.duration:g} s per run. The budget is small (this box has "
@@ -462,16 +492,26 @@ def main(argv: list[str] | None = None) -> int:
     test_seeds = list(range(args.test_seeds))
     t0 = time.perf_counter()
     cluster = Cluster(None, args.workers, None)
-    outcomes = []
+    outcomes: list[Outcome] = []
     try:
         for setting in SETTINGS:
-            if setting.key in args.settings:
-                outcomes.append(tune_setting(setting, args, args.work, cluster.client, test_seeds))
+            if setting.key not in args.settings:
+                continue
+            outcome = tune_setting(setting, args, args.work, cluster.client, test_seeds)
+            write_comparison(outcome, args.work, args.report, args.budget, test_seeds)
+            outcomes.append(outcome)
+            # Written after every setting, so that a stopped study keeps what finished.
+            text = write_results(outcomes, args, test_seeds, time.perf_counter() - t0)
     finally:
         cluster.close()
-    for o in outcomes:
-        write_comparison(o, args.work, args.report, args.budget, test_seeds)
-    wall = time.perf_counter() - t0
+    print(text)
+    return 0
+
+
+def write_results(
+    outcomes: list[Outcome], args: argparse.Namespace, test_seeds: list[int], wall: float
+) -> str:
+    """equal_effort.md and .json, and the section in REPORT.md; returns the Markdown."""
     text = markdown(outcomes, args, test_seeds, wall)
     write_text(args.report / "equal_effort.md", text)
     write_json(
@@ -495,8 +535,7 @@ def main(argv: list[str] | None = None) -> int:
         },
     )
     splice(args.report / "REPORT.md", text)
-    print(text)
-    return 0
+    return text
 
 
 if __name__ == "__main__":

@@ -32,11 +32,16 @@
 
 # %%
 import tempfile
+import warnings
 from pathlib import Path
 
 from IPython.display import Image, display
+from tqdm import TqdmWarning
 
 from formation_drake import compare, run, tune
+
+# The verbs' progress bars are for terminals; here they are off (--no-progress).
+warnings.filterwarnings("ignore", category=TqdmWarning)
 
 work = Path(tempfile.mkdtemp(prefix="formation-tutorial-"))
 # A short variant of the paper's line: no allocation phase (tracking from t = 0), the

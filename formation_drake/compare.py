@@ -518,7 +518,8 @@ def write_outputs(
             ),
             runs=rc.name_run_folders(
                 comp.out_dir / "runs",
-                [(s.run_id, s.controller, s.seed) for s in comp.specs],
+                # The rows name each run by its label (a spec may be a BlockSpec).
+                [(r["run_id"], str(r["controller"]), r["seed"]) for r in comp.rows],
             ),
         )
     return comp
@@ -573,12 +574,13 @@ def tune_controllers(
     tuned: dict[str, dict] = {}
     lines = [
         f"tuning: every controller tuned with the same budget, {args.tune_budget} trials "
-        f"on training seeds {setups[0].train_seeds[0]}..{setups[0].train_seeds[-1]} "
+        f"on training seeds {tuner.seeds_text(setups[0].train_seeds)} "
         f"(objective {', '.join(o.text for o in setups[0].objectives)}; the compared "
         "seeds held out; docs/tuning.md)",
     ]
     for setup in setups:
-        where = out / f"tune-{setup.name}"
+        label = setup.label or setup.name
+        where = out / f"tune-{label}"
         result = tuner.run_study(
             setup,
             where,
@@ -589,7 +591,7 @@ def tune_controllers(
             held_out=False,
         )
         values = result.best_values() if result.best is not None else setup.default_values()
-        tuned[setup.name] = {
+        tuned[label] = {
             "trial": result.best.number if result.best is not None else None,
             "params": tuner.plain(values),
             "study": str(where),
@@ -597,9 +599,9 @@ def tune_controllers(
         got = tuner.params_text(setup, values)
         if result.best is None:
             got = f"no trial completed, defaults kept: {got}"
-        lines.append(f"tuned {setup.name} (trial {tuned[setup.name]['trial']}): {got}")
+        lines.append(f"tuned {label} (trial {tuned[label]['trial']}): {got}")
     specs = [
-        tuner.run_spec(setup, tuned[setup.name]["params"], seed)
+        tuner.run_spec(setup, tuned[setup.label or setup.name]["params"], seed)
         for seed in seeds
         for setup in setups
     ]
@@ -647,9 +649,10 @@ def main(argv: list[str] | None = None) -> int:
     specs = comparison_specs(args.scenario, blocks, seeds, args.duration, overrides, files)
     setups = None
     if args.tune_budget is not None:
+        from formation_drake.registry import spec_text
         from formation_drake.tune import setups_for_compare
 
-        setups = setups_for_compare(args, args.controllers, seeds)
+        setups = setups_for_compare(args, [spec_text(item.spec) for item in items], seeds)
     out = check_out_dir(args.out if args.out else default_out_dir(args.scenario))
     table_path, log_dir = out / "runs.csv", out / "runs"
     table = ResultTable(table_path)

@@ -429,7 +429,8 @@ _LABEL = re.compile(r"^[A-Za-z0-9_.+-]+$")
 
 
 def parse_block_spec(text: str, option: str) -> BlockSpec:
-    """A study's block: a name or path, or a YAML flow mapping {name, params, label}.
+    """A study's block: a name or path, a YAML flow mapping {name, params, label}, or a
+    .yaml file that holds one (`tune`'s best.yaml).
 
     Args:
         text: ``fsmc``, ``./my_ctrl.py``, or ``{name: fsmc, params: {loop_gains: [5, 5,
@@ -441,6 +442,8 @@ def parse_block_spec(text: str, option: str) -> BlockSpec:
             ``name``, has another key, params that are not a mapping, a bad label.
     """
     text = str(text).strip()
+    if text.endswith((".yaml", ".yml")):
+        text = _spec_file_text(text, option)
     if not text.startswith("{"):
         if not text:
             raise UserError(f"{option}: empty block name")
@@ -481,6 +484,21 @@ def parse_block_spec(text: str, option: str) -> BlockSpec:
                 f"(it names folders), got {label!r}"
             )
     return BlockSpec(name.strip(), params, label)
+
+
+def _spec_file_text(path: str, option: str) -> str:
+    """The block spec a YAML file holds (`tune`'s best.yaml), as one flow mapping."""
+    p = Path(path).expanduser()
+    if not p.is_file():
+        raise UserError(f"{option}: no such block spec file {path!r}")
+    try:
+        raw = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        first = " ".join(str(e).split())
+        raise UserError(f"{option}: {path}: not valid YAML ({first})") from None
+    if not isinstance(raw, dict):
+        raise UserError(f"{option}: {path}: expected a block spec {{name, params, label}}")
+    return yaml.safe_dump(raw, default_flow_style=True, sort_keys=False, width=10**6).strip()
 
 
 def spec_text(spec: BlockSpec) -> str:

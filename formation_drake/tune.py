@@ -40,6 +40,7 @@ from formation_drake.tuner import (
     block_config,
     default_out_dir,
     number_text,
+    run_command,
     run_spec,
     run_study,
     seeds_text,
@@ -161,6 +162,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="noise, delay and torque limit of the paper's Table 3 (as compare's)",
     )
     p.add_argument(
+        "--allow-unsafe",
+        action="store_true",
+        help="a run with a safety violation does not prune its trial (docs/safety.md)",
+    )
+    p.add_argument(
         "--sampler-seed", type=int, default=0, metavar="S", help="seed of the sampler (0)"
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -204,7 +210,8 @@ def prepare(args: argparse.Namespace, command: str = "") -> TuneSetup:
         UserError: one line naming the bad option or field.
     """
     from formation_drake.builder import check_blocks
-    from formation_drake.compare import comparison_overrides, parse_sets
+    from formation_drake.compare import _item_overrides, comparison_overrides, parse_sets
+    from formation_drake.configs import to_raw
     from formation_drake.preflight import check_scenario
     from formation_drake.registry import file_texts, resolve_option
     from formation_drake.scenario import load_scenario
@@ -221,21 +228,27 @@ def prepare(args: argparse.Namespace, command: str = "") -> TuneSetup:
         raise UserError("--objective: the same objective is given twice")
     constraints = [parse_constraint(c) for c in args.constraint]
     load_scenario(args.scenario)  # an unknown scenario or bad YAML fails here, named
-    block, name, config, defaults, given = block_config("--controller", args.controller)
+    tuned = block_config("--controller", args.controller, args.scenario)
     space = read_space_file(args.space) if args.space is not None else None
     where = f"--space {args.space}" if args.space is not None else "--space"
-    parameters = search_space(config, space, _instance(config, defaults), where, name)
+    parameters = search_space(tuned.config, space, tuned.instance, where, tuned.name)
     overrides = comparison_overrides(args.scenario, parse_sets(args.set), args.actual_environment)
-    files = file_texts("controller", [args.controller])
+    overrides = _item_overrides(tuned.spec, overrides)
+    parameters = [p for p in parameters if not _fixed(p.path, overrides)]
+    if not parameters:
+        raise UserError(
+            "--set: every searched parameter is fixed by an override; nothing to search"
+        )
+    files = file_texts("controller", [tuned.spec])
     if args.plant:
         plant = resolve_option("--plant", "plant", args.plant).spec
         overrides = (("plant.name", plant), *overrides)
         files += file_texts("plant", [args.plant])
     setup = TuneSetup(
         scenario=args.scenario,
-        block=block,
-        name=name,
-        defaults=defaults,
+        block=tuned.spec,
+        name=tuned.name,
+        defaults=to_raw(tuned.instance),
         parameters=parameters,
         objectives=objectives,
         constraints=constraints,
@@ -245,41 +258,28 @@ def prepare(args: argparse.Namespace, command: str = "") -> TuneSetup:
         overrides=tuple(overrides),
         block_files=files,
         command=command,
-        given_params=given,
+        given_params=tuned.given,
+        label=tuned.label,
+        allow_unsafe=args.allow_unsafe,
     )
-    # The block is built once at its defaults and at each range's ends, so that a bad
-    # value or block fails here, not in every trial.
-    for values in _corner_values(setup):
-        s = prepare_scenario(run_spec(setup, values, train[0]))
-        try:
-            check_blocks(s)
-        except UserError as e:
-            raise UserError(f"{where}: {e}") from None
+    # The block is built once at its defaults, so that a bad block fails here, not in
+    # every trial. A sampled combination the block refuses (q_min above q_max, say)
+    # fails only its trial, with the block's message as the reason.
+    try:
+        check_blocks(prepare_scenario(run_spec(setup, setup.default_values(), train[0])))
+    except UserError as e:
+        raise UserError(f"--controller: {e}") from None
     for seed in train + test:  # unsafe start poses of any seed, before a cluster starts
         check_scenario(prepare_scenario(run_spec(setup, setup.default_values(), seed)))
     return setup
 
 
-def _instance(config: type, defaults: dict) -> object:
-    """An instance of `config` holding `defaults` (for the list lengths)."""
-    try:
-        return config(**defaults)
-    except TypeError:
-        return None
-
-
-def _corner_values(setup: TuneSetup) -> list[dict[str, object]]:
-    """The defaults, then every parameter at its low and its high end (others default)."""
-    base = setup.default_values()
-    low, high = dict(base), dict(base)
-    for p in setup.parameters:
-        r = p.range
-        low[p.path] = r.choices[0] if r.choices else (int(r.low) if r.integer else r.low)
-        high[p.path] = r.choices[-1] if r.choices else (int(r.high) if r.integer else r.high)
-    return [base, low, high]
-
-
-# ------------------------------------------------------------------------- the study
+def _fixed(path: str, overrides: Sequence[tuple[str, str]]) -> bool:
+    """Whether an override (--set, --actual-environment) sets the parameter at `path`
+    (``loop_gains[1]`` is set by ``controller.params.loop_gains``): it is not searched,
+    since the override would replace every sampled value."""
+    field = "controller.params." + path.split("[")[0]
+    return any(key == field or field.startswith(key + ".") for key, _ in overrides)
 
 
 def _where(args: argparse.Namespace) -> str:
@@ -308,6 +308,13 @@ def setups_for_compare(
     Raises:
         UserError: naming the compare option (``--tune-budget: ...``).
     """
+    train = range(args.tune_first_seed, args.tune_first_seed + max(args.tune_seeds, 0))
+    if set(train) & set(seeds):
+        raise UserError(
+            f"--tune-first-seed: the training seeds {seeds_text(list(train))} overlap the "
+            f"compared seeds {seeds_text(list(seeds))}; move one with --tune-first-seed or "
+            "--first-seed"
+        )
     argv_common = [
         "--trials",
         str(args.tune_budget),
@@ -380,6 +387,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_NO_TRIAL
     print(held_out_text(setup, result.best, result.held))
     print(f"best parameters: {out / 'best.yaml'}; page: {out / 'index.html'}", file=sys.stderr)
+    seed = setup.test_seeds[0]
+    print(f"held-out seed {seed} again: {run_command(setup, seed, str(out / 'best.yaml'))}")
     return 0
 
 

@@ -75,6 +75,8 @@ class TuneSetup:
     block_files: tuple[tuple[str, str], ...] = ()
     command: str = ""
     given_params: dict = field(default_factory=dict)
+    label: str | None = None
+    allow_unsafe: bool = False
 
     def settings(self) -> dict:
         """What makes two studies the same study (checked when one is resumed)."""
@@ -92,6 +94,7 @@ class TuneSetup:
             "train_seeds": self.train_seeds,
             "duration": self.duration,
             "overrides": [list(o) for o in self.overrides],
+            "allow_unsafe": self.allow_unsafe,
         }
 
     def fingerprint(self) -> str:
@@ -103,63 +106,84 @@ class TuneSetup:
         """``tune-<scenario>-<block>-<fingerprint>``."""
         return f"tune-{Path(self.scenario).stem}-{self.name}-{self.fingerprint()}"
 
+    def tuned_label(self) -> str:
+        """The label best.yaml gives the tuned block: ``<label or name>_tuned``."""
+        return f"{self.label or self.name}_tuned"
+
     def default_values(self) -> dict[str, object]:
         """The searched parameters at the block's defaults (path -> value)."""
         flat = flat_values(self.defaults)
         return {p.path: flat.get(p.path, p.default) for p in self.parameters}
 
 
-def block_config(option: str, controller: str) -> tuple[str, str, type, dict, dict]:
-    """The block of `controller`: (shippable spec, name, config type, defaults, given params).
+@dataclass(frozen=True)
+class TunedBlock:
+    """The block a study tunes, as `block_config` finds it.
+
+    Args:
+        spec: the block's name as every process resolves it (`registry.shippable`).
+        name: its display name.
+        label: the label the --controller spec gives (None: the name).
+        config: its config dataclass.
+        instance: its config in the scenario (the scenario's params for it, then the
+            spec's), for the defaults and list lengths.
+        given: the params the --controller spec gives.
+    """
+
+    spec: str
+    name: str
+    label: str | None
+    config: type
+    instance: object
+    given: dict
+
+
+def block_config(option: str, controller: str, scenario: str) -> TunedBlock:
+    """The block `controller` names (a name, path or block spec) and its config in
+    `scenario`; UserError naming `option`.
 
     The one place that knows how a block declares its config (docs/extending.md).
     """
-    from formation_drake.registry import resolve_option
+    from formation_drake.blocks import BlockSpec
+    from formation_drake.registry import block_config as build_config
+    from formation_drake.registry import parse_block_spec, resolve_option
+    from formation_drake.scenario import apply_block_spec, load_scenario
 
-    entry = resolve_option(option, "controller", controller)
-    params = dict(entry.info.params) if entry.info is not None else {}
-    fields = [(k, float, dataclasses.field(default=float(v))) for k, v in params.items()]
-    config = dataclasses.make_dataclass(f"{entry.name}_params", fields)
-    return entry.spec, entry.name, config, dataclasses.asdict(config()), {}
+    spec = parse_block_spec(controller, option)
+    entry = resolve_option(option, "controller", spec.name)
+    s = load_scenario(scenario)
+    try:
+        apply_block_spec(s, "controller", BlockSpec(spec.name, dict(spec.params)))
+        instance = build_config(entry, s.controller.params, "controller.params")
+    except UserError as e:
+        raise UserError(f"{option}: {e}") from None
+    given = dict(spec.params)
+    return TunedBlock(entry.spec, entry.name, spec.label, entry.config, instance, given)
 
 
 def run_spec(setup: TuneSetup, values: dict[str, object], seed: int) -> RunSpec:
-    """The run of one seed with the searched parameters at `values` (path -> value)."""
-    extra = tuple(
-        (f"controller.params.{path}", _yaml_value(value))
-        for path, value in _dotted(params_tree(values, setup.defaults))
-    )
+    """The run of one seed with the searched parameters at `values` (path -> value):
+    the block spec of the --controller option with `values` over its params."""
+    from formation_drake.blocks import BlockSpec
+    from formation_drake.configs import merge
+
+    params = merge(setup.given_params, plain(params_tree(values, setup.defaults)))
     return RunSpec(
         setup.scenario,
-        setup.overrides + extra,
+        setup.overrides,
         seed,
-        setup.block,
+        BlockSpec(setup.block, params, setup.label),
         setup.duration,
         setup.block_files,
     )
 
 
-def _dotted(tree: dict, prefix: str = "") -> list[tuple[str, object]]:
-    """A nested params mapping as (dotted path, value) pairs; lists stay whole."""
-    out: list[tuple[str, object]] = []
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out += _dotted(value, f"{prefix}{key}.")
-        else:
-            out.append((f"{prefix}{key}", value))
-    return out
-
-
-def _yaml_value(value: object) -> str:
-    """A value as one line of YAML (what a scenario override parses back exactly)."""
-    text = yaml.safe_dump(plain(value), default_flow_style=True, width=10**6).strip()
-    return text.removesuffix("...").strip()  # a scalar's document end marker
-
-
 def block_spec_text(setup: TuneSetup, values: dict[str, object], label: str = "") -> str:
     """The block spec of `values` as one YAML flow mapping ``{name, params, label}``."""
     tree = params_tree(values, setup.defaults)
-    spec: dict = {"name": setup.block, "params": plain(tree)}
+    from formation_drake.configs import merge
+
+    spec: dict = {"name": setup.block, "params": merge(setup.given_params, plain(tree))}
     if label:
         spec["label"] = label
     return yaml.safe_dump(spec, default_flow_style=True, sort_keys=False, width=10**6).strip()
@@ -260,6 +284,8 @@ def counted(trial) -> bool:
     state = trial.state
     if state == optuna.trial.TrialState.FAIL and trial.user_attrs.get("interrupted"):
         return False
+    if trial.user_attrs.get("invalid"):
+        return False
     return state in (
         optuna.trial.TrialState.COMPLETE,
         optuna.trial.TrialState.PRUNED,
@@ -352,12 +378,27 @@ def optimize(
         disable=not progress or None,
         dynamic_ncols=True,
     )
-    ran = 0
+    ran = refused = 0
     try:
         _show_best(bar, setup, study)
-        for _ in range(todo):
+        while ran < todo:
             trial = study.ask(distributions)
             values = {p.path: trial.params[p.path] for p in setup.parameters}
+            reason = invalid_reason(setup, values)
+            if reason is not None:
+                # Refused by the block's own checks (q_min above q_max, ...): no run, no
+                # budget; pruned, so that the sampler learns to avoid the region.
+                trial.set_user_attr("invalid", True)
+                trial.set_user_attr("reason", reason)
+                study.tell(trial, state=_state(PRUNED))
+                refused += 1
+                if refused >= MAX_REFUSED:
+                    raise UserError(
+                        f"--space: {refused} sampled combinations in a row were refused by "
+                        f"block {setup.name!r} (last: {reason}); narrow the ranges"
+                    )
+                continue
+            refused = 0
             specs = [run_spec(setup, values, seed) for seed in setup.train_seeds]
             t0 = time.perf_counter()
             try:
@@ -366,7 +407,9 @@ def optimize(
                 trial.set_user_attr("interrupted", True)
                 study.tell(trial, state=_state(FAIL))
                 raise
-            score = score_trial(rows, setup.objectives, setup.constraints)
+            score = score_trial(
+                rows, setup.objectives, setup.constraints, prune_unsafe=not setup.allow_unsafe
+            )
             _record(trial, score, specs, time.perf_counter() - t0)
             if score.state == COMPLETE:
                 study.tell(trial, values=score.values)
@@ -378,6 +421,24 @@ def optimize(
     finally:
         bar.close()
     return ran
+
+
+# Sampled combinations in a row that the block may refuse before the study gives up.
+MAX_REFUSED = 500
+
+
+def invalid_reason(setup: TuneSetup, values: dict[str, object]) -> str | None:
+    """The block's own message if its config refuses `values`, else None (no run)."""
+    from formation_drake.configs import merge
+    from formation_drake.registry import block_config as build_config
+    from formation_drake.registry import resolve
+
+    params = merge(setup.defaults, plain(params_tree(values, setup.defaults)))
+    try:
+        build_config(resolve("controller", setup.block), params, "controller.params")
+    except UserError as e:
+        return str(e)
+    return None
 
 
 def _record(trial, score: TrialScore, specs: Sequence[RunSpec], wall: float) -> None:
@@ -516,7 +577,8 @@ def best_yaml(setup: TuneSetup, best, held: HeldOut | None, total: int) -> str:
     values = {p.path: best.params[p.path] for p in setup.parameters}
     lines = [f"# {setup.command}"] if setup.command else []
     lines.append(
-        f"# trial {best.number} of {total}; training seeds {seeds_text(setup.train_seeds)}: "
+        f"# selected trial {best.number} ({total} trials ran; combinations the block "
+        f"refused do not count); training seeds {seeds_text(setup.train_seeds)}: "
         + ", ".join(
             f"{o.text} = {v:.6g}" for o, v in zip(setup.objectives, best.values, strict=True)
         )
@@ -533,15 +595,31 @@ def best_yaml(setup: TuneSetup, best, held: HeldOut | None, total: int) -> str:
                 )
             )
     lines.append(
-        "# use: python -m formation_drake.run SCENARIO --controller best.yaml --seed K, or "
-        "give the mapping below to compare --controllers"
+        f"# held-out seed {setup.test_seeds[0]} again: {run_command(setup, setup.test_seeds[0])}"
     )
-    lines.append(block_spec_text(setup, values, label=f"{setup.name}_tuned"))
+    lines.append("# or give this file (or the mapping below) to compare --controllers")
+    lines.append(block_spec_text(setup, values, label=setup.tuned_label()))
     return "\n".join(lines) + "\n"
 
 
 def value_text(v: object) -> str:
     return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+def run_command(setup: TuneSetup, seed: int, spec: str = "best.yaml") -> str:
+    """The `run` command that repeats one seed's run of the selected parameters."""
+    import shlex
+
+    parts = ["python -m formation_drake.run", shlex.quote(setup.scenario)]
+    parts += ["--controller", shlex.quote(spec), "--seed", str(seed)]
+    if setup.duration is not None:
+        parts += ["--duration", f"{setup.duration:g}"]
+    for key, value in setup.overrides:
+        if key == "plant.name":
+            parts += ["--plant", shlex.quote(value)]
+        else:
+            parts += ["--set", shlex.quote(f"{key}={value}")]
+    return " ".join(parts)
 
 
 def number_text(x: float | None) -> str:
@@ -565,7 +643,7 @@ def summary(setup: TuneSetup, study, best, held: HeldOut | None) -> dict:
         out["best"] = {
             "trial": best.number,
             "params": plain(values),
-            "block_spec": block_spec_text(setup, values, label=f"{setup.name}_tuned"),
+            "block_spec": block_spec_text(setup, values, label=setup.tuned_label()),
             "training": dict(zip([o.text for o in setup.objectives], best.values, strict=True)),
         }
     if held is not None:

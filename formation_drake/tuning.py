@@ -534,8 +534,13 @@ def score_trial(
     rows: Sequence[Mapping[str, object]],
     objectives: Sequence[Objective],
     constraints: Sequence[Constraint] = (),
+    prune_unsafe: bool = True,
 ) -> TrialScore:
-    """Score a trial from its runs' rows (one per training seed; `batch.run_one` rows)."""
+    """Score a trial from its runs' rows (one per training seed; `batch.run_one` rows).
+
+    With `prune_unsafe` off, a safety violation does not prune the trial; it is named in
+    the reason of a complete trial.
+    """
     per_seed: dict[int, list[float]] = {}
     failures, unsafe, broken, missing = [], [], [], []
     for row in rows:
@@ -561,9 +566,13 @@ def score_trial(
         return TrialScore(FAIL, values, per_seed, "; ".join(failures))
     if missing:
         return TrialScore(FAIL, values, per_seed, "; ".join(missing))
+    if not prune_unsafe:
+        unsafe, allowed = [], unsafe
+    else:
+        allowed = []
     if unsafe or broken:
         return TrialScore(PRUNED, values, per_seed, "; ".join(unsafe + broken))
-    return TrialScore(COMPLETE, values, per_seed)
+    return TrialScore(COMPLETE, values, per_seed, "; ".join(f"{u} (allowed)" for u in allowed))
 
 
 def pareto_front(points: Sequence[Sequence[float]], maximize: Sequence[bool]) -> list[int]:

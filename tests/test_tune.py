@@ -152,7 +152,10 @@ def test_resume_interrupt_and_held_out_seeds(tmp_path, space, capsys, monkeypatc
     study = _study(out)
     assert [t.state.name for t in study.trials] == ["COMPLETE", "COMPLETE"]
     assert study.trials[0].user_attrs["default"]  # trial 0 is the block's defaults
-    assert len(read_table(out / "runs.csv")) == 2 * 2 + 2  # 2 trials x 2 seeds + held-out
+    seeds = sorted(r["seed"] for r in read_table(out / "runs.csv"))
+    # 2 trials x 2 training seeds, then seed 0 for the selection and the defaults (one
+    # run when the defaults are selected).
+    assert seeds[-4:] == [1000, 1000, 1001, 1001] and set(seeds[:-4]) == {0}
 
     # Ctrl-C during the fourth trial's runs: the third is kept, the fourth is marked.
     real = tuner.run_many
@@ -199,6 +202,16 @@ def test_resume_interrupt_and_held_out_seeds(tmp_path, space, capsys, monkeypatc
         assert (out / name).is_file(), name
     assert "kanayama_tuned" in (out / "best.yaml").read_text()
 
+    # run --controller best.yaml repeats held-out seed 0 to the last digit.
+    from formation_drake import run
+
+    argv = ["triangle_line", "--controller", str(out / "best.yaml"), "--seed", "0"]
+    argv += ["--duration", "1", "--no-meshcat", "--no-wait", "--out", str(tmp_path / "run")]
+    argv += SETS
+    assert run.main(argv) == 0
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["mean"]["ave_c"] == held["tuned"][0][0]
+
 
 def test_the_storage_given_by_url_resumes_the_same_study(tmp_path, space, capsys):
     out = tmp_path / "study"
@@ -207,3 +220,18 @@ def test_the_storage_given_by_url_resumes_the_same_study(tmp_path, space, capsys
     argv = _argv(out, space, "--storage", f"sqlite:///{out / 'study.db'}", trials="1")
     assert tune.main(argv) == 0  # same settings, given storage: resumes, nothing to do
     assert "study resumed" in capsys.readouterr().err
+
+
+def test_a_combination_the_block_refuses_is_pruned_without_runs(tmp_path):
+    argv = ["triangle_line", "--controller", "fsmc", "--workers", "0", *SETS]
+    setup = tune.prepare(tune.build_parser().parse_args(argv))
+    values = setup.default_values()
+    assert tuner.invalid_reason(setup, values) is None
+    values["fuzzy.linear.q_min"], values["fuzzy.linear.q_max"] = 5.0, 1.0
+    assert "fuzzy.linear.q_min" in tuner.invalid_reason(setup, values)
+
+
+def test_a_missing_block_spec_file_is_one_line(capsys, tmp_path):
+    argv = ["triangle_line", "--controller", str(tmp_path / "best.yaml"), *SETS]
+    assert tune.main(argv) == 2
+    assert _error_line(capsys).startswith("error: --controller: no such block spec file")

@@ -199,3 +199,12 @@ def test_pareto_front_and_knee():
     assert pareto_front(pts, [False, False]) == [0, 1, 2]
     assert knee_point(pts, [False, False]) == 1
     assert pareto_front([[1.0, 1.0], [2.0, 2.0]], [True, True]) == [1]
+
+
+def test_unsafe_runs_may_be_allowed():
+    obj = [parse_objective("ave_c")]
+    rows = [_row(1, **{"mean.ave_c": 1.0, "safety.violation": 1})]
+    allowed = score_trial(rows, obj, prune_unsafe=False)
+    assert allowed.state == COMPLETE and allowed.reason.endswith(
+        "violation (docs/safety.md) (allowed)"
+    )

@@ -56,8 +56,14 @@ def _auto_log(set_scale, values) -> None:
 
 
 def _objective_label(setup, k: int = 0) -> str:
+    """``ave_c [m + m/s] (min)``: the unit of a single index, else "SI units"."""
+    from formation_drake.metrics import DISPLAY
+
     o = setup.objectives[k]
-    return f"{o.text} ({'max' if o.maximize else 'min'}; SI units)"
+    units = {f"mean.{d.name}": d.unit for d in DISPLAY}
+    terms = o.expression.terms
+    unit = units.get(terms[0][1], "SI units") if len(terms) == 1 else "SI units"
+    return f"{o.text} [{unit}] ({'max' if o.maximize else 'min'})"
 
 
 def history_figure(setup, study, path: Path) -> None:
@@ -173,9 +179,15 @@ def pareto_figure(setup, study, path: Path, best=None) -> bool:
     fig, ax = _figure(figsize=(6.5, 4.5))
     ax.plot([p[0] for p in pts], [p[1] for p in pts], "o", color="tab:gray", label="trial")
     fp = sorted((pts[i] for i in front), key=lambda p: p[0])
-    ax.plot([p[0] for p in fp], [p[1] for p in fp], "o-", color="tab:blue", label="Pareto front")
     if best is not None:
-        ax.plot([best.values[0]], [best.values[1]], "r*", markersize=14, label="selected")
+        ax.plot([best.values[0]], [best.values[1]], "r*", markersize=16, label="selected")
+    ax.plot(
+        [p[0] for p in fp],
+        [p[1] for p in fp],
+        "o-",
+        color="tab:blue",
+        label=f"Pareto front ({len(fp)} trial{'s' if len(fp) != 1 else ''})",
+    )
     _auto_log(ax.set_xscale, [p[0] for p in pts])
     _auto_log(ax.set_yscale, [p[1] for p in pts])
     ax.set_xlabel(_objective_label(setup, 0))
@@ -247,7 +259,7 @@ def write_tuning_page(setup, study, out: Path, best, held, figures: list[str]) -
         from formation_drake.tuner import block_spec_text
 
         spec = block_spec_text(
-            setup, {p.path: best.params[p.path] for p in setup.parameters}, f"{setup.name}_tuned"
+            setup, {p.path: best.params[p.path] for p in setup.parameters}, setup.tuned_label()
         )
         body += f"<pre>{esc(spec)}</pre>"
         sections.append(Section("Selected parameters", body, "best"))
