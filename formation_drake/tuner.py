@@ -549,6 +549,7 @@ def trial_rows(setup: TuneSetup, study) -> list[dict]:
         for p in setup.parameters:
             row[p.path] = t.params.get(p.path)
         row["interrupted"] = bool(t.user_attrs.get("interrupted"))
+        row["refused"] = bool(t.user_attrs.get("invalid"))  # no run; not counted
         row["reason"] = t.user_attrs.get("reason", "")
         row["wall_time"] = t.user_attrs.get("wall_time")
         rows.append(row)
@@ -630,7 +631,8 @@ def summary(setup: TuneSetup, study, best, held: HeldOut | None) -> dict:
     """tune.json: the settings, the selected trial and the held-out numbers."""
     counts: dict[str, int] = {}
     for t in study.get_trials(deepcopy=False):
-        counts[t.state.name] = counts.get(t.state.name, 0) + 1
+        key = "REFUSED" if t.user_attrs.get("invalid") else t.state.name
+        counts[key] = counts.get(key, 0) + 1
     out: dict = {
         "settings": setup.settings(),
         "test_seeds": setup.test_seeds,

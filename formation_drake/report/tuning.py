@@ -88,7 +88,8 @@ def history_figure(setup, study, path: Path) -> None:
         (optuna.trial.TrialState.PRUNED, "v", "pruned (unsafe or constraint)"),
         (optuna.trial.TrialState.FAIL, "x", "failed (run failed or interrupted)"),
     ):
-        bad = [t.number for t in trials if t.state == state]
+        # Combinations the block refused ran nothing: not marked.
+        bad = [t.number for t in trials if t.state == state and not t.user_attrs.get("invalid")]
         if bad:
             ax.plot(bad, [top] * len(bad), marker, color="tab:gray", label=label)
     _auto_log(ax.set_yscale, ys)
@@ -233,7 +234,8 @@ def write_tuning_page(setup, study, out: Path, best, held, figures: list[str]) -
     """index.html of the study: settings, selected parameters, held-out table, figures."""
     counts: dict[str, int] = {}
     for t in study.get_trials(deepcopy=False):
-        counts[t.state.name] = counts.get(t.state.name, 0) + 1
+        key = "REFUSED" if t.user_attrs.get("invalid") else t.state.name
+        counts[key] = counts.get(key, 0) + 1
     seeds = setup.train_seeds
     facts = [
         ("scenario", setup.scenario),
