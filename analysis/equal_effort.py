@@ -111,6 +111,7 @@ class Outcome:
     default_specs: list
     default_rows: list[dict]
     wall_s: float
+    commit: str = ""
     comparison: object = None
 
 
@@ -130,10 +131,11 @@ def tune_setting(
     """Tune every controller of `setting` with the same budget, then run the tuned and the
     default controllers on the held-out seeds (one batch, logs kept for the figures)."""
     from formation_drake import tune, tuner
-    from formation_drake.batch import run_many
+    from formation_drake.batch import read_table, run_many
 
     t0 = time.perf_counter()
     folder = work / setting.key
+    before = len(read_table(folder / "runs.csv")) if (folder / "runs.csv").is_file() else 0
     space = work / "space.yaml"
     write_text(space, SPACE)
     setups, tuned = {}, {}
@@ -196,16 +198,30 @@ def tune_setting(
         log_dir=str(folder / "logs"),
     )
     n = len(tuned_specs)
+    wall, commit = _timing(folder, before, time.perf_counter() - t0)
     return Outcome(
-        setting,
-        setups,
-        tuned,
-        tuned_specs,
-        rows[:n],
-        default_specs,
-        rows[n:],
-        time.perf_counter() - t0,
+        setting, setups, tuned, tuned_specs, rows[:n], default_specs, rows[n:], wall, commit
     )
+
+
+def _timing(folder: Path, runs_before: int, wall: float) -> tuple[float, str]:
+    """The setting's wall time and commit, kept in <folder>/timing.json across resumes.
+
+    A call that ran nothing new (every trial and run was there) keeps the recorded time
+    and commit; one that ran more adds its time and records the current commit.
+    """
+    import json
+
+    from formation_drake.batch import read_table
+
+    path = folder / "timing.json"
+    stored = json.loads(path.read_text()) if path.is_file() else None
+    if stored is not None and len(read_table(folder / "runs.csv")) == runs_before:
+        return float(stored["wall_s"]), str(stored["commit"])
+    total = wall + (float(stored["wall_s"]) if stored else 0.0)
+    commit = source_revision()
+    write_json(path, {"wall_s": total, "commit": commit})
+    return total, commit
 
 
 def write_comparison(
@@ -394,7 +410,8 @@ def markdown(outcomes: list[Outcome], args, test_seeds: list[int], wall: float) 
         "",
         f"Reproduce: `python -m analysis.equal_effort --budget {args.budget} --train-seeds "
         f"{args.train_seeds} --test-seeds {args.test_seeds} --duration {args.duration:g}` "
-        f"(ran at commit {source_revision()}, {wall / 60:.1f} min wall on 2 cores, "
+        f"(ran at commit {', '.join(sorted({o.commit for o in outcomes}))}, "
+        f"{sum(o.wall_s for o in outcomes) / 60:.1f} min wall on 2 shared cores: "
         + ", ".join(f"{o.setting.key} {o.wall_s / 60:.1f} min" for o in outcomes)
         + ").",
         "",
@@ -452,8 +469,9 @@ def markdown(outcomes: list[Outcome], args, test_seeds: list[int], wall: float) 
                 "",
             ]
     lines.append(
-        "Files: `equal_effort.json`, `tuned_<setting>_comparison.md|csv|json` and the "
-        "figures `tuned_<setting>_*.png`."
+        "Files: `equal_effort.json`, `tuned_<setting>_comparison.md|csv|json`, the figures "
+        "`tuned_<setting>_*.png` and every study's trials in "
+        "`equal_effort_trials/<setting>_<controller>.csv`."
     )
     return "\n".join(lines) + "\n"
 
@@ -498,6 +516,10 @@ def main(argv: list[str] | None = None) -> int:
             if setting.key not in args.settings:
                 continue
             outcome = tune_setting(setting, args, args.work, cluster.client, test_seeds)
+            trials = args.report / "equal_effort_trials"
+            for c in setting.controllers:
+                source = args.work / setting.key / c / "trials.csv"
+                write_text(trials / f"{setting.key}_{c}.csv", source.read_text())
             write_comparison(outcome, args.work, args.report, args.budget, test_seeds)
             outcomes.append(outcome)
             # Written after every setting, so that a stopped study keeps what finished.
@@ -522,11 +544,12 @@ def write_results(
             "test_seeds": test_seeds,
             "duration": args.duration,
             "objective": OBJECTIVE,
-            "commit": source_revision(),
-            "wall_s": wall,
+            "commit": sorted({o.commit for o in outcomes}),
+            "wall_s": sum(o.wall_s for o in outcomes),
             "settings": {
                 o.setting.key: {
                     "wall_s": o.wall_s,
+                    "commit": o.commit,
                     "tuned": o.tuned,
                     "held_out": tuned_vs_default(o)[1],
                 }
