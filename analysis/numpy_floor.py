@@ -4,8 +4,10 @@
 
 Runs the same scenarios as `analysis.bench_simulation` (N = 3: triangle_curve, N = 300:
 grid_300) twice: through the Drake diagram (`build_diagram` + `simulate`) and through
-the loop below, which calls the same pure functions of `formation_drake.laws` and
-`formation_drake.allocation` with the diagram's semantics:
+the loop below, which calls the same laws, the elemental functions that the compiled
+kernels loop over (`formation_drake.kernels`: written in operators and numpy ufuncs),
+on whole robot vectors in plain numpy, with the diagram's semantics but none of its
+code:
 
 * every controller block is sampled at t_k = k h (h = 1 / rate_hz, first sample at
   t = 0); at a sample each block reads the *pre-update* outputs of its upstream blocks,
@@ -40,11 +42,20 @@ from pathlib import Path
 import numpy as np
 
 from formation_drake.allocation import path_point
-from formation_drake.laws.formation import follower_errors, leader_pose, slot_reference
+from formation_drake.kernels.plant import robot_rk2_step
+from formation_drake.kernels.position_loop import (
+    LAW_KANAYAMA,
+    LAW_SMC,
+    PARAMS,
+    command_constants,
+    follower_errors,
+    position_commands,
+)
+from formation_drake.kernels.speed_loops import command_rate, smc_speed_law, wheel_torques
+from formation_drake.kernels.virtual_leader import leader_pose, slot_pose
+from formation_drake.laws.formation import slot_reference
 from formation_drake.laws.fuzzy import FuzzyGainSchedule, build_gain_table
-from formation_drake.laws.plant import plant_coefficients, plant_derivatives
-from formation_drake.laws.position_loop import kanayama, kinematic_smc
-from formation_drake.laws.speed_loops import mix_wheel_torques, smc_speed_law
+from formation_drake.laws.plant import plant_coefficients
 from formation_drake.simulate import logged_metrics
 from formation_drake.systems.target_allocator import TargetAllocator
 
@@ -69,8 +80,8 @@ def simulate_numpy(
     env = s.environment
     if c.name == "fagntsmc" or any(env.sensor_noise) or env.actuation_delay or env.torque_limit:
         raise ValueError("the numpy floor covers fsmc/smc/smc_sat in the ideal environment")
-    if s.simulation.integrator != "runge_kutta2":
-        raise ValueError("the numpy floor integrates with RK2 only")
+    if s.simulation.integrator not in ("runge_kutta2", "fused_rk2"):
+        raise ValueError("the numpy floor integrates with RK2 only (runge_kutta2, fused_rk2)")
     n = len(x0) // 5
     h = 1.0 / c.rate_hz
     if abs(s.simulation.max_step - h) > 1e-12:
@@ -121,17 +132,21 @@ def simulate_numpy(
     pq = slots[alloc.assignment]
     p, q = pq[:, 0].copy(), pq[:, 1].copy()
 
+    # Per-slot constants of the tracking reference (heading offsets, v_d, w_d).
+    _, _, dth, v_d, w_d = slot_reference(0.0, 0.0, 0.0, v_L, w_L, p, q)
+    leader = np.array([x0_L, y0_L, th0_L, v_L, w_L, alloc.init_time])
+
     def reference(t: float) -> np.ndarray:
         out = np.empty((n, 5))
         if t < alloc.init_time:
-            xy, heading, speed, yaw_rate = path_point(alloc, t)
+            xy, heading, speed_, yaw_rate = path_point(alloc, t)
             out[:, 0:2] = xy
-            out[:, 2], out[:, 3], out[:, 4] = heading, speed, yaw_rate
+            out[:, 2], out[:, 3], out[:, 4] = heading, speed_, yaw_rate
             return out
-        x_L, y_L, th_L = leader_pose(max(t - alloc.init_time, 0.0), x0_L, y0_L, th0_L, v_L, w_L)
-        out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4] = slot_reference(
-            x_L, y_L, th_L, v_L, w_L, p, q
-        )
+        x_L, y_L, th_L = leader_pose(t, leader)
+        c_L, s_L = math.cos(th_L), math.sin(th_L)
+        out[:, 0], out[:, 1], out[:, 2] = slot_pose(p, q, dth, x_L, y_L, th_L, c_L, s_L)
+        out[:, 3], out[:, 4] = v_d, w_d
         return out
 
     # Discrete states, initialized as the diagram's.
@@ -144,23 +159,44 @@ def simulate_numpy(
     sd_w = np.zeros(n)
     mem_v = [np.zeros(n), np.zeros(n), np.zeros(n), False]  # cmd, rate, s, started
     mem_w = [np.zeros(n), np.zeros(n), np.zeros(n), False]
+    params = np.array(
+        [
+            {
+                "lateral_gain": pl.lateral_gain,
+                "eps1": pl.eps[0],
+                "eps2": pl.eps[1],
+                "phi1": pl.phi[0],
+                "phi2": pl.phi[1],
+                "max_speed": pl.max_speed,
+                "max_yaw_rate": pl.max_yaw_rate,
+                "min_denominator": pl.min_denominator,
+                "kanayama_kx": pl.kanayama_gains[0],
+                "kanayama_ky": pl.kanayama_gains[1],
+                "kanayama_kth": pl.kanayama_gains[2],
+            }[k]
+            for k in PARAMS
+        ],
+        dtype=float,
+    )
+    law = LAW_KANAYAMA if pl.law == "kanayama" else LAW_SMC
+    consts = command_constants(float(C1), params)
+    plant_coeffs = np.array(
+        [coeffs.a_v, coeffs.f_v, coeffs.g_v, coeffs.a_w, coeffs.f_w, coeffs.g_w, com]
+    )
     if c.name == "fsmc":
         q_v = sched_v(np.zeros(n), np.zeros(n)) if two else sched_v(np.zeros(n))
         q_w = sched_w(np.zeros(n), np.zeros(n)) if two else sched_w(np.zeros(n))
     else:
         q_v, q_w = np.full(n, qc_v), np.full(n, qc_w)
     torque = np.zeros(2 * n)
-    k1 = np.empty(5 * n)
-    k2 = np.empty(5 * n)
+    inv_h = 1.0 / h
 
-    def speed_loop(mem, cmd, meas, gain, a, f, C, phi):
+    def speed_loop(mem, cmd, meas, q, C, phi, a, f):
         cmd_prev, rate_prev, s_prev, started = mem
-        if started:
-            rate = rate_prev + alpha * ((cmd - cmd_prev) / h - rate_prev)
-        else:
-            rate = np.zeros(n)
-        u, s_new = smc_speed_law(cmd, rate, meas, gain, a, f, C, phi)
-        sdot = (s_new - s_prev) / h if started else np.zeros(n)
+        rate = command_rate(cmd, cmd_prev, rate_prev, inv_h, alpha) if started else np.zeros(n)
+        s_new = cmd - meas
+        u = smc_speed_law(s_new, meas, rate, q, C, phi, a, f)
+        sdot = (s_new - s_prev) * inv_h if started else np.zeros(n)
         return u, s_new, sdot, [cmd.copy(), rate, s_new, True]
 
     for k in range(ticks + 1):
@@ -181,41 +217,20 @@ def simulate_numpy(
         if k == ticks:
             break
         # Position loop (outer): reference and state at t_k.
-        e_x, e_y, e_th = follower_errors(
-            xs[:, 0], xs[:, 1], xs[:, 2], ref[:, 0], ref[:, 1], ref[:, 2]
+        e_x, e_y, e_th, kve = follower_errors(
+            xs[:, 0], xs[:, 1], xs[:, 2], ref[:, 0], ref[:, 1], ref[:, 2], ref[:, 3],
+            params[0],
+        )  # fmt: skip
+        atan_kve = np.arctan(kve) if law == LAW_SMC else kve
+        v_c_new, w_c_new = position_commands(
+            e_x, e_y, e_th, ref[:, 3], ref[:, 4], kve, atan_kve, consts, law
         )
-        if pl.law == "kanayama":
-            v_c_new, w_c_new = kanayama(
-                e_x,
-                e_y,
-                e_th,
-                ref[:, 3],
-                ref[:, 4],
-                pl.kanayama_gains,
-                pl.max_speed,
-                pl.max_yaw_rate,
-            )
-        else:
-            v_c_new, w_c_new = kinematic_smc(
-                e_x,
-                e_y,
-                e_th,
-                ref[:, 3],
-                ref[:, 4],
-                C1,
-                pl.lateral_gain,
-                pl.eps,
-                pl.phi,
-                pl.max_speed,
-                pl.max_yaw_rate,
-                pl.min_denominator,
-            )
         # Speed loops (middle, inner): the commands and gains of the previous tick.
         u_S, s_v_new, sd_v_new, mem_v = speed_loop(
-            mem_v, v_c, xs[:, 3], q_v, coeffs.a_v, coeffs.f_v, C2, phi_v
+            mem_v, v_c, xs[:, 3], q_v, C2, phi_v, coeffs.a_v, coeffs.f_v
         )
         u_D, s_w_new, sd_w_new, mem_w = speed_loop(
-            mem_w, w_c, xs[:, 4], q_w, coeffs.a_w, coeffs.f_w, C3, phi_w
+            mem_w, w_c, xs[:, 4], q_w, C3, phi_w, coeffs.a_w, coeffs.f_w
         )
         # Fuzzy gain: the sliding variables of the previous tick.
         if c.name == "fsmc":
@@ -225,13 +240,14 @@ def simulate_numpy(
                 q_v, q_w = sched_v(s_v), sched_w(s_w)
         v_c, w_c = v_c_new, w_c_new
         s_v, sd_v, s_w, sd_w = s_v_new, sd_v_new, s_w_new, sd_w_new
-        mix_wheel_torques(u_S, u_D, out=torque)
-        # Plant: RK2 (Heun) over [t_k, t_k + h], torque held, disturbance at both stages.
+        torque[0::2], torque[1::2] = wheel_torques(u_S, u_D)
+        # Plant: RK2 over [t_k, t_k + h], torque held, disturbance at both stages.
         d0 = amp * np.sin(freq * t + phases)
         d1 = amp * np.sin(freq * (k + 1) * h + phases)
-        plant_derivatives(x, torque, d0, coeffs, com, out=k1)
-        plant_derivatives(x + h * k1, torque, d1, coeffs, com, out=k2)
-        x += 0.5 * h * (k1 + k2)
+        xs[:, 0], xs[:, 1], xs[:, 2], xs[:, 3], xs[:, 4] = robot_rk2_step(
+            xs[:, 0], xs[:, 1], xs[:, 2], xs[:, 3], xs[:, 4], torque[0::2], torque[1::2],
+            d0[0::2], d0[1::2], d1[0::2], d1[1::2], plant_coeffs, h,
+        )  # fmt: skip
     wall = time.perf_counter() - wall0
     return {"logs": logs, "wall_time": wall, "allocation": alloc}
 

@@ -1,4 +1,4 @@
-"""WheeledRobotPlant and plant_derivatives against hand-derived values (SPEC section 3)."""
+"""WheeledRobotPlant and the plant kernel against hand-derived values (Eq. (4), (7)-(9))."""
 
 import math
 
@@ -7,12 +7,20 @@ import pytest
 
 from formation_drake import RobotParams, WheeledRobotPlant
 from formation_drake.errors import UserError
-from formation_drake.laws.plant import (
-    effective_inertia,
-    effective_mass,
-    plant_coefficients,
-    plant_derivatives,
-)
+from formation_drake.kernels.plant import plant_derivatives_step
+from formation_drake.laws.plant import effective_inertia, effective_mass, plant_coefficients
+
+
+def plant_derivatives(state, wheel_torque, disturbance, coeffs, com_offset=0.0, compiled=True):
+    """The plant kernel (or its plain-Python reference) on fresh arrays."""
+    c = np.array([coeffs.a_v, coeffs.f_v, coeffs.g_v, coeffs.a_w, coeffs.f_w, coeffs.g_w,
+                  com_offset])  # fmt: skip
+    out = np.empty(len(state))
+    kernel = plant_derivatives_step if compiled else plant_derivatives_step.py_func
+    args = (np.asarray(a, dtype=float) for a in (state, wheel_torque, disturbance))
+    kernel(*args, c, out)
+    return out
+
 
 # State x=1, y=2, theta=pi/6, v=0.5, w=0.2; torques u_R=3, u_L=1; disturbances 0.4, -0.2.
 STATE = np.array([1.0, 2.0, math.pi / 6, 0.5, 0.2])
@@ -30,14 +38,16 @@ def test_effective_inertias_of_the_paper_robot():
     assert effective_inertia(p) == pytest.approx(0.5265)
 
 
-def test_derivatives_match_hand_values():
-    d = plant_derivatives(STATE, TORQUE, DIST, plant_coefficients(RobotParams()))
+@pytest.mark.parametrize("compiled", [True, False])
+def test_derivatives_match_hand_values(compiled):
+    d = plant_derivatives(STATE, TORQUE, DIST, plant_coefficients(RobotParams()), 0.0, compiled)
     np.testing.assert_allclose(d, EXPECTED, rtol=1e-12)
 
 
-def test_com_offset_uses_the_signs_of_eq4():
+@pytest.mark.parametrize("compiled", [True, False])
+def test_com_offset_uses_the_signs_of_eq4(compiled):
     p = RobotParams(com_offset=0.1)
-    d = plant_derivatives(STATE, TORQUE, DIST, plant_coefficients(p), p.com_offset)
+    d = plant_derivatives(STATE, TORQUE, DIST, plant_coefficients(p), p.com_offset, compiled)
     # x' = v cos + d w sin, y' = v sin - d w cos (Eq. (4)).
     assert d[0] == pytest.approx(0.5 * math.cos(math.pi / 6) + 0.1 * 0.2 * 0.5)
     assert d[1] == pytest.approx(0.25 - 0.1 * 0.2 * math.cos(math.pi / 6))
@@ -84,3 +94,93 @@ def test_bad_parameters_name_the_field(field, value, message):
     with pytest.raises(UserError) as err:
         WheeledRobotPlant(3, RobotParams(**{field: value}))
     assert str(err.value) == message
+
+
+def _run(scenario: str, integrator: str, duration: float, **changes):
+    from formation_drake.builder import build_diagram
+    from formation_drake.scenario import load_scenario, validate_scenario
+    from formation_drake.simulate import simulate
+
+    s = load_scenario(scenario)
+    s.simulation.duration = duration
+    s.simulation.integrator = integrator
+    for name, value in changes.items():
+        section, field = name.split("__")
+        setattr(getattr(s, section), field, value)
+    validate_scenario(s)
+    return simulate(build_diagram(s))
+
+
+def test_fused_rk2_agrees_with_runge_kutta2_over_30_s():
+    """The fused plant takes Drake's RK2 step itself, with the torque and the disturbance
+    sampled at the same instants: the two modes agree to 1e-12 in state over 30 s."""
+    continuous = _run("triangle_curve", "runge_kutta2", 30.0)
+    fused = _run("triangle_curve", "fused_rk2", 30.0)
+    a, b = continuous.logs, fused.logs
+    np.testing.assert_array_equal(a["t"], b["t"])
+    np.testing.assert_array_equal(a["t_control"], b["t_control"])
+    assert np.abs(a["state"] - b["state"]).max() <= 1e-12
+    assert np.abs(a["torque"] - b["torque"]).max() <= 1e-12 * np.abs(a["torque"]).max()
+    assert np.abs(a["state"][-1] - a["state"][0]).max() > 10.0  # the robots did travel
+
+
+def test_fused_rk2_with_com_offset_torque_limit_and_noise():
+    # The disturbance enters both stages, the saturated torque is held, the noise is
+    # sampled at the control instants: all as under runge_kutta2.
+    changes = dict(
+        robot__com_offset=0.05,
+        environment__torque_limit=3.0,
+        environment__sensor_noise=[0.001, 0.001, 0.001, 0.01, 0.01],
+    )
+    a = _run("triangle_line", "runge_kutta2", 4.0, **changes).logs
+    b = _run("triangle_line", "fused_rk2", 4.0, **changes).logs
+    assert np.abs(a["state"] - b["state"]).max() <= 1e-12
+
+
+def test_fused_plant_holds_its_state_and_steps_between_samples():
+    from pydrake.systems.analysis import Simulator
+
+    from formation_drake.systems.wheeled_robot_plant import FusedWheeledRobotPlant
+
+    h = 1e-3
+    plant = FusedWheeledRobotPlant(1, h)
+    assert plant.num_continuous_states() == 0
+    ctx = plant.CreateDefaultContext()
+    plant.set_initial_state(ctx, STATE)
+    plant.GetInputPort("wheel_torque").FixValue(ctx, TORQUE)
+    plant.GetInputPort("disturbance").FixValue(ctx, DIST)
+    state = plant.GetOutputPort("state")
+    np.testing.assert_array_equal(state.Eval(ctx), STATE)  # at the sample: the held state
+    sim = Simulator(plant, ctx)
+    sim.AdvanceTo(h)  # the update at t = 0 keeps x(0); the output at h is one RK2 step
+    x1 = state.Eval(ctx)
+    k0 = EXPECTED
+    xa = STATE + k0 * h
+    ka = plant_derivatives(xa, TORQUE, DIST, plant_coefficients(RobotParams()))
+    np.testing.assert_allclose(x1, xa + (ka * (h / 2) + k0 * (-h / 2)), rtol=0, atol=1e-15)
+
+
+def test_fused_rk2_steps_once_per_control_period():
+    from formation_drake.scenario import load_scenario, validate_scenario
+
+    s = load_scenario("triangle_curve")
+    s.simulation.integrator = "fused_rk2"
+    s.simulation.max_step = 0.0005
+    with pytest.raises(UserError, match="simulation.max_step: fused_rk2 steps once per"):
+        validate_scenario(s)
+
+
+def test_large_scenarios_use_the_fused_plant_and_the_paper_scenarios_do_not():
+    from formation_drake.builder import build_diagram
+    from formation_drake.scenario import load_scenario
+
+    for name in ("triangle_line", "triangle_curve", "wedge_30"):
+        assert load_scenario(name).simulation.integrator == "runge_kutta2"
+    for name in ("grid_300", "wedge_1000"):
+        s = load_scenario(name)
+        assert s.simulation.integrator == "fused_rk2"
+    s = load_scenario("grid_300")
+    s.formation.num_robots = 12  # a small grid builds quickly: the plant is the fused one
+    built = build_diagram(s, with_loggers=False)
+    assert type(built.plant).__name__ == "FusedWheeledRobotPlant"
+    assert built.diagram.CreateDefaultContext().num_continuous_states() == 0
