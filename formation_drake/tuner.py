@@ -305,6 +305,8 @@ def recover_interrupted(study) -> int:
     again = 0
     for t in study.get_trials(deepcopy=False):
         if t.state == optuna.trial.TrialState.RUNNING:
+            # Optuna's public API sets attributes only on a Trial of this process; a
+            # trial left running by a killed process is reachable through the storage.
             study._storage.set_trial_user_attr(t._trial_id, "interrupted", True)
             study.tell(t.number, state=optuna.trial.TrialState.FAIL)
         elif not (t.state == optuna.trial.TrialState.FAIL and t.user_attrs.get("interrupted")):
