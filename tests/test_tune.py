@@ -235,3 +235,20 @@ def test_a_missing_block_spec_file_is_one_line(capsys, tmp_path):
     argv = ["triangle_line", "--controller", str(tmp_path / "best.yaml"), *SETS]
     assert tune.main(argv) == 2
     assert _error_line(capsys).startswith("error: --controller: no such block spec file")
+
+
+def test_a_trial_left_running_by_a_killed_process_is_failed_and_queued_again(tmp_path, space):
+    argv = ["triangle_line", "--controller", KANAYAMA, "--space", str(space), *SETS]
+    setup = tune.prepare(tune.build_parser().parse_args(argv))
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    study, resumed = tuner.open_study(setup, url, 0, 3)
+    assert not resumed
+    distributions = {p.path: p.distribution() for p in setup.parameters}
+    study.ask(distributions)  # trial 0, the defaults: never told (the process died)
+    study, resumed = tuner.open_study(setup, url, 0, 3)
+    assert resumed and tuner.recover_interrupted(study) == 1
+    stale = study.trials[0]
+    assert stale.state.name == "FAIL" and stale.user_attrs["interrupted"]
+    assert not tuner.counted(stale)
+    again = study.ask(distributions)  # the queued repeat comes first
+    assert again.params == stale.params and again.user_attrs["repeats"] == 0
