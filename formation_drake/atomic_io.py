@@ -1,4 +1,7 @@
-"""Atomic file output: a run never leaves a half-written file that looks complete (SPEC 10)."""
+"""Atomic file output: a run never leaves a half-written file that looks complete.
+
+Why and where it matters: docs/failures.md and docs/equations.md, "Failure behaviour".
+"""
 
 from __future__ import annotations
 
@@ -47,7 +50,7 @@ def default_out_dir(*parts: str) -> Path:
 def write_text(path: str | os.PathLike, text: str) -> Path:
     """Write `text` to `path` atomically."""
     with atomic_path(path) as tmp:
-        tmp.write_text(text)
+        tmp.write_text(text, encoding="utf-8")
     return Path(path)
 
 

@@ -1,4 +1,4 @@
-"""Scenario dataclasses, YAML loading and validation with field names (SPEC sections 1, 10).
+"""Scenario dataclasses, YAML loading and validation with field names (docs/equations.md).
 
 A scenario is a shipped name (``triangle_curve``) or a path to a YAML file. Files are
 loaded with ``pydrake.common.yaml.yaml_load_typed`` into `Scenario`; before that, the raw
@@ -29,7 +29,7 @@ DETOURS = ("padded", "paper")
 
 @dataclass
 class LeaderConfig:
-    """The virtual leader's motion (Fig. 3; SPEC section 4)."""
+    """The virtual leader's motion (Fig. 3; docs/equations.md, "Virtual leader and formation")."""
 
     # Pose [x, y, theta] of the leader when tracking starts [m, m, rad].
     start: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -153,7 +153,7 @@ class RandomizationConfig:
     to `run` without --seed only where the scenario file sets `enabled: true`. Not
     applied (the nominal run): the start poses as given, the paper's disturbance phases
     and, if environment.sensor_noise is on, the noise sequence of generator seed 0.
-    The defaults are what `compare` applied before this section existed.
+    The defaults randomise every factor, so that a study's seeds differ in all of them.
     """
 
     # Apply this section to the run. compare, sweep and run --seed set it; a scenario
@@ -201,7 +201,7 @@ class SimulationConfig:
 
 @dataclass
 class MetricsConfig:
-    """How the indices of Table 2 and Fig. 8-11 are computed (SPEC section 9)."""
+    """How the indices of Table 2 and Fig. 8-11 are computed (docs/equations.md, "Metrics")."""
 
     # Seconds after the start of tracking that the averages skip (0: whole phase).
     skip_transient: float = 0.0
@@ -239,7 +239,7 @@ class Scenario:
 MOVED_FIELDS = {
     "initial.jitter": "randomization.start_jitter",
     "disturbance.random_phase": "randomization.disturbance_phase",
-    # The built-in controllers' settings are their own config types now.
+    # The built-in controllers' settings live in their own config types (controller.params).
     "controller.loop_gains": "controller.params.loop_gains",
     "controller.position": "controller.params.position",
     "controller.constant_gain": "controller.params.constant_gain",
@@ -326,7 +326,7 @@ def load_scenario_text(text: str, source: str = "<string>") -> Scenario:
 
 
 def load_scenario(name_or_path: str) -> Scenario:
-    """Load a shipped scenario by name or a YAML file by path (SPEC section 1)."""
+    """Load a shipped scenario by name or a YAML file by path (README, "The verbs")."""
     path = resolve_scenario_path(name_or_path)
     scenario = load_scenario_text(path.read_text(), source=str(path))
     if scenario.name == "unnamed":

@@ -30,6 +30,9 @@ from formation_drake.errors import (
     cli_entry,
 )
 
+# Each test runs a verb in a subprocess and signals, fills or cuts it.
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[1]
 FAILING_BLOCK = REPO / "tests" / "data" / "raises_at_half_second.py"
 SHORT = ("triangle_line", "--set", "allocation.enabled=false", "--no-meshcat", "--no-wait")
@@ -37,18 +40,6 @@ SHORT = ("triangle_line", "--set", "allocation.enabled=false", "--no-meshcat", "
 
 def _env(**extra: str) -> dict[str, str]:
     return dict(os.environ, PYTHONUNBUFFERED="1", **extra)
-
-
-def _run(*args: str, env: dict | None = None, cwd: Path = REPO, timeout: float = 180):
-    return subprocess.run(
-        [sys.executable, "-m", "formation_drake.run", *args],
-        cwd=cwd,
-        stdin=subprocess.DEVNULL,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=env or _env(),
-    )
 
 
 def _last_line(text: str) -> str:
@@ -62,7 +53,9 @@ def _temporaries(folder: Path) -> list[str]:
 # ----------------------------------------------------------- results first, decorations after
 
 
-def test_a_failing_dot_is_one_warning_and_the_run_keeps_its_results(tmp_path: Path) -> None:
+def test_a_failing_dot_is_one_warning_and_the_run_keeps_its_results(
+    tmp_path: Path, run_verb
+) -> None:
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     fake = bin_dir / "dot"
@@ -70,7 +63,7 @@ def test_a_failing_dot_is_one_warning_and_the_run_keeps_its_results(tmp_path: Pa
     fake.chmod(0o755)
     out = tmp_path / "run"
     env = _env(PATH=f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
-    proc = _run(*SHORT, "--duration", "2", "--out", str(out), env=env)
+    proc = run_verb("run", *SHORT, "--duration", "2", "--out", str(out), env=env)
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
     warning = (
@@ -246,17 +239,6 @@ def test_a_table_whose_header_is_not_a_results_header_is_one_error(tmp_path: Pat
         ResultTable(path).repair()
 
 
-def _sweep(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "formation_drake.sweep", "triangle_line", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        env=_env(),
-        timeout=300,
-    )
-
-
 SWEEP = (
     "--grid",
     "allocation.enabled=false",
@@ -272,10 +254,12 @@ SWEEP = (
 )
 
 
-def test_sweep_resume_redoes_a_corrupted_row_and_a_failed_run_is_exit_3(tmp_path: Path) -> None:
+def test_sweep_resume_redoes_a_corrupted_row_and_a_failed_run_is_exit_3(
+    tmp_path: Path, run_verb
+) -> None:
     out = tmp_path / "sweep"
     grid = ("--grid", f"controller.name=fsmc,{FAILING_BLOCK}")
-    proc = _sweep(*SWEEP, *grid, "--duration", "1", "--out", str(out))
+    proc = run_verb("sweep", "triangle_line", *SWEEP, *grid, "--duration", "1", "--out", str(out))
     assert proc.returncode == EXIT_RUN_FAILED, proc.stderr
     assert "1 ok, 1 failed" in proc.stdout
     assert _last_line(proc.stderr) == (
@@ -287,7 +271,10 @@ def test_sweep_resume_redoes_a_corrupted_row_and_a_failed_run_is_exit_3(tmp_path
     ok_line = next(i for i, ln in enumerate(lines) if b",ok," in ln)
     lines[ok_line] = lines[ok_line][: len(lines[ok_line]) // 2]  # cut, closed with a newline
     table.write_bytes(b"\n".join(lines) + b"\n")
-    again = _sweep(*SWEEP, *grid, "--duration", "1", "--out", str(out), "--allow-failures")
+    again = run_verb(
+        "sweep", "triangle_line", *SWEEP, *grid, "--duration", "1", "--out", str(out),
+        "--allow-failures",
+    )  # fmt: skip
     assert again.returncode == 0, again.stderr
     assert (
         f"warning: results.csv line {ok_line + 1}: malformed, it will be run again "
@@ -347,10 +334,10 @@ def test_an_unwritable_cwd_without_out_is_one_error_line(
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a mode-555 folder anyway")
-def test_an_unwritable_cwd_for_real(tmp_path: Path) -> None:
+def test_an_unwritable_cwd_for_real(tmp_path: Path, run_verb) -> None:
     tmp_path.chmod(0o555)
     try:
-        proc = _run(*SHORT, "--duration", "1", cwd=tmp_path)
+        proc = run_verb("run", *SHORT, "--duration", "1", cwd=tmp_path)
     finally:
         tmp_path.chmod(0o755)
     assert proc.returncode == EXIT_USER_ERROR
@@ -373,8 +360,11 @@ def test_stdout_closed_early_exits_quietly_and_writes_everything(tmp_path: Path)
     err = proc.stderr.read().decode()
     proc.stderr.close()
     proc.wait(timeout=120)
-    header = b"triangle_line with fsmc (loop_gains = [10, 10, 10]) on wheeled: 3 robots"
-    assert first.startswith(header)
+    # The summary line, with the params the scenario file gives (triangle_line's gains).
+    assert first.startswith(
+        b"triangle_line with fsmc (loop_gains = [10, 10, 10]) on wheeled: 3 robots, "
+        b"1 s simulated in "
+    )
     assert proc.returncode == EXIT_BROKEN_PIPE, err
     assert "Traceback" not in err and "BrokenPipe" not in err
     assert (out / "metrics.json").is_file() and (out / "index.html").is_file()
@@ -448,6 +438,7 @@ def test_a_run_that_does_not_settle_says_so(tmp_path: Path, capsys) -> None:
         (signal.SIGTERM, 6.0, EXIT_TERMINATED, TERMINATED_LINE),
     ],
 )
+@pytest.mark.dask
 def test_a_signalled_sweep_on_dask_is_one_line_without_a_dask_traceback(
     tmp_path: Path, signum: int, delay: float, status: int, line: str
 ) -> None:

@@ -1,4 +1,4 @@
-"""MultibodyWheeledPlant: the same robot as the simple plant, on Drake physics (issue 15).
+"""MultibodyWheeledPlant: the same robot as the simple plant, on Drake physics.
 
 Consistency: on a high-friction floor at low speed the multibody robot's forward speed and
 yaw rate under a torque step follow the simple plant's closed-form response. Tolerance
@@ -29,6 +29,9 @@ from formation_drake.systems.multibody_wheeled_plant import (
     MultibodyWheeledPlant,
     multibody_params,
 )
+
+# Drake's MultibodyPlant with wheel contact.
+pytestmark = pytest.mark.multibody
 
 ROBOT = RobotParams()
 # Consistency tolerances (docs/multibody.md): once the chassis rests on its caster,
