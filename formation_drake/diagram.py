@@ -13,12 +13,11 @@ from pathlib import Path
 
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
 from formation_drake.registry import CONTROLLER_HELP, PLANT_HELP, builtin_names
-
-STYLES = ("paper", "drake")
+from formation_drake.report.diagram_render import STYLES
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Command-line interface of `diagram` (SPEC section 1)."""
+    """Command-line interface of `diagram` (README "The verbs")."""
     p = ArgumentParser(
         prog="python -m formation_drake.diagram",
         description="Write the scenario's Drake diagram as <scenario>-<controller>.dot and, "

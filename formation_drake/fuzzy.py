@@ -126,6 +126,7 @@ def default_out_dir(args: argparse.Namespace) -> Path:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """Command-line interface of `fuzzy` (README "The verbs")."""
     parser = ArgumentParser(
         prog="python -m formation_drake.fuzzy",
         description=(
@@ -175,8 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of `python -m formation_drake.fuzzy`."""
     args = build_parser().parse_args(argv)
-    # Reference lines of the plot: the paper's robot and disturbance (SPEC section 3),
+    # Reference lines of the plot: the paper's robot and disturbance (docs/equations.md "Plant"),
     # or the scenario's.
     bounds = disturbance_bounds(20.0, 0.162, 0.1, 0.1, 0.135)
     if args.scenario:
