@@ -33,10 +33,8 @@ import numpy as np
 from formation_drake.atomic_io import write_text
 from formation_drake.batch import STATUS_OK, run_many
 from formation_drake.compare import (
-    ACTUAL_ENVIRONMENT,
     Comparison,
     collect,
-    comparison_overrides,
     comparison_specs,
     load_logs,
     settings_lines,
@@ -47,6 +45,7 @@ from formation_drake.metrics import DISPLAY
 from formation_drake.report.comparison import comparison_rows, row_of, velocity_error_peaks
 from formation_drake.scenario import RandomizationConfig
 from formation_drake.stats import SIGNIFICANCE
+from formation_drake.study_overrides import ACTUAL_ENVIRONMENT, comparison_overrides
 
 SCENARIOS = ("triangle_line", "triangle_curve")
 ENVIRONMENTS = ("ideal", "actual")

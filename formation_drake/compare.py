@@ -13,7 +13,6 @@ output only; the statistics are in `formation_drake.stats`, see docs/comparison.
 from __future__ import annotations
 
 import argparse
-import difflib
 import json
 import math
 import sys
@@ -22,7 +21,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from formation_drake import atomic_io, options, randomization
 from formation_drake.atomic_io import write_json
@@ -32,29 +30,19 @@ from formation_drake.batch import (
     open_table,
     prepare_scenario,
     run_many,
-    scenario_field_paths,
     where_runs,
 )
 from formation_drake.blocks import BlockSpec
 from formation_drake.configs import describe_params
 from formation_drake.errors import EXIT_RUN_FAILED, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
-from formation_drake.registry import config_type, file_texts, parse_block_spec, resolve_option
-from formation_drake.scenario import load_scenario, moved_field_message, resolve_scenario_path
+from formation_drake.registry import file_texts, parse_block_spec, resolve_option
+from formation_drake.scenario import load_scenario
 from formation_drake.stats import TESTS
-
-# --actual-environment (the paper's Table 3), each unless the scenario file or --set sets
-# it; the reasons and the torque measurements behind the values are in docs/comparison.md.
-ACTUAL_ENVIRONMENT: tuple[tuple[str, str], ...] = (
-    # std of [x, y, theta, v, w]: motion-capture-grade pose, encoder-grade speeds.
-    ("environment.sensor_noise", "[0.0005, 0.0005, 0.001, 0.005, 0.005]"),
-    ("environment.actuation_delay", "true"),
-    # N m per wheel: twice the largest steady need (about 15 N m, smc with this noise),
-    # far below the transients (about 400 N m); 20 N m kept robots saturated for seconds.
-    ("environment.torque_limit", "30.0"),
-    # A backward difference of a noisy command would ask for 100-300 N m of pure noise;
-    # set for every controller whose config has the field (the built-ins).
-    ("controller.params.command_filter_hz", "10.0"),
+from formation_drake.study_overrides import (
+    comparison_overrides,
+    item_overrides,
+    parse_sets,
 )
 
 EPILOG = """\
@@ -190,66 +178,6 @@ def build_parser() -> argparse.ArgumentParser:
 # ---------------------------------------------------------------------------- settings
 
 
-def scenario_file_keys(scenario: str) -> set[str]:
-    """Dotted keys the scenario's YAML file sets explicitly (``initial.jitter``, ...)."""
-    raw = yaml.safe_load(resolve_scenario_path(scenario).read_text()) or {}
-    keys: set[str] = set()
-
-    def walk(node: object, prefix: str) -> None:
-        if isinstance(node, dict):
-            for k, v in node.items():
-                path = f"{prefix}{k}"
-                keys.add(path)
-                walk(v, f"{path}.")
-
-    walk(raw, "")
-    return keys
-
-
-def parse_sets(items: Sequence[str]) -> list[tuple[str, str]]:
-    """``["a.b=1"]`` -> [("a.b", "1")]; UserError on bad syntax, unknown or reserved keys."""
-    fields = scenario_field_paths()
-    out: list[tuple[str, str]] = []
-    for item in items:
-        key, eq, value = item.partition("=")
-        key, value = key.strip(), value.strip()
-        if not eq or not key or not value:
-            raise UserError(f"--set: expected KEY=VALUE, got {item!r}")
-        block_param = key.startswith(("controller.params.", "plant.params."))
-        if moved_field_message(key):
-            raise UserError(f"--set: {moved_field_message(key)}")
-        if key not in fields and not block_param:
-            close = difflib.get_close_matches(key, fields, n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise UserError(f"--set: {key}: unknown scenario field{hint}")
-        if key == "simulation.seed":
-            raise UserError("--set: simulation.seed: the seeds are set by --seeds/--first-seed")
-        if key in ("controller.name", "controller.params"):
-            raise UserError(
-                f"--set: {key}: the controllers (and their params) are set by --controllers"
-            )
-        if key == "randomization.enabled":
-            raise UserError(
-                "--set: randomization.enabled: every seed of a study applies the "
-                "randomization; set its factors (randomization.start_jitter, ...) instead"
-            )
-        out.append((key, value))
-    return out
-
-
-def comparison_overrides(
-    scenario: str, sets: Sequence[tuple[str, str]] = (), actual_environment: bool = False
-) -> tuple[tuple[str, str], ...]:
-    """The overrides of every run: the actual environment (if asked), then --set.
-
-    An actual-environment value is left out where the scenario file or --set gives the
-    key itself. What the seeds randomize is the scenario's `randomization` section.
-    """
-    given = scenario_file_keys(scenario) | {k for k, _ in sets}
-    defaults = list(ACTUAL_ENVIRONMENT) if actual_environment else []
-    return tuple([(k, v) for k, v in defaults if k not in given] + list(sets))
-
-
 def comparison_specs(
     scenario: str,
     controllers: Sequence[str | BlockSpec],
@@ -265,25 +193,12 @@ def comparison_specs(
     the blocks whose config has the field. `block_files` (`registry.file_texts`) travel
     with every run, for remote workers.
     """
-    own = [_item_overrides(c, overrides) for c in controllers]
+    own = [item_overrides(c, overrides) for c in controllers]
     return [
         RunSpec(scenario, own[i], seed, controller, duration, block_files)
         for seed in seeds
         for i, controller in enumerate(controllers)
     ]
-
-
-def _item_overrides(
-    controller: str | BlockSpec, overrides: tuple[tuple[str, str], ...]
-) -> tuple[tuple[str, str], ...]:
-    import dataclasses
-
-    env = {k for k, _ in ACTUAL_ENVIRONMENT if k.startswith("controller.params.")}
-    if not any(k in env for k, _ in overrides):
-        return tuple(overrides)
-    name = controller.name if isinstance(controller, BlockSpec) else controller
-    fields = {f.name for f in dataclasses.fields(config_type("controller", name))}
-    return tuple((k, v) for k, v in overrides if k not in env or k.split(".")[2] in fields)
 
 
 @dataclass(frozen=True)
@@ -382,7 +297,7 @@ def settings_lines(
     `items` (`study_items`) adds what each label is: its block and the params it gives.
     """
     first = items[0].spec if items else None
-    own = _item_overrides(first, tuple(overrides)) if first else tuple(overrides)
+    own = item_overrides(first, tuple(overrides)) if first else tuple(overrides)
     s = prepare_scenario(RunSpec(scenario, own, seeds[0], first, duration))
     env = s.environment
     seeds_text = f"{seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
@@ -602,7 +517,7 @@ def main(argv: list[str] | None = None) -> int:
     from formation_drake.builder import check_blocks
 
     for item in items:  # every bad value or block fails before any run starts
-        own = _item_overrides(item.spec, overrides)
+        own = item_overrides(item.spec, overrides)
         s = prepare_scenario(RunSpec(args.scenario, own, seeds[0], item.spec, args.duration))
         check_blocks(s)
     warning = randomization.check_seeds_differ(s, len(seeds), args.allow_identical_seeds)
@@ -611,7 +526,7 @@ def main(argv: list[str] | None = None) -> int:
     base = load_scenario(args.scenario)
     for seed in seeds:  # unsafe start poses of any seed, before a cluster starts
         spec = RunSpec(
-            args.scenario, _item_overrides(blocks[0], overrides), seed, blocks[0], args.duration
+            args.scenario, item_overrides(blocks[0], overrides), seed, blocks[0], args.duration
         )
         check_scenario(prepare_scenario(spec, base))
     files = file_texts("controller", [b.name for b in blocks])

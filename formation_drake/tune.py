@@ -210,11 +210,11 @@ def prepare(args: argparse.Namespace, command: str = "") -> TuneSetup:
         UserError: one line naming the bad option or field.
     """
     from formation_drake.builder import check_blocks
-    from formation_drake.compare import _item_overrides, comparison_overrides, parse_sets
     from formation_drake.configs import to_raw
     from formation_drake.preflight import check_scenario
     from formation_drake.registry import file_texts, resolve_option
     from formation_drake.scenario import load_scenario
+    from formation_drake.study_overrides import comparison_overrides, item_overrides, parse_sets
 
     train, test = check_seeds(args)
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
@@ -233,7 +233,7 @@ def prepare(args: argparse.Namespace, command: str = "") -> TuneSetup:
     where = f"--space {args.space}" if args.space is not None else "--space"
     parameters = search_space(tuned.config, space, tuned.instance, where, tuned.name)
     overrides = comparison_overrides(args.scenario, parse_sets(args.set), args.actual_environment)
-    overrides = _item_overrides(tuned.spec, overrides)
+    overrides = item_overrides(tuned.spec, overrides)
     parameters = [p for p in parameters if not _fixed(p.path, overrides)]
     if not parameters:
         raise UserError(

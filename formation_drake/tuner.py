@@ -676,7 +676,11 @@ def write_outputs(setup: TuneSetup, study, out: Path, best, held: HeldOut | None
     if best is not None:
         write_text(out / "best.yaml", best_yaml(setup, best, held, total))
     figures = write_tuning_figures(setup, study, out, best)
-    write_tuning_page(setup, study, out, best, held, figures)
+    best_spec = ""
+    if best is not None:
+        chosen = {p.path: best.params[p.path] for p in setup.parameters}
+        best_spec = block_spec_text(setup, chosen, label=setup.tuned_label())
+    write_tuning_page(setup, study, out, best, held, figures, best_spec)
     return info
 
 

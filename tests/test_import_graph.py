@@ -20,17 +20,12 @@ The layers, lowest first; a module may import its own layer and the layers below
    its blocks, and resolving their typed configs needs the registry.
 4. builder: builder.py (scenario -> Diagram) and block_placement.py (one block in).
 5. pipeline: pipeline.py (prepare -> build -> simulate -> save), run_spec.py,
-   simulate.py, preflight.py, live_tuning.py, and the study executor (batch.py,
-   result_table.py).
+   simulate.py, preflight.py, live_tuning.py, the study executor (batch.py,
+   result_table.py) and what every run of a study shares (study_overrides.py).
 6. report: report/ (renders what the pipeline saved).
 7. verbs: the modules of ``python -m formation_drake.<verb>`` and their options module,
    with tuner.py (the tune verb's study); tuning.py (search space and scoring, pure)
    sits with the laws.
-
-Open: the tune verb arrived with two cycles, compare <-> tune (compare --tune-budget
-calls tune's setups, tune reuses compare's override parsing) and tuner <->
-report/tuning (the page needs `block_spec_text`). `OPEN_CYCLES` names them so that the
-test fails on any other cycle, and on these once they are gone (then drop them here).
 """
 
 from __future__ import annotations
@@ -81,6 +76,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "live_tuning",
             "batch",
             "result_table",
+            "study_overrides",
         ),
     ),
     ("report", ("report",)),
@@ -268,15 +264,9 @@ def test_every_module_has_a_layer() -> None:
         layer_of(name)  # raises with the module's name
 
 
-OPEN_CYCLES = [
-    ["formation_drake.compare", "formation_drake.tune"],
-    ["formation_drake.report.tuning", "formation_drake.tuner"],
-]
-
-
 def test_no_import_cycle() -> None:
     graph, _ = import_graph()
-    assert sorted(cycles(graph)) == sorted(OPEN_CYCLES)
+    assert cycles(graph) == []
 
 
 def test_no_module_imports_a_higher_layer() -> None:
@@ -286,7 +276,7 @@ def test_no_module_imports_a_higher_layer() -> None:
         f"{t.removeprefix('formation_drake.')} ({LAYERS[layer_of(t)][0]}) at line {line}"
         for m, edges in sorted(graph.items())
         for t, line in sorted(edges.items())
-        if layer_of(t) > layer_of(m) and not any(m in c and t in c for c in OPEN_CYCLES)
+        if layer_of(t) > layer_of(m)
     ]
     assert upward == []
 

@@ -230,8 +230,13 @@ def _table(header: list[str], rows: list[list[object]]) -> str:
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
-def write_tuning_page(setup, study, out: Path, best, held, figures: list[str]) -> Path:
-    """index.html of the study: settings, selected parameters, held-out table, figures."""
+def write_tuning_page(
+    setup, study, out: Path, best, held, figures: list[str], best_spec: str = ""
+) -> Path:
+    """index.html of the study: settings, selected parameters, held-out table, figures.
+
+    `best_spec` is the selected block spec as written to best.yaml (the study renders it).
+    """
     counts: dict[str, int] = {}
     for t in study.get_trials(deepcopy=False):
         key = "REFUSED" if t.user_attrs.get("invalid") else t.state.name
@@ -258,12 +263,7 @@ def write_tuning_page(setup, study, out: Path, best, held, figures: list[str]) -
         ]
         body = _table(["parameter", "selected", "default", "searched"], rows)
         body += f"<p>Selected trial {best.number}; block spec (best.yaml):</p>"
-        from formation_drake.tuner import block_spec_text
-
-        spec = block_spec_text(
-            setup, {p.path: best.params[p.path] for p in setup.parameters}, setup.tuned_label()
-        )
-        body += f"<pre>{esc(spec)}</pre>"
+        body += f"<pre>{esc(best_spec)}</pre>"
         sections.append(Section("Selected parameters", body, "best"))
     if held is not None:
         header = ["seed"]
