@@ -444,7 +444,9 @@ def test_a_signalled_sweep_on_dask_is_one_line_without_a_dask_traceback(
 ) -> None:
     out = tmp_path / "sweep"
     args = ["triangle_line", "--grid", "allocation.enabled=false", "--grid", "initial.poses=[]"]
-    args += ["--grid", "controller.rate_hz=500,1000", "--duration", "20", "--workers", "1"]
+    # Eight 60 s runs on one worker: far more work than the signal's delay on any machine.
+    args += ["--grid", "controller.rate_hz=500,1000", "--grid", "disturbance.scale=0.5,1,1.5,2"]
+    args += ["--duration", "60", "--workers", "1"]
     proc = subprocess.Popen(
         [sys.executable, "-m", "formation_drake.sweep", *args, "--no-progress"]
         + ["--out", str(out)],
@@ -457,6 +459,7 @@ def test_a_signalled_sweep_on_dask_is_one_line_without_a_dask_traceback(
     )
     assert "to run on a local cluster" in proc.stdout.readline()
     time.sleep(delay)
+    assert proc.poll() is None, "the sweep ended before it was signalled"
     proc.send_signal(signum)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == status, err
