@@ -22,6 +22,18 @@ from formation_drake.configs import describe_params
 from formation_drake.metrics import DISPLAY, F_OF_MEAN_ERROR, F_ROBOT_MEAN, OF_MEAN_ERROR
 
 PAGE_NAME = "index.html"
+# A run's figures, the one that answers "did it work" first (the page opens with it).
+RUN_FIGURES = ("trajectory.png", "velocity_errors.png", "fuzzy_gain.png")
+# The other files of a run folder, linked from its page.
+RUN_DATA_FILES = (
+    "metrics.json",
+    "log.npz",
+    "diagram.dot",
+    "diagram.svg",
+    "replay.html",
+    "movie.mp4",
+    "movie.gif",
+)
 # Beyond this many robots the metrics table shows min / median / max over the robots.
 MAX_ROBOT_COLUMNS = 12
 
@@ -532,17 +544,9 @@ def write_run_page(
     scenario: object,
     result: object,
     allocation_text: str,
-    figures: Sequence[str] = ("trajectory.png", "velocity_errors.png", "fuzzy_gain.png"),
+    figures: Sequence[str] = RUN_FIGURES,
     notes: Sequence[str] = (),
-    files: Sequence[str] = (
-        "metrics.json",
-        "log.npz",
-        "diagram.dot",
-        "diagram.svg",
-        "replay.html",
-        "movie.mp4",
-        "movie.gif",
-    ),
+    files: Sequence[str] = RUN_DATA_FILES,
     verdict: Sequence[str] = (),
     missing: Sequence[str] = (),
     torque: dict | None = None,

@@ -27,25 +27,14 @@ from formation_drake.errors import UserError, raise_if_terminated, say
 from formation_drake.pipeline import Run, allocation_text, min_slot_spacing, obstacle_ring_margin
 from formation_drake.report.diagram_render import write_diagram
 from formation_drake.report.figure_workers import run_concurrently
-from formation_drake.report.page import write_run_page
+from formation_drake.report.page import PAGE_NAME, RUN_DATA_FILES, RUN_FIGURES, write_run_page
 from formation_drake.report.tables import metrics_table
 from formation_drake.safety import safety_text, worst_cases
 from formation_drake.scenario import Scenario
 from formation_drake.simulate import RunResult
 
-FIGURES = ("trajectory.png", "velocity_errors.png", "fuzzy_gain.png")
 # Every file a run writes (what `run --force` replaces in an earlier run's folder).
-RUN_FILES = (
-    "metrics.json",
-    "log.npz",
-    *FIGURES,
-    "diagram.dot",
-    "diagram.svg",
-    "replay.html",
-    "movie.mp4",
-    "movie.gif",
-    "index.html",
-)
+RUN_FILES = (*RUN_DATA_FILES, *RUN_FIGURES, PAGE_NAME)
 # The figure functions, imported at the figure stage (matplotlib is heavy, and a run
 # that fails before its figures, or a verb that only reads RUN_FILES, never needs it).
 _FIGURE_NAMES = ("plot_trajectory", "plot_velocity_errors", "robot_colors")
@@ -372,7 +361,7 @@ def render_outputs(run: Run, movie: bool = False) -> list[str]:
             s,
             result,
             allocation_text(s, result),
-            FIGURES,
+            RUN_FIGURES,
             notes,
             verdict=verdict,
             missing=missing,
