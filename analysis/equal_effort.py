@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as sps
 
-from analysis.model_mismatch import HIGH_FRICTION, SPIN_OUT_ANGLE, TORQUE_LIMIT
+from analysis.model_mismatch import HIGH_FRICTION, TORQUE_LIMIT, robots_spun_out
 from analysis.reproduce import (
     PAPER_TABLE2,
     PAPER_TABLE3,
@@ -327,12 +327,9 @@ def spin_outs(specs: list, rows: list[dict], log_dir: Path, controller: str) -> 
         log = log_dir / row["run_id"] / "log.npz"
         if not log.is_file():
             continue
-        with np.load(log) as d:
-            after = d["t"] >= float(row["formation.tracking_start"])
-            lag = d["state"][after, :, 2] - d["reference"][after, :, 2]
-        drift = np.abs(lag - lag[0]).max(axis=0)
-        hit += int(np.sum(drift > SPIN_OUT_ANGLE))
-        total += len(drift)
+        spun, robots = robots_spun_out(log, float(row["formation.tracking_start"]))
+        hit += spun
+        total += robots
     return hit, total
 
 

@@ -141,6 +141,19 @@ def mismatch_table(runs: dict[str, dict[tuple[str, int], dict]], seeds: int) -> 
 SPIN_OUT_ANGLE = 2.0 * math.pi
 
 
+def robots_spun_out(log: Path, tracking_start: float) -> tuple[int, int]:
+    """(robots that spun out, robots) in one run's log.npz over its tracking phase.
+
+    A robot spun out when its heading lag behind the reference grew by more than
+    SPIN_OUT_ANGLE (a whole extra turn) from its value when tracking started.
+    """
+    with np.load(log) as d:
+        after = d["t"] >= tracking_start
+        lag = d["state"][after, :, 2] - d["reference"][after, :, 2]
+    drift = np.abs(lag - lag[0]).max(axis=0)
+    return int(np.sum(drift > SPIN_OUT_ANGLE)), len(drift)
+
+
 def spin_outs(folder: Path, runs: dict[tuple[str, int], dict], seeds: int) -> dict[str, str]:
     """Per controller: robots that turned a whole extra turn against their reference."""
     out = {}
@@ -151,12 +164,9 @@ def spin_outs(folder: Path, runs: dict[tuple[str, int], dict], seeds: int) -> di
             log = folder / "runs" / str(row["run_id"]) / "log.npz" if row else None
             if row is None or row.get("status") != "ok" or not log.is_file():
                 continue
-            with np.load(log) as d:
-                after = d["t"] >= float(row["formation.tracking_start"])
-                lag = d["state"][after, :, 2] - d["reference"][after, :, 2]
-            drift = np.abs(lag - lag[0]).max(axis=0)
-            hit += int(np.sum(drift > SPIN_OUT_ANGLE))
-            total += len(drift)
+            spun, robots = robots_spun_out(log, float(row["formation.tracking_start"]))
+            hit += spun
+            total += robots
         out[controller] = f"{hit}/{total}"
     return out
 
