@@ -193,6 +193,15 @@ def test_first_collision_entry_time():
 # ---------------------------------------------------------------------------- ranking
 
 
+@pytest.fixture
+def murty(monkeypatch):
+    """Method "ranked" by Murty's algorithm whatever the size (by default it enumerates small
+    problems, which yields the same sequence): these tests compare the two methods."""
+    from formation_drake.allocation import ranking
+
+    monkeypatch.setattr(ranking, "RANKED_ENUMERATES", 0)
+
+
 def _brute_force_order(sq: np.ndarray) -> list[tuple[int, ...]]:
     N, M = sq.shape
     rows = list(range(N))
@@ -201,7 +210,7 @@ def _brute_force_order(sq: np.ndarray) -> list[tuple[int, ...]]:
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_ranked_order_equals_enumeration_with_many_exact_ties(seed):
+def test_ranked_order_equals_enumeration_with_many_exact_ties(seed, murty):
     # Small integer costs: many exact ties, so the tie-breaking rule is exercised.
     rng = np.random.default_rng(seed)
     for _ in range(40):
@@ -215,7 +224,7 @@ def test_ranked_order_equals_enumeration_with_many_exact_ties(seed):
         assert ranked == listed == _brute_force_order(sq)
 
 
-def test_ranked_order_on_symmetric_geometry():
+def test_ranked_order_on_symmetric_geometry(murty):
     # A square of robots and the midpoints of its sides: exact geometric ties.
     starts = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float)
     targets = np.array([[0, 2], [-2, 0], [0, -2], [2, 0], [0, 0]], float)
@@ -225,6 +234,47 @@ def test_ranked_order_on_symmetric_geometry():
     assert ranked == listed
     assert len(ranked) == math.perm(5, 4)
     assert ranked[0] == (0, 1, 2, 3)  # the lexicographically first of the tied optima
+
+
+def test_ranked_enumerates_small_problems_with_murtys_sequence(monkeypatch):
+    # At most RANKED_ENUMERATES assignments: "ranked" lists them by the enumeration, and
+    # the sequence is the one Murty's algorithm gives (forced by a threshold of 0).
+    from formation_drake.allocation import ranking
+
+    rng = np.random.default_rng(7)
+    for N, M in ((3, 3), (4, 6), (7, 7)):
+        assert math.perm(M, N) <= ranking.RANKED_ENUMERATES
+        sq = rng.integers(0, 4, (N, M)).astype(float)  # many exact ties
+        small = [tuple(a.tolist()) for a in assignments_in_rank_order(sq, "ranked")]
+        with monkeypatch.context() as m:
+            m.setattr(ranking, "RANKED_ENUMERATES", 0)
+            by_murty = [tuple(a.tolist()) for a in assignments_in_rank_order(sq, "ranked")]
+        assert small == by_murty
+        assert len(small) == math.perm(M, N)
+    # One more assignment than the threshold goes to Murty's lazy search: its first
+    # element comes without listing the others (a generator, not a sorted list).
+    sq = rng.random((8, 8))
+    assert math.perm(8, 8) > ranking.RANKED_ENUMERATES
+    it = assignments_in_rank_order(sq, "ranked")
+    assert it.gi_code is ranking._murty.__code__
+
+
+def test_allocating_three_robots_imports_no_scipy_optimizer():
+    # The paper's triangle (3 robots, 3 targets) is enumerated: a run that allocates it
+    # does not pay for importing scipy.optimize (docs/performance.md).
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from formation_drake.allocation import allocate; "
+        "a = allocate([[0, 0], [1, 0], [0, 1]], [[5, 5], [6, 5], [5, 6]], speed=1.0, "
+        "safety_distance=0.2); print(a.assignment.tolist(), a.method, "
+        "'scipy.optimize' in sys.modules, 'scipy.sparse' in sys.modules)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert out[-3:] == ["ranked", "False", "False"]
 
 
 def _instance(rng, obstacles: bool):
@@ -248,7 +298,7 @@ def _instance(rng, obstacles: bool):
         return S, T, obs, D
 
 
-def test_ranked_equals_enumerate_and_the_independent_rank_order():
+def test_ranked_equals_enumerate_and_the_independent_rank_order(murty):
     rng = np.random.default_rng(2024)
     checked = ranks = 0
     margin = 0.02

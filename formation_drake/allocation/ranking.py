@@ -5,6 +5,12 @@ injective assignment in ascending order of the sum of its selected costs, either
 paper's literal enumeration or lazily by Murty's k-best assignment algorithm over
 `scipy.optimize.linear_sum_assignment`. Costs are quantized to exact integers so that
 both methods produce the identical sequence, ties included.
+
+Because the sequences are identical, "ranked" lists a small problem (at most
+`RANKED_ENUMERATES` assignments, e.g. the paper's 3 robots on 3 targets: 6) by the
+enumeration: the same assignments in the same order, without importing scipy's
+optimizer (0.3 s of CPU on the project's benchmark machine, more than the allocation
+itself; docs/performance.md). scipy is imported where Murty's algorithm first needs it.
 """
 
 from __future__ import annotations
@@ -15,11 +21,12 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from formation_drake.errors import UserError
+
+# "ranked" enumerates problems with at most this many assignments (7! = 5040: every
+# assignment of 7 robots to 7 targets, a (5040, 7) array): identical sequence, no scipy.
+RANKED_ENUMERATES = math.factorial(7)
 
 
 def _quantize(squared: np.ndarray) -> tuple[np.ndarray, int]:
@@ -44,6 +51,8 @@ def _quantize(squared: np.ndarray) -> tuple[np.ndarray, int]:
 
 def _lsa(cost: np.ndarray) -> np.ndarray | None:
     """Column of each row in an optimal assignment, or None when every one is forbidden."""
+    from scipy.optimize import linear_sum_assignment
+
     try:
         _, cols = linear_sum_assignment(cost)
     except ValueError:
@@ -122,6 +131,9 @@ def _has_cycle(n_nodes: int, src: np.ndarray, dst: np.ndarray) -> bool:
     if src.size == 0:
         return False
     if src.size > 20_000:
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
         graph = coo_matrix((np.ones(src.size), (src, dst)), shape=(n_nodes, n_nodes)).tocsr()
         count, _ = connected_components(graph, directed=True, connection="strong")
         return count < n_nodes
@@ -415,7 +427,9 @@ def assignments_in_rank_order(
     Args:
         squared_lengths: (N, M), N <= M, squared path lengths; inf forbids a pair.
         method: "enumerate" (all assignments, sorted: the paper's procedure) or "ranked"
-            (Murty's k-best assignment over scipy's linear_sum_assignment, lazily).
+            (Murty's k-best assignment over scipy's linear_sum_assignment, lazily;
+            a problem of at most `RANKED_ENUMERATES` assignments is enumerated, which
+            yields the same sequence).
 
     Yields:
         (N,) int arrays, assignment[i] = target of robot i.
@@ -424,5 +438,7 @@ def assignments_in_rank_order(
     if method == "enumerate":
         return _enumerate(Cq)
     if method == "ranked":
+        if _num_assignments(*Cq.shape) <= RANKED_ENUMERATES:
+            return _enumerate(Cq)
         return _murty(Cq, K)
     raise UserError(f"method: unknown method {method!r}; choose 'ranked' or 'enumerate'")
