@@ -33,6 +33,10 @@ import numpy as np
 
 from formation_drake.errors import UserError
 
+# Up to this many points the close pairs are found among all pairs (numpy); above, by a
+# k-d tree (scipy.spatial, whose import alone costs about 0.1 s of CPU).
+DENSE_MAX_POINTS = 256
+
 
 def _pt(p: np.ndarray) -> str:
     return f"({p[0]:.4g}, {p[1]:.4g})"
@@ -66,9 +70,13 @@ def _close_pair(points: np.ndarray, distance: float):
     n = points.shape[0]
     if n < 2:
         return None
-    from scipy.spatial import cKDTree
+    if n <= DENSE_MAX_POINTS:  # every pair: cheaper than importing scipy.spatial
+        i, j = np.triu_indices(n, 1)
+        pairs = np.stack([i, j], axis=1)
+    else:
+        from scipy.spatial import cKDTree
 
-    pairs = cKDTree(points).query_pairs(max(distance, 0.0), output_type="ndarray")
+        pairs = cKDTree(points).query_pairs(max(distance, 0.0), output_type="ndarray")
     if pairs.size == 0:
         return None
     d = np.hypot(*(points[pairs[:, 0]] - points[pairs[:, 1]]).T)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import tempfile
 
+import numpy as np
 import pytest
 
 from formation_drake import compare, run, sweep
@@ -176,3 +177,27 @@ def test_compare_and_sweep_check_before_a_cluster_starts(capsys, tmp_path) -> No
     )
     assert text.startswith("--grid formation.spacing=0.2: formation.spacing: the slots of")
     assert not out.exists()
+
+
+def test_close_pair_is_the_same_among_all_pairs_and_by_kd_tree(monkeypatch):
+    # Up to DENSE_MAX_POINTS points every pair is checked (no scipy import); above, a
+    # k-d tree finds the candidates. Both must name the same pair: smallest j, then i.
+    from formation_drake import preflight
+
+    rng = np.random.default_rng(3)
+    found = 0
+    for _ in range(30):
+        n = int(rng.integers(2, 40))
+        pts = rng.uniform(0, 5, (n, 2))
+        if rng.random() < 0.3:
+            pts[int(rng.integers(1, n))] = pts[0]  # a coincident pair
+        distance = float(rng.uniform(0.0, 1.0))
+        dense = preflight._close_pair(pts, distance)
+        with monkeypatch.context() as m:
+            m.setattr(preflight, "DENSE_MAX_POINTS", 0)
+            by_tree = preflight._close_pair(pts, distance)
+        assert dense == by_tree
+        found += dense is not None
+    assert found >= 10
+    assert preflight._close_pair(np.array([[0.0, 0.0], [3.0, 4.0]]), 5.0) is None
+    assert preflight._close_pair(np.array([[0.0, 0.0], [3.0, 4.0]]), 5.0001) == (0, 1, 5.0)
