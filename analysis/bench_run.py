@@ -212,10 +212,13 @@ def kernel_start() -> dict:
 
 
 # Run in the child: time the simulation stage (pipeline.simulate_run, or the older
-# run_outputs.simulate), then run the verb as `python -m formation_drake.run` would.
+# run_outputs.simulate), then run the verb as `python -m formation_drake.run` would. The
+# child shows the package the verb's command line (sys.orig_argv), so that it starts as a
+# verb's process does (one BLAS thread, formation_drake/__init__.py).
 _COST_CHILD = """
 import sys, time
 out = sys.argv[1]
+sys.orig_argv = [sys.executable, "-m", "formation_drake.run", *sys.argv[2:]]
 try:
     import formation_drake.pipeline as stage
     name = "simulate_run"
