@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydrake.common import RandomDistribution
-from pydrake.geometry import Meshcat
 from pydrake.systems.framework import (
     Context,
     Diagram,
@@ -51,7 +51,6 @@ from formation_drake.systems.disturbance_source import (
     disturbance_phases,
     make_disturbance_source,
 )
-from formation_drake.systems.formation_visualizer import FormationVisualizer
 from formation_drake.systems.position_loop import PositionLoop
 from formation_drake.systems.target_allocator import TargetAllocator
 from formation_drake.systems.virtual_leader import VirtualLeader
@@ -60,6 +59,9 @@ from formation_drake.systems.wheel_torque_mix import (
     WheelTorqueMix,
     make_dense_mix,
 )
+
+if TYPE_CHECKING:  # the live view is imported when a run shows one (pydrake.geometry)
+    from pydrake.geometry import Meshcat
 
 SWITCHING_GAINS = ("linear_switching_gain", "angular_switching_gain")
 SLIDING_VARIABLES = ("linear_sliding_variable", "angular_sliding_variable")
@@ -446,6 +448,8 @@ def _add_visualization(
     """The live Meshcat view (``simulation.meshcat_period``), and Drake's own
     MeshcatVisualizer for a plant with a ``geometry_query`` port."""
     b = w.builder
+    from formation_drake.systems.formation_visualizer import FormationVisualizer
+
     viz = b.AddNamedSystem("meshcat_visualizer", FormationVisualizer(meshcat, w.n, period))
     b.Connect(state, viz.GetInputPort("robot_state"))
     b.Connect(reference, viz.GetInputPort("reference"))
