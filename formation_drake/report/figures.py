@@ -166,9 +166,13 @@ def _draw_obstacles(ax, obstacles: list[list[float]], margin: float | None) -> l
 
     if not obstacles:
         return []
-    from formation_drake.systems.formation_visualizer import FOOTPRINT_RADIUS
+    if margin is None:
+        # The visualizer's module imports pydrake.geometry (about 0.25 s); a run always
+        # passes its robot's margin, so only a caller without one pays for it.
+        from formation_drake.systems.formation_visualizer import FOOTPRINT_RADIUS
 
-    margin = FOOTPRINT_RADIUS if margin is None else float(margin)
+        margin = FOOTPRINT_RADIUS
+    margin = float(margin)
     color = colours.OBSTACLE
     ob = np.asarray(obstacles, dtype=float)
     for x, y, r in ob:
