@@ -173,9 +173,11 @@ def test_a_failing_figure_in_a_run_is_one_warning_line_and_the_page_says_so(
     # A figure is optional (docs/failures.md): the run keeps its results and says what is
     # missing, on stderr and on its page.
     assert rc == 0
-    assert err[-1] == (
+    # One line for the figure; a machine without Graphviz adds its own diagram.svg warning.
+    figure_lines = [line for line in err if "trajectory.png" in line]
+    assert figure_lines == [
         "warning: trajectory.png: not written (obstacles: cannot draw an obstacle of radius -1)"
-    )
+    ]
     assert not (out / "trajectory.png").exists()
     assert "trajectory.png: not written" in (out / "index.html").read_text()
     assert_drawn_png(out / "velocity_errors.png")
