@@ -32,10 +32,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from formation_drake.atomic_io import atomic_path, write_text  # noqa: E402
+from formation_drake.atomic_io import write_text  # noqa: E402
 from formation_drake.metrics import DISPLAY  # noqa: E402
 from formation_drake.report import colours  # noqa: E402
+from formation_drake.report.figure_file import save_figure  # noqa: E402
 from formation_drake.report.figures import (  # noqa: E402
+    DPI,
     mean_velocity_errors,
     plot_velocity_errors,
 )
@@ -76,13 +78,6 @@ CHATTERING_INDICES = ("tv_torque", "hf_share")
 TORQUE_WINDOW = 0.25
 
 _DISPLAY = {d.name: d for d in DISPLAY}
-
-
-def _save(fig: plt.Figure, path: str | Path) -> Path:
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=130, bbox_inches="tight", format=Path(path).suffix[1:])
-    plt.close(fig)
-    return Path(path)
 
 
 def metric_specs(names: Sequence[str] = TABLE_METRICS) -> list[MetricSpec]:
@@ -234,7 +229,7 @@ def plot_index_bars_spread(
         ax.legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=DPI, close=True)
 
 
 def plot_chattering(
@@ -289,7 +284,7 @@ def plot_chattering(
         ax.legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=DPI, close=True)
 
 
 def velocity_error_peaks(

@@ -11,10 +11,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from formation_drake.atomic_io import atomic_path  # noqa: E402
 from formation_drake.metrics import tracking_errors  # noqa: E402
 from formation_drake.report import colours  # noqa: E402
+from formation_drake.report.figure_file import save_figure  # noqa: E402
 
+# Resolution of the run's and a comparison's figures [dots per inch].
+DPI = 130
 # Up to this many robots the trajectory legend names each one (f1..fN).
 MAX_LEGEND_ROBOTS = 8
 
@@ -22,13 +24,6 @@ MAX_LEGEND_ROBOTS = 8
 def robot_colors(n: int) -> list:
     """One colour per robot, the same as the Meshcat replay's (`colours.robot_colours`)."""
     return colours.robot_colours(n)
-
-
-def _save(fig: plt.Figure, path: str | Path) -> Path:
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=130, bbox_inches="tight", format=Path(path).suffix[1:])
-    plt.close(fig)
-    return Path(path)
 
 
 def plot_trajectory(
@@ -156,7 +151,7 @@ def plot_trajectory(
         bar.set_label("robot f1 .. fN (path colour)")
     ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Formation trajectories (paper Fig. 7)")
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=DPI, close=True)
 
 
 def _draw_obstacles(ax, obstacles: list[list[float]], margin: float | None) -> list:
@@ -276,7 +271,7 @@ def plot_velocity_errors(
         axes[0].set_ylabel("mean |v_d - v| [m/s]")
         axes[1].set_ylabel("mean |w_d - w| [rad/s]")
         axes[1].set_xlabel("time since tracking start [s]")
-        return _save(fig, path)
+        return save_figure(fig, path, dpi=DPI, close=True)
     if bands is not None:
         for ax, band, unit in zip(axes, bands, ("m/s", "rad/s"), strict=True):
             ax.axhline(
@@ -316,7 +311,7 @@ def plot_velocity_errors(
         ax.set_yscale("log")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=DPI, close=True)
 
 
 def plot_index_bars(
@@ -354,4 +349,4 @@ def plot_index_bars(
         ax.legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=DPI, close=True)

@@ -26,6 +26,7 @@ from formation_drake.laws.fuzzy import (
     rule_strengths,
 )
 from formation_drake.report import colours
+from formation_drake.report.figure_file import save_figure
 
 # (label, unit of s, unit of q, unit of s s') per channel.
 _CHANNELS = {
@@ -36,20 +37,6 @@ _CHANNELS = {
 _MAX_LINES = 8
 # Firing strengths are averaged over at most this many (time, robot) samples.
 _MAX_SAMPLES = 200_000
-
-
-def save_figure_atomic(fig: Figure, path: str | os.PathLike) -> Path:
-    """Save to a temporary name in the same folder, then rename over ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=fig.dpi)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
 
 
 def _rule_label(rb: FuzzyRuleBase, r: int) -> str:
@@ -191,7 +178,7 @@ def plot_rule_base(
         _rule_matrix(axs[3], rb)
         _gain_surface(bottom, 121, rb, config.linear, "linear")
         _gain_surface(bottom, 122, rb, config.angular, "angular")
-    return save_figure_atomic(fig, path)
+    return save_figure(fig, path, tight=False)
 
 
 def _history(
@@ -314,4 +301,4 @@ def plot_gain_history(
         ax.set_title(f"{key} channel: which rules fired", fontsize=9)
         ax.grid(True, axis="y", alpha=0.3)
         ax.legend(fontsize=7)
-    return save_figure_atomic(fig, path)
+    return save_figure(fig, path, tight=False)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_drake.atomic_io import atomic_path, write_text
+from formation_drake.atomic_io import write_text
 from formation_drake.errors import UserError, raise_if_terminated, say
 from formation_drake.pipeline import Run, allocation_text, min_slot_spacing, obstacle_ring_margin
 from formation_drake.report.diagram_render import write_diagram
@@ -108,9 +108,9 @@ def _note_figure(path: Path, title: str, text: str) -> Path:
     ax.set_axis_off()
     ax.set_title(title)
     ax.text(0.5, 0.5, text, ha="center", va="center", wrap=True, fontsize=11)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    return path
+    from formation_drake.report.figure_file import save_figure
+
+    return save_figure(fig, path, tight=False)
 
 
 def _gain_subset(n: int) -> np.ndarray:

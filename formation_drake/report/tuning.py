@@ -13,7 +13,6 @@ import math
 import warnings
 from pathlib import Path
 
-from formation_drake.atomic_io import atomic_path
 from formation_drake.report.page import Section, esc, facts_html, figures_html, links_html
 from formation_drake.report.page import write_page as _write_page
 
@@ -29,8 +28,9 @@ CAPTIONS = {
 
 
 def _save(fig, path: Path) -> None:
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    from formation_drake.report.figure_file import save_figure
+
+    save_figure(fig, path, dpi=110)
 
 
 def _figure(*args, **kwargs):

@@ -1,0 +1,75 @@
+"""Writing a matplotlib figure to its image file: atomically, and drawn once.
+
+`Figure.savefig(bbox_inches="tight")` draws the whole figure, data lines included, once
+to find where its texts end and a second time to write the image. `save_figure` finds
+the same box with `Figure.get_tightbbox` (text extents and tick layout, nothing
+rasterised) and hands it to savefig, which then draws once: the image is the one the
+tight save writes, pixel for pixel (tests/test_figure_file.py), for about a third less
+CPU per run figure (docs/performance.md, "One draw per figure").
+
+Every figure of the package is written here: the run's (report/figures.py,
+report/fuzzy_figures.py), a comparison's and a tuning study's.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from matplotlib import rcParams
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.transforms import Bbox
+
+from formation_drake.atomic_io import atomic_path
+
+
+def tight_box(fig: Figure) -> Bbox:
+    """The box [in] that savefig's ``bbox_inches="tight"`` crops ``fig`` to at its
+    current dpi: every artist's extent, padded by ``savefig.pad_inches``."""
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    box = fig.get_tightbbox(canvas.get_renderer())
+    return box.padded(rcParams["savefig.pad_inches"])
+
+
+def save_figure(
+    fig: Figure,
+    path: str | os.PathLike,
+    dpi: float | None = None,
+    tight: bool = True,
+    close: bool = False,
+) -> Path:
+    """Write ``fig`` to ``path`` (format from the suffix) in one draw, atomically.
+
+    Args:
+        fig: the figure; its dpi is set to ``dpi``.
+        path: the file; a temporary beside it is renamed over it once written, so a
+            failure leaves no half-written image.
+        dpi: dots per inch of the image (default: the figure's).
+        tight: crop to the figure's texts as ``bbox_inches="tight"`` does. The box
+            is measured with the Agg renderer of PNG images; another format (PDF, SVG:
+            other text metrics), or a figure with a layout engine (constrained layout
+            places the axes only when drawn), is saved with ``bbox_inches="tight"``
+            (two draws).
+        close: close the figure in pyplot afterwards, also when saving failed (a
+            figure made by ``pyplot.subplots`` stays registered until closed).
+
+    Returns:
+        The path written.
+    """
+    path = Path(path)
+    try:
+        if dpi is not None:
+            fig.set_dpi(dpi)
+        box = None
+        if tight:
+            measured = fig.get_layout_engine() is None and path.suffix.lower() == ".png"
+            box = tight_box(fig) if measured else "tight"
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=fig.dpi, bbox_inches=box, format=path.suffix[1:] or "png")
+    finally:
+        if close:
+            import matplotlib.pyplot as plt
+
+            plt.close(fig)
+    return path
