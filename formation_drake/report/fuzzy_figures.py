@@ -26,6 +26,7 @@ from formation_drake.laws.fuzzy import (
     rule_strengths,
 )
 from formation_drake.report import colours
+from formation_drake.report.axes_grid import EDGE_PAD, figure_renderer, place_axes_grid
 from formation_drake.report.figure_file import save_figure
 
 # (label, unit of s, unit of q, unit of s s') per channel.
@@ -37,6 +38,10 @@ _CHANNELS = {
 _MAX_LINES = 8
 # Firing strengths are averaged over at most this many (time, robot) samples.
 _MAX_SAMPLES = 200_000
+# Each axes of plot_gain_history [in] (what constrained layout gave them at 12 x 10 in),
+# and the clear space between one axes' texts and the next one's [in].
+_GAIN_AXES = (5.07, 2.375)
+_GAIN_GAP = 0.25
 
 
 def _rule_label(rb: FuzzyRuleBase, r: int) -> str:
@@ -269,8 +274,8 @@ def plot_gain_history(
     n = s_v.shape[1]
     labels = robot_labels or [f"f{k + 1}" for k in range(n)]
     rb = config.rule_base
-    fig = Figure(figsize=(12, 10), dpi=110, layout="constrained")
-    fig.suptitle("Fuzzy switching gains over the run (Eq. (16), Fig. 6)")
+    fig = Figure(figsize=(12, 10), dpi=110)
+    title = fig.suptitle("Fuzzy switching gains over the run (Eq. (16), Fig. 6)", va="top")
     axs = fig.subplots(3, 2)
     _history(axs[0, 0], t, s_v, labels, "$s_v = v_c - v$ [m/s]", robot_colors)
     axs[0, 0].set_title("linear sliding variable", fontsize=9)
@@ -284,8 +289,14 @@ def plot_gain_history(
         _gain_bounds(ax, ch)
     # One legend of the robots for the four histories, beside them (none over the data).
     handles, names = axs[0, 0].get_legend_handles_labels()
-    fig.legend(
-        handles, names, loc="outside right upper", fontsize=8, title="robot", title_fontsize=8
+    legend = fig.legend(
+        handles,
+        names,
+        loc="upper left",
+        borderaxespad=0.0,
+        fontsize=8,
+        title="robot",
+        title_fontsize=8,
     )
     names = [_rule_label(rb, r) for r in range(len(rb.rules))]
     pos = np.arange(len(names))
@@ -301,4 +312,22 @@ def plot_gain_history(
         ax.set_title(f"{key} channel: which rules fired", fontsize=9)
         ax.grid(True, axis="y", alpha=0.3)
         ax.legend(fontsize=7)
+    # Fixed-size axes in one measuring pass (report/axes_grid.py), the title above them
+    # and the robots' legend right of them: the figure is drawn once, when written.
+    renderer = figure_renderer(fig)
+    legend_width = legend.get_window_extent(renderer).width / fig.dpi
+    title_height = title.get_window_extent(renderer).height / fig.dpi
+    grid = place_axes_grid(
+        fig,
+        axs,
+        _GAIN_AXES,
+        gap=(_GAIN_GAP, _GAIN_GAP),
+        top=title_height + _GAIN_GAP,
+        right=legend_width + _GAIN_GAP,
+    )
+    width, height = grid["width"], grid["height"]
+    title.set_y(1.0 - EDGE_PAD / height)
+    legend.set_bbox_to_anchor(
+        ((grid["right"] + _GAIN_GAP) / width, grid["top"] / height), transform=fig.transFigure
+    )
     return save_figure(fig, path, tight=False)
