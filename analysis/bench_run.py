@@ -15,8 +15,8 @@
    with the figure workers off so that each figure's time is seen.
 3. The output stage alone (`pipeline.save_results`, `render_outputs`: log.npz, metrics,
    three figures, diagram, page) on one simulated result, with the figure workers on
-   and off in alternation, `--rounds` times each: wall, and CPU of the process plus its
-   reaped workers.
+   and off in alternation, `--rounds` times each after one untimed round: wall, and CPU
+   of the process plus its reaped workers.
 4. With `--cold`: importing the kernels with an empty numba cache (what the first run
    after an install pays) and again with the filled cache.
 5. With `--cost`: what a run costs beyond its simulation, in CPU: the whole process
@@ -151,7 +151,7 @@ def breakdown(scenario: str) -> dict:
 
 def _child_outputs(scenario: str, out_dir: str, rounds: int) -> dict:
     """In a fresh process: simulate once, then time `write_outputs` with the workers on
-    and off in alternation."""
+    and off in alternation, after one untimed round (matplotlib imported, caches warm)."""
     from formation_drake.builder import build_diagram
     from formation_drake.pipeline import Run, save_results
     from formation_drake.report.run_outputs import render_outputs
@@ -168,6 +168,10 @@ def _child_outputs(scenario: str, out_dir: str, rounds: int) -> dict:
         save_results(run)
         render_outputs(run)
 
+    # One untimed round first: the figure stage imports matplotlib once per process, and
+    # whichever mode came first would pay for it.
+    os.environ.update(WORKERS_OFF)
+    write_outputs(Path(out_dir) / "warm")
     times: dict[str, list[dict]] = {"on": [], "off": []}
     for k in range(rounds):
         for mode in ("on", "off"):
