@@ -30,6 +30,7 @@ Writes JSON atomically to analysis/results/run_benchmark.json.
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import resource
@@ -68,12 +69,14 @@ def _env() -> dict:
     return env
 
 
-def _timed_child(args: list[str], env: dict | None = None) -> tuple[float, float, str]:
+def _timed_child(
+    args: list[str], env: dict | None = None, cwd: Path = ROOT
+) -> tuple[float, float, str]:
     """(wall, CPU of the child, stdout) of one child process."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     w0 = time.perf_counter()
     out = subprocess.run(
-        args, env=env or _env(), capture_output=True, text=True, check=True, cwd=ROOT
+        args, env=env or _env(), capture_output=True, text=True, check=True, cwd=cwd
     )
     wall = time.perf_counter() - w0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -235,7 +238,8 @@ def timed(*a, **k):
     try:
         return inner(*a, **k)
     finally:
-        open(out, "w").write(repr(time.process_time() - c))
+        import formation_drake
+        open(out, "w").write(repr((time.process_time() - c, formation_drake.__file__)))
 setattr(stage, name, timed)
 from formation_drake.run import main
 raise SystemExit(main(sys.argv[2:]))
@@ -255,8 +259,17 @@ def run_cost(scenario: str, code: Path | None = None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         sim_file = Path(tmp) / "sim_cpu"
         args = [scenario, "--no-meshcat", "--no-wait", "--out", str(Path(tmp) / "run")]
-        wall, cpu, _ = _timed_child([sys.executable, "-c", _COST_CHILD, str(sim_file), *args], env)
-        sim_cpu = float(sim_file.read_text())
+        # Started in the empty temporary folder: `python -c` puts its working folder
+        # first on sys.path, and in ROOT that would import ROOT's package whatever
+        # PYTHONPATH says.
+        cmd = [sys.executable, "-c", _COST_CHILD, str(sim_file), *args]
+        wall, cpu, _ = _timed_child(cmd, env, cwd=Path(tmp))
+        sim_cpu, loaded = ast.literal_eval(sim_file.read_text())
+    expected = Path(code or ROOT).resolve()
+    if not Path(loaded).resolve().is_relative_to(expected):
+        raise SystemExit(
+            f"bench_run --cost: the child imported {loaded}, not the package in {expected}"
+        )
     return {
         "code": str(code or ROOT),
         "process_wall_s": wall,
