@@ -11,7 +11,7 @@ The public plant interface is importable from the top level:
 
 A verb's process (``python -m formation_drake.<verb>``) runs numpy's and scipy's BLAS
 on one thread unless the environment says otherwise: the product's matrices are small,
-and each library's OpenBLAS pool otherwise spins up threads that cost about 0.3 s of CPU
+and each library's OpenBLAS pool otherwise spins up threads that cost 0.2-0.3 s of CPU
 per process and nothing else (docs/performance.md, "One BLAS thread"). Dask's workers
 do the same by default. Importing the package from your own program changes nothing.
 """
