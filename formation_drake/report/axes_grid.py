@@ -6,23 +6,18 @@ half of its CPU. `place_axes_grid` gives each axes a fixed size in inches, measu
 what sticks out of it (tick labels, axis labels, titles, legends and annotations:
 `axes_overhang`) and sizes the figure around them, so the figure is drawn once when it
 is written. An axes keeps its size in pixels, so its ticks, and with them the measured
-extents, are those of the draw (docs/performance.md, "One draw per figure").
+extents, are those of the draw (docs/performance.md, "What else a run costs").
 """
 
 from __future__ import annotations
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+
+from formation_drake.report.figure_file import figure_renderer
 
 # Room between the outermost text of a figure and its edge [in] (savefig's pad_inches).
 EDGE_PAD = 0.1
-
-
-def figure_renderer(fig: Figure):
-    """The Agg renderer that will draw ``fig`` (a bare Figure gets an Agg canvas)."""
-    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
-    return canvas.get_renderer()
 
 
 def axes_overhang(ax, renderer) -> np.ndarray:
@@ -46,7 +41,6 @@ def place_axes_grid(
     gap: tuple[float, float] = (0.25, 0.25),
     top: float = 0.0,
     right: float = 0.0,
-    min_height: float = 0.0,
 ) -> dict[str, float]:
     """Place a (rows, columns) grid of axes, each ``size`` = (width, height) [in], and
     size the figure to hold them and everything that sticks out of them.
@@ -61,7 +55,6 @@ def place_axes_grid(
         gap: clear space between the texts of neighbouring columns, rows [in].
         top: room above the grid (a suptitle) [in].
         right: room right of the grid (a figure legend) [in].
-        min_height: the figure is at least this tall [in].
 
     Returns:
         Where the grid's texts end, in inches from the figure's left and bottom edges:
@@ -87,7 +80,7 @@ def place_axes_grid(
         tops.append(tops[-1] + h + bottom[r - 1] + gap[1] + up[r])
     grid_right = xs[-1] + w + rgt[-1]
     W = grid_right + right + EDGE_PAD
-    H = max(tops[-1] + h + bottom[-1] + EDGE_PAD, min_height)
+    H = tops[-1] + h + bottom[-1] + EDGE_PAD
     fig.set_size_inches(W, H)
     for (r, c), ax in np.ndenumerate(axes):
         ax.set_position([xs[c] / W, (H - tops[r] - h) / H, w / W, h / H])

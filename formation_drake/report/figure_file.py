@@ -4,8 +4,8 @@
 to find where its texts end and a second time to write the image. `save_figure` finds
 the same box with `Figure.get_tightbbox` (text extents and tick layout, nothing
 rasterised) and hands it to savefig, which then draws once: the image is the one the
-tight save writes, pixel for pixel (tests/test_figure_file.py), for about a third less
-CPU per run figure (docs/performance.md, "One draw per figure").
+tight save writes, pixel for pixel (tests/test_figure_file.py), for 15-20 % less CPU
+per run figure (docs/performance.md, "What else a run costs").
 
 Every figure of the package is written here: the run's (report/figures.py,
 report/fuzzy_figures.py), a comparison's and a tuning study's.
@@ -24,11 +24,17 @@ from matplotlib.transforms import Bbox
 from formation_drake.atomic_io import atomic_path
 
 
+def figure_renderer(fig: Figure):
+    """The Agg renderer that will draw ``fig`` (a bare Figure gets an Agg canvas), for
+    measuring its texts before it is drawn."""
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    return canvas.get_renderer()
+
+
 def tight_box(fig: Figure) -> Bbox:
     """The box [in] that savefig's ``bbox_inches="tight"`` crops ``fig`` to at its
     current dpi: every artist's extent, padded by ``savefig.pad_inches``."""
-    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
-    box = fig.get_tightbbox(canvas.get_renderer())
+    box = fig.get_tightbbox(figure_renderer(fig))
     return box.padded(rcParams["savefig.pad_inches"])
 
 

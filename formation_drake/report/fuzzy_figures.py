@@ -26,8 +26,8 @@ from formation_drake.laws.fuzzy import (
     rule_strengths,
 )
 from formation_drake.report import colours
-from formation_drake.report.axes_grid import EDGE_PAD, figure_renderer, place_axes_grid
-from formation_drake.report.figure_file import save_figure
+from formation_drake.report.axes_grid import EDGE_PAD, place_axes_grid
+from formation_drake.report.figure_file import figure_renderer, save_figure
 
 # (label, unit of s, unit of q, unit of s s') per channel.
 _CHANNELS = {
