@@ -17,8 +17,11 @@ from formation_drake.report.figure_file import save_figure  # noqa: E402
 
 def _busy_figure(layout: str | None = None):
     """What the run figures hold: an equal-aspect axes with a legend outside it (the
-    tight box is wider than the figure), a log axis with mathtext labels, a suptitle."""
-    fig, (a, b) = plt.subplots(1, 2, figsize=(7, 3.5), layout=layout)
+    tight box is wider than the figure), a log axis with mathtext labels, a suptitle.
+    ``layout``: a layout engine, or "tight_layout" for one `fig.tight_layout()` call (as
+    the comparison figures do)."""
+    engine = None if layout == "tight_layout" else layout
+    fig, (a, b) = plt.subplots(1, 2, figsize=(7, 3.5), layout=engine)
     t = np.linspace(0.0, 30.0, 3000)
     for k in range(3):
         a.plot(np.cos(t / 5 + k), np.sin(t / 7) + k, label=f"f{k + 1}")
@@ -28,6 +31,8 @@ def _busy_figure(layout: str | None = None):
     b.set_xlabel("time t [s]")
     b.set_ylabel(r"$\bar e$ [m/s]")
     fig.suptitle("a title above the axes that reaches past them on both sides " * 2)
+    if layout == "tight_layout":
+        fig.tight_layout()
     return fig
 
 
@@ -35,7 +40,7 @@ def _pixels(path: Path) -> np.ndarray:
     return mimage.imread(path)
 
 
-@pytest.mark.parametrize("layout", [None, "constrained"])
+@pytest.mark.parametrize("layout", [None, "tight_layout", "constrained"])
 def test_the_image_is_savefigs_tight_crop_pixel_for_pixel(tmp_path: Path, layout) -> None:
     fig = _busy_figure(layout)  # made at 100 dpi, written at 130: measured at 130
     fig.savefig(tmp_path / "tight.png", dpi=130, bbox_inches="tight")
@@ -64,6 +69,9 @@ def test_a_measured_figure_is_drawn_once_and_a_constrained_one_twice(
 
     monkeypatch.setattr(Figure, "draw", counted)
     save_figure(_busy_figure(), tmp_path / "a.png", dpi=100, close=True)
+    assert len(draws) == 1
+    draws.clear()
+    save_figure(_busy_figure("tight_layout"), tmp_path / "t.png", dpi=100, close=True)
     assert len(draws) == 1
     draws.clear()
     save_figure(_busy_figure("constrained"), tmp_path / "b.png", dpi=100, close=True)

@@ -19,6 +19,7 @@ from pathlib import Path
 from matplotlib import rcParams
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.layout_engine import PlaceHolderLayoutEngine
 from matplotlib.transforms import Bbox
 
 from formation_drake.atomic_io import atomic_path
@@ -56,7 +57,7 @@ def save_figure(
             is measured with the Agg renderer of PNG images; another format (PDF, SVG:
             other text metrics), or a figure with a layout engine (constrained layout
             places the axes only when drawn), is saved with ``bbox_inches="tight"``
-            (two draws).
+            (two draws); a figure laid out once by ``fig.tight_layout()`` is measured.
         close: close the figure in pyplot afterwards, also when saving failed (a
             figure made by ``pyplot.subplots`` stays registered until closed).
 
@@ -69,6 +70,10 @@ def save_figure(
             fig.set_dpi(dpi)
         box = None
         if tight:
+            if isinstance(fig.get_layout_engine(), PlaceHolderLayoutEngine):
+                # What fig.tight_layout() leaves behind: the axes are placed and nothing
+                # runs at draw time, but savefig would still draw once more for it.
+                fig.set_layout_engine(None)
             measured = fig.get_layout_engine() is None and path.suffix.lower() == ".png"
             box = tight_box(fig) if measured else "tight"
         with atomic_path(path) as tmp:
