@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 from pathlib import Path
 
+import matplotlib.image as mimage
 import numpy as np
 import pytest
 from matplotlib.figure import Figure
@@ -90,8 +91,5 @@ def test_the_gain_figure_holds_every_text(tmp_path: Path, monkeypatch, n, two_in
     axs = np.reshape(fig.axes, (3, 2))
     _assert_laid_out(fig, axs, [fig._suptitle, fig.legends[0]])
     # The image is the figure: nothing cropped away, nothing added.
-    with (tmp_path / "g.png").open("rb") as f:
-        from PIL import Image
-
-        size = Image.open(f).size
-    assert np.abs(np.subtract(size, fig.get_size_inches() * fig.dpi)).max() <= 1.0
+    height, width = mimage.imread(tmp_path / "g.png").shape[:2]
+    assert np.abs(np.subtract((width, height), fig.get_size_inches() * fig.dpi)).max() <= 1.0
