@@ -53,7 +53,11 @@ dataclasses, each with its default and a comment), which the scenario's
 
 The short form ``@block("speed_loops", params={"kp": 2.0, "ki": 5.0})`` declares numeric
 parameters only; it is a config dataclass of float fields made for them, and
-``ctx.params["kp"]`` reads one.
+``ctx.params["kp"]`` reads one. A value written as a tuple ``(default, low, high)`` also
+declares the range a tuner searches (``(default, low, high, "log")``: on a log scale;
+docs/tuning.md, "What is searched")::
+
+    @block("speed_loops", params={"kp": (2.0, 0.1, 10.0), "ki": (5.0, 0.5, 50.0, "log")})
 """
 
 from __future__ import annotations
@@ -261,6 +265,10 @@ class SearchRange:
         log: sample on a log scale (low > 0).
         integer: the parameter is an integer.
         choices: a finite set of values (numbers, strings or booleans) instead of a range.
+        above: a stability condition the parameter must meet, by name: ``"disturbance_bound"``,
+            the value must exceed its channel's disturbance bound in the study's scenario
+            (docs/fuzzy_gain.md, "Why q_min and q_max"); the tuner raises `low` above it
+            unless a --space file gives `low` itself (docs/tuning.md).
     """
 
     low: float | None = None
@@ -268,6 +276,7 @@ class SearchRange:
     log: bool = False
     integer: bool = False
     choices: tuple = ()
+    above: str = ""
 
     def __post_init__(self) -> None:
         if self.choices:
@@ -292,12 +301,13 @@ def searchable(
     log: bool = False,
     integer: bool = False,
     choices: tuple | list = (),
+    above: str = "",
 ) -> dict[str, SearchRange]:
     """Field metadata that declares a parameter's search range (`SearchRange`).
 
     Use as ``dataclasses.field(default=..., metadata=searchable(0.1, 10.0, log=True))``.
     """
-    return {SEARCH_METADATA: SearchRange(low, high, log, integer, tuple(choices))}
+    return {SEARCH_METADATA: SearchRange(low, high, log, integer, tuple(choices), above)}
 
 
 Factory = Callable[[BlockContext], Block]
@@ -309,22 +319,58 @@ class NoParams:
     """The configuration of a block that declares no parameters."""
 
 
-def params_config(name: str, params: Mapping[str, float]) -> type:
-    """A config dataclass of float fields with the defaults `params` (the short form)."""
-    for key in params:
+ShortParam = float | tuple
+
+
+def short_param(key: str, value: ShortParam) -> tuple[float, SearchRange | None]:
+    """One parameter of the short form: ``2.0`` (a default) or ``(2.0, 0.1, 10.0)`` /
+    ``(2.0, 0.1, 10.0, "log")`` (a default and the range a tuner searches, linear or on
+    a log scale; docs/tuning.md, "What is searched").
+
+    Args:
+        key: the parameter's name (for the error message).
+        value: a number, or the tuple.
+
+    Raises:
+        ValueError: naming the parameter, for anything else (a bad tuple, low >= high).
+    """
+    form = "a number or (default, low, high[, 'log'])"
+    if isinstance(value, tuple | list):
+        items = list(value)
+        scale = items.pop() if len(items) == 4 else "linear"
+        if len(items) != 3 or scale not in ("log", "linear"):
+            raise ValueError(f"block parameter {key!r}: expected {form}, got {value!r}")
+        if any(isinstance(v, bool) or not isinstance(v, int | float) for v in items):
+            raise ValueError(f"block parameter {key!r}: expected {form}, got {value!r}")
+        default, low, high = (float(v) for v in items)
+        try:
+            return default, SearchRange(low, high, log=scale == "log")
+        except ValueError as e:
+            raise ValueError(f"block parameter {key!r}: {e}") from None
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"block parameter {key!r}: expected {form}, got {value!r}")
+    return float(value), None
+
+
+def params_config(name: str, params: Mapping[str, ShortParam]) -> type:
+    """A config dataclass of float fields with the defaults `params` (the short form);
+    a ``(default, low, high[, "log"])`` value also declares its search range
+    (`short_param`)."""
+    fields = []
+    for key, value in params.items():
         if not isinstance(key, str) or not key.isidentifier():
             raise ValueError(f"block parameter name {key!r} is not an identifier")
+        default, search = short_param(key, value)
+        metadata = {SEARCH_METADATA: search} if search is not None else {}
+        fields.append((key, float, field(default=default, metadata=metadata)))
     class_name = re.sub(r"\W", "_", f"{name}_params") or "Params"
-    return dataclasses.make_dataclass(
-        class_name,
-        [(key, float, field(default=float(value))) for key, value in params.items()],
-    )
+    return dataclasses.make_dataclass(class_name, fields)
 
 
 def block(
     kind: str,
     name: str | None = None,
-    params: Mapping[str, float] | None = None,
+    params: Mapping[str, ShortParam] | None = None,
     description: str = "",
     config: type | None = None,
 ) -> Callable[[Factory], Factory]:
@@ -334,7 +380,9 @@ def block(
         kind: one of KINDS ("controller", "speed_loops", "gain_scheduler", "plant").
         name: the block's name in tables and folders (default: the file's or function's).
         params: the short form: numeric parameters and their defaults (a config
-            dataclass of float fields is made for them); not with `config`.
+            dataclass of float fields is made for them); a value ``(default, low,
+            high)`` or ``(default, low, high, "log")`` also declares the range a tuner
+            searches (`short_param`); not with `config`.
         description: one line for listings.
         config: the block's config dataclass (every field with a default); the
             scenario's ``controller.params`` (``plant.params``) updates it, checked
@@ -351,7 +399,8 @@ def block(
         made = config
         if made is None:
             made = params_config(name or getattr(factory, "__name__", "block"), params or {})
-        info = BlockInfo(kind, name, dict(params or {}), description, made)
+        defaults = {k: short_param(k, v)[0] for k, v in (params or {}).items()}
+        info = BlockInfo(kind, name, defaults, description, made)
         setattr(factory, BLOCK_ATTRIBUTE, info)
         return factory
 

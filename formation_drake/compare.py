@@ -171,6 +171,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="METRIC",
         help="the studies' objective (repeatable; default mean.ave_c)",
     )
+    p.add_argument(
+        "--space",
+        type=Path,
+        metavar="FILE",
+        help="with --tune-budget: YAML mapping each item's label to its search space "
+        "(tune's --space format; docs/tuning.md)",
+    )
     options.add_study_flags(p)
     return p
 
@@ -538,7 +545,11 @@ def main(argv: list[str] | None = None) -> int:
         from formation_drake.registry import spec_text
         from formation_drake.tune import setups_for_compare
 
-        setups = setups_for_compare(args, [spec_text(item.spec) for item in items], seeds)
+        setups = setups_for_compare(
+            args, [spec_text(item.spec) for item in items], seeds, controllers
+        )
+    elif args.space is not None:
+        raise UserError("--space: searches the studies of --tune-budget; give --tune-budget T")
     out = check_out_dir(args.out if args.out else default_out_dir(args.scenario))
     table_path, log_dir = out / "runs.csv", out / "runs"
     table, todo = open_table(table_path, specs)

@@ -50,7 +50,9 @@ from formation_drake.tuning import (
     parse_constraint,
     parse_objective,
     read_space_file,
+    scenario_disturbance_bounds,
     search_space,
+    stability_conditions,
 )
 
 # Exit status of a study in which no trial completed (every run failed or was unsafe).
@@ -203,16 +205,73 @@ def check_seeds(args: argparse.Namespace) -> tuple[list[int], list[int]]:
     return train, test
 
 
-def prepare(args: argparse.Namespace, command: str = "") -> TuneSetup:
+def initialization_time(s) -> float:
+    """When a scenario's initialization phase ends and tracking starts [s]: the target
+    allocation of its start poses, as the run computes it (`TargetAllocator`) but
+    without building the diagram.
+
+    Args:
+        s: a validated `Scenario` (seed, overrides and duration applied).
+    """
+    import numpy as np
+
+    from formation_drake.builder import initial_state, scenario_slots
+    from formation_drake.systems.target_allocator import TargetAllocator
+
+    slots, targets = scenario_slots(s)
+    f = s.formation
+    n = f.num_robots if f.shape != "explicit" else len(f.slots)
+    x0 = initial_state(s, targets, n, np.random.default_rng(s.simulation.seed))
+    allocator = TargetAllocator(n, targets, s.allocation, s.robot.footprint_radius)
+    return float(allocator.compute(x0).init_time)
+
+
+def check_duration(scenarios: Sequence[tuple[int, object]], given: float | None) -> None:
+    """UserError naming --duration if a run would end before its tracking phase starts
+    (no metric to score a trial by), before any trial runs.
+
+    Args:
+        scenarios: (seed, validated scenario) of every training and held-out run.
+        given: the --duration (None: the scenario's simulation.duration).
+    """
+    for seed, s in scenarios:
+        init = initialization_time(s)
+        duration = float(s.simulation.duration)
+        if duration <= init:
+            option = "--duration" if given is not None else "simulation.duration"
+            raise UserError(
+                f"{option}: {duration:g} s ends before the tracking phase starts "
+                f"(initialization takes {init:.3f} s on seed {seed}); no metric to score "
+                "a trial by"
+            )
+
+
+def prepare(
+    args: argparse.Namespace,
+    command: str = "",
+    space: tuple[str, dict] | None = None,
+    option: str = "--controller",
+    space_advice: str = "give ranges with --space FILE.yaml",
+) -> TuneSetup:
     """Validate every option and build the `TuneSetup`; writes nothing.
+
+    Args:
+        args: the parsed tune options.
+        command: the command line, for the outputs.
+        space: (where, mapping) of a space given otherwise than by ``args.space``
+            (``compare --space``: the item's part of the file).
+        option, space_advice: the option that names the block and how to give it a space
+            file, for the error of a block with nothing to search.
 
     Raises:
         UserError: one line naming the bad option or field.
     """
+    from formation_drake.blocks import BlockSpec
     from formation_drake.builder import check_blocks
     from formation_drake.configs import to_raw
     from formation_drake.preflight import check_scenario
     from formation_drake.registry import file_texts, resolve_option
+    from formation_drake.run_spec import RunSpec
     from formation_drake.scenario import load_scenario
     from formation_drake.study_overrides import comparison_overrides, item_overrides, parse_sets
 
@@ -229,21 +288,40 @@ def prepare(args: argparse.Namespace, command: str = "") -> TuneSetup:
     constraints = [parse_constraint(c) for c in args.constraint]
     load_scenario(args.scenario)  # an unknown scenario or bad YAML fails here, named
     tuned = block_config("--controller", args.controller, args.scenario)
-    space = read_space_file(args.space) if args.space is not None else None
-    where = f"--space {args.space}" if args.space is not None else "--space"
-    parameters = search_space(tuned.config, space, tuned.instance, where, tuned.name)
+    if space is not None:
+        where, mapping = space
+    else:
+        mapping = read_space_file(args.space) if args.space is not None else None
+        where = f"--space {args.space}" if args.space is not None else "--space"
     overrides = comparison_overrides(args.scenario, parse_sets(args.set), args.actual_environment)
     overrides = item_overrides(tuned.spec, overrides)
-    parameters = [p for p in parameters if not _fixed(p.path, overrides)]
-    if not parameters:
-        raise UserError(
-            "--set: every searched parameter is fixed by an override; nothing to search"
-        )
     files = file_texts("controller", [tuned.spec])
     if args.plant:
         plant = resolve_option("--plant", "plant", args.plant).spec
         overrides = (("plant.name", plant), *overrides)
         files += file_texts("plant", [args.plant])
+    # The disturbance bounds of the scenario as every run has it (robot, disturbance
+    # scale and overrides): the stability conditions of the search ranges.
+    probe = RunSpec(
+        args.scenario,
+        tuple(overrides),
+        args.first_seed,
+        BlockSpec(tuned.spec, dict(tuned.given), tuned.label),
+        args.duration,
+        files,
+    )
+    try:
+        bounds = scenario_disturbance_bounds(prepare_scenario(probe))
+    except UserError as e:
+        raise UserError(f"--controller: {e}") from None
+    parameters = search_space(
+        tuned.config, mapping, tuned.instance, where, tuned.name, bounds, option, space_advice
+    )
+    parameters = [p for p in parameters if not _fixed(p.path, overrides)]
+    if not parameters:
+        raise UserError(
+            "--set: every searched parameter is fixed by an override; nothing to search"
+        )
     setup = TuneSetup(
         scenario=args.scenario,
         block=tuned.spec,
@@ -261,6 +339,7 @@ def prepare(args: argparse.Namespace, command: str = "") -> TuneSetup:
         given_params=tuned.given,
         label=tuned.label,
         allow_unsafe=args.allow_unsafe,
+        conditions=stability_conditions(tuned.config, tuned.instance, bounds),
     )
     # The block is built once at its defaults, so that a bad block fails here, not in
     # every trial. A sampled combination the block refuses (q_min above q_max, say)
@@ -269,8 +348,12 @@ def prepare(args: argparse.Namespace, command: str = "") -> TuneSetup:
         check_blocks(prepare_scenario(run_spec(setup, setup.default_values(), train[0])))
     except UserError as e:
         raise UserError(f"--controller: {e}") from None
+    runs = []
     for seed in train + test:  # unsafe start poses of any seed, before a cluster starts
-        check_scenario(prepare_scenario(run_spec(setup, setup.default_values(), seed)))
+        s = prepare_scenario(run_spec(setup, setup.default_values(), seed))
+        check_scenario(s)
+        runs.append((seed, s))
+    check_duration(runs, args.duration)
     return setup
 
 
@@ -290,6 +373,7 @@ def _where(args: argparse.Namespace) -> str:
 
 # compare --tune-* options -> the tune options they stand for, for error messages.
 COMPARE_OPTIONS = {
+    "--controller": "--controllers",
     "--trials": "--tune-budget",
     "--seeds": "--tune-seeds",
     "--first-seed": "--tune-first-seed",
@@ -299,11 +383,53 @@ COMPARE_OPTIONS = {
 }
 
 
+def compare_spaces(path: Path | None, labels: Sequence[str]) -> dict[str, tuple[str, dict | None]]:
+    """``compare --space FILE``: each item's space by its label (where, mapping or None).
+
+    The file maps a label of --controllers to that item's space, written as tune's
+    --space file (docs/tuning.md, "Equal effort in compare"); an item it does not name
+    is searched over its declared ranges.
+
+    Raises:
+        UserError: naming --space: an unreadable file, a key that is no label, or a
+            label whose entry is not a mapping.
+    """
+    import difflib
+
+    if path is None:
+        return {label: ("--space", None) for label in labels}
+    where = f"--space {path}"
+    data = read_space_file(path)
+    for key, value in data.items():
+        if str(key) not in labels:
+            close = difflib.get_close_matches(str(key), list(labels), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise UserError(
+                f"{where}: {key}: not a label of --controllers{hint} (labels: "
+                f"{', '.join(labels)}); the file maps each label to its space"
+            )
+        if value is not None and not isinstance(value, dict):
+            raise UserError(
+                f"{where}: {key}: expected a mapping of parameter -> range, got {value!r}"
+            )
+    return {label: (f"{where}: {label}", data.get(label)) for label in labels}
+
+
 def setups_for_compare(
-    args: argparse.Namespace, controllers: Sequence[str], seeds: Sequence[int]
+    args: argparse.Namespace,
+    controllers: Sequence[str],
+    seeds: Sequence[int],
+    labels: Sequence[str] | None = None,
 ) -> list[TuneSetup]:
     """One `TuneSetup` per controller of ``compare --tune-budget``: the same budget,
-    training seeds, objective and runs, the comparison's seeds held out.
+    training seeds, objective and runs, the comparison's seeds held out; each item's
+    space from ``args.space`` by its label (`compare_spaces`).
+
+    Args:
+        args: compare's parsed options.
+        controllers: the items as block specs (`registry.spec_text`).
+        seeds: the compared seeds (held out).
+        labels: the items' labels (default: each spec's label or block name).
 
     Raises:
         UserError: naming the compare option (``--tune-budget: ...``).
@@ -337,11 +463,28 @@ def setups_for_compare(
         argv_common.append("--actual-environment")
     if args.plant:
         argv_common += ["--plant", args.plant]
+    if labels is None:
+        from formation_drake.registry import parse_block_spec
+
+        labels = []
+        for c in controllers:
+            spec = parse_block_spec(c, "--controllers")
+            labels.append(spec.label or block_config("--controllers", c, args.scenario).name)
+    spaces = compare_spaces(getattr(args, "space", None), labels)
     setups = []
-    for c in controllers:
+    for c, label in zip(controllers, labels, strict=True):
         argv = [args.scenario, "--controller", c, *argv_common]
+        advice = f"give ranges with --space FILE.yaml under its label {label!r}"
         try:
-            setups.append(prepare(build_parser().parse_args(argv), ""))
+            setups.append(
+                prepare(
+                    build_parser().parse_args(argv),
+                    "",
+                    space=spaces[label] if spaces[label][1] is not None else None,
+                    option="--controllers",
+                    space_advice=advice,
+                )
+            )
         except UserError as e:
             text = str(e)
             option, sep, rest = text.partition(":")

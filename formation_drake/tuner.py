@@ -34,6 +34,7 @@ from formation_drake.tuning import (
     Constraint,
     Objective,
     Parameter,
+    StabilityCondition,
     TrialScore,
     flat_values,
     knee_point,
@@ -59,6 +60,9 @@ class TuneSetup:
         overrides: scenario overrides of every run (environment, --set, plant).
         block_files: block files shipped with every run (`registry.file_texts`).
         command: the command line, for the outputs.
+        conditions: the block's stability conditions with the scenario's bounds
+            (`tuning.stability_conditions`), searched parameters or not: the page warns
+            when the selection breaks one.
     """
 
     scenario: str
@@ -77,6 +81,7 @@ class TuneSetup:
     given_params: dict = field(default_factory=dict)
     label: str | None = None
     allow_unsafe: bool = False
+    conditions: list[StabilityCondition] = field(default_factory=list)
 
     def settings(self) -> dict:
         """What makes two studies the same study (checked when one is resumed)."""
@@ -278,13 +283,14 @@ def make_sampler(setup: TuneSetup, seed: int, trials: int, offset: int):
 
 
 def counted(trial) -> bool:
-    """Whether a trial counts against the budget (finished, not interrupted)."""
+    """Whether a trial counts against the budget: finished, not interrupted, not refused
+    by the block and not a repeat of an earlier trial's parameters (`optimize`)."""
     import optuna
 
     state = trial.state
     if state == optuna.trial.TrialState.FAIL and trial.user_attrs.get("interrupted"):
         return False
-    if trial.user_attrs.get("invalid"):
+    if trial.user_attrs.get("invalid") or trial.user_attrs.get("duplicate_of") is not None:
         return False
     return state in (
         optuna.trial.TrialState.COMPLETE,
@@ -366,6 +372,12 @@ def optimize(
     (`tuning.score_trial`) and tells the study at once, so that a finished trial is in
     the storage before the next starts. Ctrl-C marks the running trial as interrupted
     (failed, queued again on resume) and re-raises.
+
+    A sampled set of parameters that an earlier trial already ran (NSGA-II repeats
+    parents) reuses that trial's result: it is told to the study with the same state and
+    values, marked ``duplicate_of``, and neither runs nor counts against the budget
+    (docs/tuning.md, "Repeated parameters"). After MAX_REPEATED repeats in a row the
+    sampler is taken to have nothing new to offer and the study ends early.
     """
     from tqdm import tqdm
 
@@ -380,12 +392,27 @@ def optimize(
         disable=not progress or None,
         dynamic_ncols=True,
     )
-    ran = refused = 0
+    ran = refused = repeated = 0
+    seen = {params_key(t.params): t for t in study.get_trials(deepcopy=False) if counted(t)}
     try:
         _show_best(bar, setup, study)
         while ran < todo:
             trial = study.ask(distributions)
             values = {p.path: trial.params[p.path] for p in setup.parameters}
+            earlier = seen.get(params_key(values))
+            if earlier is not None:
+                _reuse(study, trial, earlier)
+                repeated += 1
+                if repeated >= MAX_REPEATED:
+                    print(
+                        f"note: the sampler proposed {repeated} already evaluated parameter "
+                        f"sets in a row; the study ends after {done + ran} of {trials} trials "
+                        "(a small or exhausted space)",
+                        file=sys.stderr,
+                    )
+                    break
+                continue
+            repeated = 0
             reason = invalid_reason(setup, values)
             if reason is not None:
                 # Refused by the block's own checks (q_min above q_max, ...): no run, no
@@ -417,6 +444,7 @@ def optimize(
                 study.tell(trial, values=score.values)
             else:
                 study.tell(trial, state=_state(score.state))
+            seen[params_key(values)] = study.get_trials(deepcopy=False)[trial.number]
             ran += 1
             bar.update(1)
             _show_best(bar, setup, study)
@@ -427,6 +455,33 @@ def optimize(
 
 # Sampled combinations in a row that the block may refuse before the study gives up.
 MAX_REFUSED = 500
+# Repeats of evaluated parameter sets in a row after which a study ends early.
+MAX_REPEATED = 100
+
+
+def params_key(values: dict[str, object]) -> str:
+    """A trial's parameters as a text that is equal exactly when the values are."""
+    return json.dumps({k: repr(v) for k, v in sorted(values.items())})
+
+
+def _reuse(study, trial, earlier) -> None:
+    """Tell `trial` (the parameters of `earlier` again) with `earlier`'s result, no run."""
+    import optuna
+
+    trial.set_user_attr("duplicate_of", earlier.number)
+    for key in ("values", "per_seed", "run_ids"):
+        if key in earlier.user_attrs:
+            trial.set_user_attr(key, earlier.user_attrs[key])
+    why = earlier.user_attrs.get("reason", "")
+    trial.set_user_attr(
+        "reason",
+        f"the parameters of trial {earlier.number} again: its result reused, no run"
+        + (f" ({why})" if why else ""),
+    )
+    if earlier.state == optuna.trial.TrialState.COMPLETE:
+        study.tell(trial, values=list(earlier.values))
+    else:
+        study.tell(trial, state=earlier.state)
 
 
 def invalid_reason(setup: TuneSetup, values: dict[str, object]) -> str | None:
@@ -466,11 +521,14 @@ def _show_best(bar, setup: TuneSetup, study) -> None:
 
 
 def complete_trials(study) -> list:
-    """The study's complete trials, in order."""
+    """The study's complete trials, in order, without the repeats of an earlier trial's
+    parameters (`optimize`): each evaluated parameter set once."""
     import optuna
 
     return [
-        t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE
+        t
+        for t in study.get_trials(deepcopy=False)
+        if t.state == optuna.trial.TrialState.COMPLETE and t.user_attrs.get("duplicate_of") is None
     ]
 
 
@@ -552,6 +610,7 @@ def trial_rows(setup: TuneSetup, study) -> list[dict]:
             row[p.path] = t.params.get(p.path)
         row["interrupted"] = bool(t.user_attrs.get("interrupted"))
         row["refused"] = bool(t.user_attrs.get("invalid"))  # no run; not counted
+        row["duplicate_of"] = t.user_attrs.get("duplicate_of")  # no run; not counted
         row["reason"] = t.user_attrs.get("reason", "")
         row["wall_time"] = t.user_attrs.get("wall_time")
         rows.append(row)
@@ -581,7 +640,8 @@ def best_yaml(setup: TuneSetup, best, held: HeldOut | None, total: int) -> str:
     lines = [f"# {setup.command}"] if setup.command else []
     lines.append(
         f"# selected trial {best.number} ({total} trials ran; combinations the block "
-        f"refused do not count); training seeds {seeds_text(setup.train_seeds)}: "
+        "refused and repeated parameter sets do not count); training seeds "
+        f"{seeds_text(setup.train_seeds)}: "
         + ", ".join(
             f"{o.text} = {v:.6g}" for o, v in zip(setup.objectives, best.values, strict=True)
         )
@@ -629,12 +689,46 @@ def number_text(x: float | None) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{x:.6g}"
 
 
-def summary(setup: TuneSetup, study, best, held: HeldOut | None) -> dict:
-    """tune.json: the settings, the selected trial and the held-out numbers."""
+def trial_counts(study) -> dict[str, int]:
+    """How many trials of each kind: COMPLETE, PRUNED, FAIL (run), REFUSED (by the
+    block, no run) and REPEATED (an earlier trial's parameters again, no run)."""
     counts: dict[str, int] = {}
     for t in study.get_trials(deepcopy=False):
-        key = "REFUSED" if t.user_attrs.get("invalid") else t.state.name
+        key = t.state.name
+        if t.user_attrs.get("invalid"):
+            key = "REFUSED"
+        elif t.user_attrs.get("duplicate_of") is not None:
+            key = "REPEATED"
         counts[key] = counts.get(key, 0) + 1
+    return counts
+
+
+def selected_values(setup: TuneSetup, best) -> dict[str, object]:
+    """Every scalar of the block's params at the selection (path -> value): the searched
+    ones as selected, the others as the study gives them."""
+    flat = flat_values(setup.defaults)
+    if best is not None:
+        flat.update({p.path: best.params[p.path] for p in setup.parameters})
+    return flat
+
+
+def is_default_selection(setup: TuneSetup, best) -> bool:
+    """Whether the selected trial's parameters are the block's defaults."""
+    if best is None:
+        return False
+    defaults = setup.default_values()
+    return all(best.params[p.path] == defaults[p.path] for p in setup.parameters)
+
+
+def broken_conditions(setup: TuneSetup, best) -> list[tuple[StabilityCondition, object]]:
+    """The stability conditions the selection breaks, with the selected value."""
+    values = selected_values(setup, best)
+    return [(c, values.get(c.path)) for c in setup.conditions if not c.holds(values.get(c.path))]
+
+
+def summary(setup: TuneSetup, study, best, held: HeldOut | None) -> dict:
+    """tune.json: the settings, the selected trial and the held-out numbers."""
+    counts = trial_counts(study)
     out: dict = {
         "settings": setup.settings(),
         "test_seeds": setup.test_seeds,
@@ -649,6 +743,11 @@ def summary(setup: TuneSetup, study, best, held: HeldOut | None) -> dict:
             "params": plain(values),
             "block_spec": block_spec_text(setup, values, label=setup.tuned_label()),
             "training": dict(zip([o.text for o in setup.objectives], best.values, strict=True)),
+            "is_default": is_default_selection(setup, best),
+            "broken_conditions": [
+                {"condition": c.text(), "value": plain(v)}
+                for c, v in broken_conditions(setup, best)
+            ],
         }
     if held is not None:
         out["held_out"] = {

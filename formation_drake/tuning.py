@@ -222,8 +222,15 @@ def search_space(
     defaults: object = None,
     where: str = "--space",
     block: str = "block",
+    bounds: Mapping[str, float] | None = None,
+    option: str = "--controller",
+    space_advice: str = "give ranges with --space FILE.yaml",
 ) -> list[Parameter]:
     """The parameters to search: the declared ranges, with `space` applied over them.
+
+    A declared range with a stability condition (`SearchRange.above`) starts above the
+    condition's bound in `bounds` (docs/tuning.md, "Stability conditions"), unless
+    `space` gives that parameter's `low` itself.
 
     Args:
         config_type: the block's config dataclass.
@@ -233,13 +240,19 @@ def search_space(
         defaults: an instance to take defaults from (None: the dataclass's).
         where: the prefix of error messages (``--space FILE``).
         block: the block's name, for error messages.
+        bounds: the scenario's disturbance bounds by channel (`scenario_disturbance_bounds`);
+            None: the stability conditions are not applied.
+        option: the option that names the block (``--controller``), for the error of a
+            block with nothing to search.
+        space_advice: how to give ranges with a space file, in that error.
 
     Raises:
         UserError: an unknown parameter, a bad range (low >= high, ...), a parameter
-            without any range, or nothing to search.
+            without any range, a stability bound above a range, or nothing to search.
     """
     leaves = config_leaves(config_type, defaults)
     ranges: dict[str, SearchRange | None] = {p: leaf.range for p, leaf in leaves.items()}
+    given_low: set[str] = set()
     for key, spec in (space or {}).items():
         key = str(key)
         targets = [key] if key in leaves else [p for p in leaves if p.startswith(f"{key}[")]
@@ -252,6 +265,14 @@ def search_space(
             )
         for path in targets:
             ranges[path] = _range_from(spec, leaves[path].range, f"{where}: {path}")
+            if isinstance(spec, list) or (isinstance(spec, dict) and "low" in spec):
+                given_low.add(path)
+    if bounds is not None:
+        for c in stability_conditions(config_type, defaults, bounds):
+            r = ranges.get(c.path)
+            if r is None or r.choices or c.path in given_low:
+                continue
+            ranges[c.path] = c.respected_by(r, f"{where}: {c.path}")
     params = [
         Parameter(path, r, leaves[path].default) for path, r in ranges.items() if r is not None
     ]
@@ -264,12 +285,139 @@ def search_space(
         if p.range.integer is False and kind is int and not p.range.choices:
             raise UserError(f"{where}: {p.path}: is an integer parameter; add integer: true")
     if not params:
+        names = _field_names(leaves)
+        short = (
+            f"params={{{names[0]!r}: (default, low, high)}} in its @block, or " if names else ""
+        )
         raise UserError(
-            f"--controller: block {block!r} declares no search range for any of its "
-            f"parameters ({', '.join(_field_names(leaves)) or 'none'}); give ranges with "
-            "--space FILE.yaml (docs/tuning.md)"
+            f"{option}: block {block!r} declares no search range for any of its "
+            f"parameters ({', '.join(names) or 'none'}); declare them ({short}"
+            f"searchable(low, high) in its config) or {space_advice} (docs/tuning.md)"
         )
     return params
+
+
+# ---------------------------------------------------------------- stability conditions
+
+# The channels of a two-channel list field (constant_gain, boundary_layer), by index.
+CHANNELS = ("linear", "angular")
+CHANNEL_UNITS = {"linear": "m/s^2", "angular": "rad/s^2"}
+STABILITY_DOCS = 'docs/fuzzy_gain.md, "Why q_min and q_max"'
+
+
+def scenario_disturbance_bounds(scenario: object) -> dict[str, float]:
+    """Each channel's disturbance bound in a scenario: ``{"linear": D_v, "angular": D_w}``.
+
+    `formation_drake.laws.fuzzy.disturbance_bounds` of the scenario's robot with the
+    paper's |d_R + d_L|, |d_R - d_L| <= 2 N m times ``disturbance.scale``
+    (docs/fuzzy_gain.md, "Why q_min and q_max").
+
+    Args:
+        scenario: a validated `formation_drake.scenario.Scenario` (overrides applied).
+    """
+    from formation_drake.laws.fuzzy import disturbance_bounds
+
+    p = scenario.robot
+    peak = 2.0 * abs(float(scenario.disturbance.scale))
+    linear, angular = disturbance_bounds(
+        p.mass, p.inertia, p.wheel_inertia, p.wheel_radius, p.half_wheelbase, peak, peak
+    )
+    return {"linear": float(linear), "angular": float(angular)}
+
+
+def channel_of(path: str) -> str | None:
+    """The speed channel a parameter belongs to: the last ``linear``/``angular`` part of
+    its path (``fuzzy.angular.q_min``), else element 0/1 of a list (``constant_gain[1]``
+    is angular); None if neither."""
+    parts = [p for p in re.split(r"[.\[\]]+", path) if p]
+    for part in reversed(parts):
+        if part in CHANNELS:
+            return part
+    m = re.search(r"\[(\d+)\]$", path)
+    if m and int(m.group(1)) < len(CHANNELS):
+        return CHANNELS[int(m.group(1))]
+    return None
+
+
+@dataclass(frozen=True)
+class StabilityCondition:
+    """A parameter that must exceed a bound: ``fuzzy.linear.q_min > 0.5 m/s^2``.
+
+    Args:
+        path: the parameter (as in the search space).
+        bound: the value it must exceed.
+        channel: the speed channel (``linear`` or ``angular``).
+        name: the condition's name (`SearchRange.above`).
+    """
+
+    path: str
+    bound: float
+    channel: str
+    name: str = "disturbance_bound"
+
+    @property
+    def unit(self) -> str:
+        """The bound's unit (the channel's acceleration)."""
+        return CHANNEL_UNITS[self.channel]
+
+    def holds(self, value: object) -> bool:
+        """Whether `value` exceeds the bound."""
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return False
+        return float(value) > self.bound
+
+    def text(self) -> str:
+        """``fuzzy.linear.q_min > 0.5 m/s^2 (the linear channel's disturbance bound)``."""
+        return (
+            f"{self.path} > {self.bound:.4g} {self.unit} (the {self.channel} channel's "
+            f"disturbance bound; {STABILITY_DOCS})"
+        )
+
+    def respected_by(self, r: SearchRange, where: str) -> SearchRange:
+        """`r` with its low end raised just above the bound (unchanged if already above).
+
+        Raises:
+            UserError: the bound is not below the range's high end.
+        """
+        if r.low > self.bound:
+            return r
+        if not self.bound < r.high:
+            raise UserError(
+                f"{where}: the scenario's {self.channel} disturbance bound "
+                f"{self.bound:.4g} {self.unit}, which this parameter must exceed, is not "
+                f"below the searched high {r.high:g}; give a range with --space "
+                "(docs/tuning.md)"
+            )
+        low = math.nextafter(self.bound, math.inf)
+        return dataclasses.replace(r, low=max(low, math.nextafter(0.0, 1.0)))
+
+
+def stability_conditions(
+    config_type: type, defaults: object, bounds: Mapping[str, float]
+) -> list[StabilityCondition]:
+    """The stability conditions of a config's parameters (`SearchRange.above`), with the
+    bounds of the scenario (`scenario_disturbance_bounds`), searched or not.
+
+    Raises:
+        UserError: a condition of an unknown name, or on a parameter of no channel.
+    """
+    out = []
+    for path, leaf in config_leaves(config_type, defaults).items():
+        name = leaf.range.above if leaf.range is not None else ""
+        if not name:
+            continue
+        if name != "disturbance_bound":
+            raise UserError(
+                f"{path}: unknown stability condition {name!r} (known: disturbance_bound)"
+            )
+        channel = channel_of(path)
+        if channel is None:
+            raise UserError(
+                f"{path}: declares above='disturbance_bound' but names no channel (a "
+                "'linear' or 'angular' part of its path, or element 0/1 of a list)"
+            )
+        out.append(StabilityCondition(path, float(bounds[channel]), channel, name))
+    return out
 
 
 def _field_names(leaves: Mapping[str, _Leaf]) -> list[str]:

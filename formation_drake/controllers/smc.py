@@ -54,7 +54,8 @@ class SmcConfig(SlidingModeConfig):
     # Constant switching gains [q_v, q_w] [m/s^2, rad/s^2]; the defaults are the fuzzy
     # scheduler's q_max of each channel (the worst-case gain its rules may reach).
     constant_gain: list[float] = field(
-        default_factory=lambda: list(DEFAULT_GAINS), metadata=searchable(0.1, 100.0, log=True)
+        default_factory=lambda: list(DEFAULT_GAINS),
+        metadata=searchable(0.1, 100.0, log=True, above="disturbance_bound"),
     )
 
     def validate(self, prefix: str) -> None:

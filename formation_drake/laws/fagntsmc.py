@@ -123,7 +123,10 @@ class FagntsmcGains:
     # Leakage rate pulling K back to K_min (>= 0) [1/s]; rule: 1/(0.5 s) = 2.
     leak: float = field(default=1.0 / ADAPT_TIME, metadata=searchable(0.1, 20.0, log=True))
     # Lower bound of the projected switching gain (= fuzzy q_min, > the bound 0.5 m/s^2).
-    K_min: float = field(default=_LINEAR["K_min"], metadata=searchable(0.1, 50.0, log=True))
+    K_min: float = field(
+        default=_LINEAR["K_min"],
+        metadata=searchable(0.1, 50.0, log=True, above="disturbance_bound"),
+    )
     # Upper bound of the projected switching gain (= fuzzy q_max).
     K_max: float = field(default=_LINEAR["K_max"], metadata=searchable(0.5, 100.0, log=True))
     # Initial switching gain K(0), in [K_min, K_max]; rule: K0 = K_min.

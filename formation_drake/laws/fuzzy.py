@@ -160,7 +160,9 @@ class FuzzyChannel:
     # by a 2-input rule base.
     sdot_scale: float = 5.0
     # Gain at output 0; must exceed the channel's disturbance bound [m/s^2 or rad/s^2].
-    q_min: float = field(default=0.6, metadata=searchable(0.1, 50.0, log=True))
+    q_min: float = field(
+        default=0.6, metadata=searchable(0.1, 50.0, log=True, above="disturbance_bound")
+    )
     # Gain at output 1; bounds the chattering amplitude [m/s^2 or rad/s^2].
     q_max: float = field(default=3.0, metadata=searchable(0.5, 100.0, log=True))
 
