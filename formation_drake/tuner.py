@@ -837,6 +837,12 @@ def run_study(
     if best is not None and held_out:
         held = evaluate_held_out(setup, dict(best.params), evaluate)
     info = write_outputs(setup, study, out, best, held)
+    for c, value in broken_conditions(setup, best):
+        print(
+            f"warning: the selection breaks a stability condition: {c.path} = "
+            f"{value_text(value)} does not exceed {c.text().split(' > ', 1)[1]}",
+            file=sys.stderr,
+        )
     return StudyResult(study, best, held, info)
 
 
