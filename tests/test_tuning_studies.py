@@ -200,13 +200,13 @@ def _evaluator(objective, calls):
     return evaluate
 
 
-def test_a_repeated_parameter_set_reuses_its_result_without_a_run_or_budget(
-    tmp_path, monkeypatch
-):
+def test_a_repeated_parameter_set_reuses_its_result_without_a_run_or_budget(tmp_path, monkeypatch):
     space = tmp_path / "space.yaml"
     # Three values of k_x (the default 3.0 among them), nothing else searched.
     others = ("k_y", "k_theta", "kp_v", "ki_v", "kp_w", "ki_w")
-    space.write_text("k_x: {choices: [1.0, 2.0, 3.0]}\n" + "".join(f"{k}: false\n" for k in others))
+    space.write_text(
+        "k_x: {choices: [1.0, 2.0, 3.0]}\n" + "".join(f"{k}: false\n" for k in others)
+    )
     setup = _setup(KANAYAMA, space=space)
     study, _ = tuner.open_study(setup, f"sqlite:///{tmp_path / 'study.db'}", 0, 6)
     calls = []
@@ -393,9 +393,11 @@ def test_the_page_names_a_default_selection_and_shows_pruning_reasons(tmp_path):
     lead = re.search(r'<p class="lead">(.*?)</p>', html).group(1)
     assert "these are the block&#x27;s defaults" in lead
     # Two objectives: the Pareto front is the first figure, before any table.
-    assert html.index('<img src="pareto.png"') < html.index("<img") + 1
+    assert html.index("<img") == html.index('<img src="pareto.png"')
     assert html.index('<img src="pareto.png"') < html.index("<table")
-    pruned = [t for t in study.trials if t.state.name == "PRUNED" and "invalid" not in t.user_attrs]
+    pruned = [
+        t for t in study.trials if t.state.name == "PRUNED" and "invalid" not in t.user_attrs
+    ]
     assert pruned, "the objective prunes trials with q_min above 2"
     section = html[html.index('id="reasons"') :]
     for t in pruned:
