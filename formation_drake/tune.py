@@ -270,6 +270,7 @@ def prepare(
     from formation_drake.builder import check_blocks
     from formation_drake.configs import to_raw
     from formation_drake.preflight import check_scenario
+    from formation_drake.registry import block_config as build_config
     from formation_drake.registry import file_texts, resolve_option
     from formation_drake.run_spec import RunSpec
     from formation_drake.scenario import load_scenario
@@ -311,9 +312,13 @@ def prepare(
         files,
     )
     try:
-        bounds = scenario_disturbance_bounds(prepare_scenario(probe))
+        probed = prepare_scenario(probe)
+        # The block's params as every run has them (--set and --actual-environment too).
+        entry = resolve_option("--controller", "controller", tuned.spec)
+        as_run = to_raw(build_config(entry, probed.controller.params, "controller.params"))
     except UserError as e:
         raise UserError(f"--controller: {e}") from None
+    bounds = scenario_disturbance_bounds(probed)
     parameters = search_space(
         tuned.config, mapping, tuned.instance, where, tuned.name, bounds, option, space_advice
     )
@@ -340,6 +345,7 @@ def prepare(
         label=tuned.label,
         allow_unsafe=args.allow_unsafe,
         conditions=stability_conditions(tuned.config, tuned.instance, bounds),
+        run_params=as_run,
     )
     # The block is built once at its defaults, so that a bad block fails here, not in
     # every trial. A sampled combination the block refuses (q_min above q_max, say)

@@ -63,6 +63,8 @@ class TuneSetup:
         conditions: the block's stability conditions with the scenario's bounds
             (`tuning.stability_conditions`), searched parameters or not: the page warns
             when the selection breaks one.
+        run_params: the block's params as every run has them before the sampled values
+            (`defaults` with the overrides applied; {}: `defaults`).
     """
 
     scenario: str
@@ -82,6 +84,7 @@ class TuneSetup:
     label: str | None = None
     allow_unsafe: bool = False
     conditions: list[StabilityCondition] = field(default_factory=list)
+    run_params: dict = field(default_factory=dict)
 
     def settings(self) -> dict:
         """What makes two studies the same study (checked when one is resumed)."""
@@ -706,7 +709,7 @@ def trial_counts(study) -> dict[str, int]:
 def selected_values(setup: TuneSetup, best) -> dict[str, object]:
     """Every scalar of the block's params at the selection (path -> value): the searched
     ones as selected, the others as the study gives them."""
-    flat = flat_values(setup.defaults)
+    flat = flat_values(setup.run_params or setup.defaults)
     if best is not None:
         flat.update({p.path: best.params[p.path] for p in setup.parameters})
     return flat

@@ -314,6 +314,19 @@ def test_a_space_file_may_widen_a_range_below_the_bound(tmp_path):
     assert _param(setup, "fuzzy.angular.q_min").range.low > ANGULAR_BOUND  # only high given
 
 
+def test_a_value_set_below_the_bound_is_a_broken_condition():
+    sets = ["--set", "controller.params.fuzzy.linear.q_min=0.3"]
+    setup = _setup("fsmc", *sets, "--set", "controller.params.fuzzy.linear.q_max=3")
+    assert "fuzzy.linear.q_min" not in {p.path for p in setup.parameters}  # fixed by --set
+
+    class Selected:  # a selection at the defaults of the searched parameters
+        number, params = 0, setup.default_values()
+
+    ((condition, value),) = tuner.broken_conditions(setup, Selected())
+    assert (condition.path, value) == ("fuzzy.linear.q_min", 0.3)
+    assert math.isclose(condition.bound, LINEAR_BOUND, rel_tol=1e-12)
+
+
 def test_a_bound_above_the_whole_range_is_one_line(capsys):
     # Twenty times the disturbance: the angular bound 102.6 rad/s^2 exceeds q_min's 50.
     argv = ["triangle_line", "--controller", "fsmc", "--set", "disturbance.scale=20", *SETS]

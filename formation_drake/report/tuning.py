@@ -370,7 +370,7 @@ def condition_warnings(setup, best) -> list[str]:
         f"The selection breaks a stability condition: {c.path} = {_cell(v)} does not "
         f"exceed the {c.channel} channel's disturbance bound {c.bound:.4g} {c.unit} "
         f'(docs/fuzzy_gain.md, "Why q_min and q_max"), so sliding is not guaranteed; '
-        "the --space file widened its range below the bound."
+        "only a --space range reaching below the bound, or a --set of it, puts it there."
         for c, v in broken_conditions(setup, best)
     ]
 
