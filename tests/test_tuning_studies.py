@@ -211,7 +211,7 @@ def test_a_repeated_parameter_set_reuses_its_result_without_a_run_or_budget(tmp_
     study, _ = tuner.open_study(setup, f"sqlite:///{tmp_path / 'study.db'}", 0, 6)
     calls = []
     evaluate = _evaluator(lambda s: {"mean.ave_c": float(s.controller.params["k_x"])}, calls)
-    monkeypatch.setattr(tuner, "MAX_REPEATED", 15)
+    monkeypatch.setattr(tuner, "MAX_REPEATED", 15, raising=False)
     ran = tuner.optimize(setup, study, 6, evaluate, progress=False)
     # Only three distinct sets exist: each runs once, then the sampler only repeats.
     assert ran == 3 and len(calls) == 3
@@ -327,10 +327,15 @@ def test_a_value_set_below_the_bound_is_a_broken_condition():
     assert math.isclose(condition.bound, LINEAR_BOUND, rel_tol=1e-12)
 
 
-def test_a_bound_above_the_whole_range_is_one_line(capsys):
+def test_a_bound_above_the_whole_range_is_one_line(tmp_path, capsys, monkeypatch):
+    def no_runs(*args, **kwargs):
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(tuner, "run_many", no_runs)
     # Twenty times the disturbance: the angular bound 102.6 rad/s^2 exceeds q_min's 50.
     argv = ["triangle_line", "--controller", "fsmc", "--set", "disturbance.scale=20", *SETS]
-    assert tune.main([*argv, "--workers", "0"]) == 2
+    argv += ["--trials", "1", "--seeds", "1", "--test-seeds", "1", "--duration", "1"]
+    assert tune.main([*argv, "--workers", "0", "--out", str(tmp_path / "study")]) == 2
     assert _error_line(capsys) == (
         "error: --space: fuzzy.angular.q_min: the scenario's angular disturbance bound "
         "102.6 rad/s^2, which this parameter must exceed, is not below the searched high "
@@ -402,7 +407,7 @@ def test_the_page_names_a_default_selection_and_shows_pruning_reasons(tmp_path):
     out.mkdir()
     tuner.write_outputs(setup, study, out, best, None)
     html = (out / "index.html").read_text()
-    assert best.number == 0 and tuner.is_default_selection(setup, best)
+    assert best.number == 0 and best.params == setup.default_values()
     lead = re.search(r'<p class="lead">(.*?)</p>', html).group(1)
     assert "these are the block&#x27;s defaults" in lead
     # Two objectives: the Pareto front is the first figure, before any table.
@@ -461,7 +466,8 @@ def test_tuning_figures_read_at_page_width(tmp_path, monkeypatch):
     )
     assert {"history.png", "slices.png", "pareto.png", "importances.png"} <= set(saved)
     width, first_height = _page_widths()
-    main = report.main_figure(setup)
+    # The page's first figure is the one under its height limit.
+    main = re.search(r'<img src="([^"]+)"', (out / "index.html").read_text()).group(1)
     for name, (fig, texts, _) in saved.items():
         h, w = matplotlib.image.imread(out / name).shape[:2]
         shown = min(w, width, w * first_height / h if name == main else w)
