@@ -27,7 +27,7 @@ import yaml
 from formation_drake.atomic_io import write_json, write_text
 from formation_drake.batch import STATUS_OK, RunSpec, run_many
 from formation_drake.errors import UserError
-from formation_drake.tuning import (
+from formation_drake.tuning import (  # noqa: F401 (trial helpers used as tuner.<name>)
     COMPLETE,
     FAIL,
     PRUNED,
@@ -36,10 +36,16 @@ from formation_drake.tuning import (
     Parameter,
     StabilityCondition,
     TrialScore,
+    broken_conditions,
+    complete_trials,
+    counted,
     flat_values,
+    is_default_selection,
     knee_point,
     params_tree,
     score_trial,
+    selected_values,
+    trial_counts,
 )
 
 
@@ -285,23 +291,6 @@ def make_sampler(setup: TuneSetup, seed: int, trials: int, offset: int):
     return optuna.samplers.NSGAIISampler(seed=seed + offset, population_size=population)
 
 
-def counted(trial) -> bool:
-    """Whether a trial counts against the budget: finished, not interrupted, not refused
-    by the block and not a repeat of an earlier trial's parameters (`optimize`)."""
-    import optuna
-
-    state = trial.state
-    if state == optuna.trial.TrialState.FAIL and trial.user_attrs.get("interrupted"):
-        return False
-    if trial.user_attrs.get("invalid") or trial.user_attrs.get("duplicate_of") is not None:
-        return False
-    return state in (
-        optuna.trial.TrialState.COMPLETE,
-        optuna.trial.TrialState.PRUNED,
-        optuna.trial.TrialState.FAIL,
-    )
-
-
 def recover_interrupted(study) -> int:
     """Fail trials left running by a killed session and queue their params again.
 
@@ -523,18 +512,6 @@ def _show_best(bar, setup: TuneSetup, study) -> None:
         bar.set_postfix_str(f"Pareto front: {front} trial(s)", refresh=False)
 
 
-def complete_trials(study) -> list:
-    """The study's complete trials, in order, without the repeats of an earlier trial's
-    parameters (`optimize`): each evaluated parameter set once."""
-    import optuna
-
-    return [
-        t
-        for t in study.get_trials(deepcopy=False)
-        if t.state == optuna.trial.TrialState.COMPLETE and t.user_attrs.get("duplicate_of") is None
-    ]
-
-
 def select_best(setup: TuneSetup, study):
     """The selected trial: the best complete one (one objective), else the Pareto
     trial nearest the ideal point (`tuning.knee_point`); None if none completed."""
@@ -690,43 +667,6 @@ def run_command(setup: TuneSetup, seed: int, spec: str = "best.yaml") -> str:
 
 def number_text(x: float | None) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{x:.6g}"
-
-
-def trial_counts(study) -> dict[str, int]:
-    """How many trials of each kind: COMPLETE, PRUNED, FAIL (run), REFUSED (by the
-    block, no run) and REPEATED (an earlier trial's parameters again, no run)."""
-    counts: dict[str, int] = {}
-    for t in study.get_trials(deepcopy=False):
-        key = t.state.name
-        if t.user_attrs.get("invalid"):
-            key = "REFUSED"
-        elif t.user_attrs.get("duplicate_of") is not None:
-            key = "REPEATED"
-        counts[key] = counts.get(key, 0) + 1
-    return counts
-
-
-def selected_values(setup: TuneSetup, best) -> dict[str, object]:
-    """Every scalar of the block's params at the selection (path -> value): the searched
-    ones as selected, the others as the study gives them."""
-    flat = flat_values(setup.run_params or setup.defaults)
-    if best is not None:
-        flat.update({p.path: best.params[p.path] for p in setup.parameters})
-    return flat
-
-
-def is_default_selection(setup: TuneSetup, best) -> bool:
-    """Whether the selected trial's parameters are the block's defaults."""
-    if best is None:
-        return False
-    defaults = setup.default_values()
-    return all(best.params[p.path] == defaults[p.path] for p in setup.parameters)
-
-
-def broken_conditions(setup: TuneSetup, best) -> list[tuple[StabilityCondition, object]]:
-    """The stability conditions the selection breaks, with the selected value."""
-    values = selected_values(setup, best)
-    return [(c, values.get(c.path)) for c in setup.conditions if not c.holds(values.get(c.path))]
 
 
 def summary(setup: TuneSetup, study, best, held: HeldOut | None) -> dict:

@@ -26,6 +26,7 @@ import typing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import yaml
 
@@ -33,6 +34,9 @@ from formation_drake.blocks import SEARCH_METADATA, SearchRange
 from formation_drake.errors import UserError
 from formation_drake.metrics import DISPLAY, PER_ROBOT_METRICS
 from formation_drake.safety import SAFETY_KEYS
+
+if TYPE_CHECKING:  # the study's setup, a verb-level type; only its fields are read here
+    from formation_drake.tuner import TuneSetup
 
 # The scalar entries of metrics.json's "formation" group (metrics.compute_metrics).
 FORMATION_METRICS = (
@@ -755,3 +759,102 @@ def knee_point(points: Sequence[Sequence[float]], maximize: Sequence[bool]) -> i
 
     best = min(range(len(front)), key=lambda k: (distance(signed[k]), front[k]))
     return front[best]
+
+
+# ------------------------------------------------------------- trials of a study
+
+
+def counted(trial) -> bool:
+    """Whether a trial counts against the budget: finished, not interrupted, not refused
+    by the block and not a repeat of an earlier trial's parameters (docs/tuning.md,
+    "Repeated parameters").
+
+    Args:
+        trial: an Optuna trial (FrozenTrial).
+    """
+    import optuna
+
+    state = trial.state
+    if state == optuna.trial.TrialState.FAIL and trial.user_attrs.get("interrupted"):
+        return False
+    if trial.user_attrs.get("invalid") or trial.user_attrs.get("duplicate_of") is not None:
+        return False
+    return state in (
+        optuna.trial.TrialState.COMPLETE,
+        optuna.trial.TrialState.PRUNED,
+        optuna.trial.TrialState.FAIL,
+    )
+
+
+def complete_trials(study) -> list:
+    """The study's complete trials, in order, without the repeats of an earlier trial's
+    parameters: each evaluated parameter set once (docs/tuning.md, "Repeated parameters").
+
+    Args:
+        study: the Optuna study.
+    """
+    import optuna
+
+    return [
+        t
+        for t in study.get_trials(deepcopy=False)
+        if t.state == optuna.trial.TrialState.COMPLETE and t.user_attrs.get("duplicate_of") is None
+    ]
+
+
+def trial_counts(study) -> dict[str, int]:
+    """How many trials of each kind: COMPLETE, PRUNED, FAIL (run), REFUSED (by the
+    block, no run) and REPEATED (an earlier trial's parameters again, no run).
+
+    Args:
+        study: the Optuna study.
+    """
+    counts: dict[str, int] = {}
+    for t in study.get_trials(deepcopy=False):
+        key = t.state.name
+        if t.user_attrs.get("invalid"):
+            key = "REFUSED"
+        elif t.user_attrs.get("duplicate_of") is not None:
+            key = "REPEATED"
+        counts[key] = counts.get(key, 0) + 1
+    return counts
+
+
+def selected_values(setup: TuneSetup, best) -> dict[str, object]:
+    """Every scalar of the block's params at the selection (path -> value): the searched
+    ones as selected, the others as the runs have them (overrides applied).
+
+    Args:
+        setup: the study's setup.
+        best: the selected trial (None: the block's params alone).
+    """
+    flat = flat_values(setup.run_params or setup.defaults)
+    if best is not None:
+        flat.update({p.path: best.params[p.path] for p in setup.parameters})
+    return flat
+
+
+def is_default_selection(setup: TuneSetup, best) -> bool:
+    """Whether the selected trial's parameters are the block's defaults (docs/tuning.md,
+    "Outputs").
+
+    Args:
+        setup: the study's setup.
+        best: the selected trial (None: False).
+    """
+    if best is None:
+        return False
+    defaults = setup.default_values()
+    return all(best.params[p.path] == defaults[p.path] for p in setup.parameters)
+
+
+def broken_conditions(setup: TuneSetup, best) -> list[tuple[StabilityCondition, object]]:
+    """The stability conditions the selection breaks, with the selected value
+    (docs/tuning.md, "Stability conditions").
+
+    Args:
+        setup: the study's setup (its `conditions`).
+        best: the selected trial (None: the block's params alone).
+    """
+    values = selected_values(setup, best)
+    return [(c, values.get(c.path)) for c in setup.conditions if not c.holds(values.get(c.path))]

@@ -97,7 +97,7 @@ def _objective_label(setup, k: int = 0) -> str:
 
 def _evaluated(study) -> list:
     """The complete trials that ran (not a repeat of an earlier trial's parameters)."""
-    from formation_drake.tuner import complete_trials
+    from formation_drake.tuning import complete_trials
 
     return complete_trials(study)
 
@@ -344,7 +344,7 @@ MAX_REASON_ROWS = 40
 def selection_text(setup, study, best) -> str:
     """One sentence on the selection: which trial, of how many, and whether it is the
     block's defaults."""
-    from formation_drake.tuner import counted, is_default_selection, trial_counts
+    from formation_drake.tuning import counted, is_default_selection, trial_counts
 
     counts = trial_counts(study)
     ran = sum(counted(t) for t in study.get_trials(deepcopy=False))
@@ -362,7 +362,7 @@ def selection_text(setup, study, best) -> str:
 
 def condition_warnings(setup, best) -> list[str]:
     """One line per stability condition the selection breaks (docs/tuning.md)."""
-    from formation_drake.tuner import broken_conditions
+    from formation_drake.tuning import broken_conditions
 
     if best is None:
         return []
@@ -408,7 +408,7 @@ def write_tuning_page(
 
     `best_spec` is the selected block spec as written to best.yaml (the study renders it).
     """
-    from formation_drake.tuner import trial_counts
+    from formation_drake.tuning import trial_counts
 
     counts = trial_counts(study)
     seeds = setup.train_seeds
