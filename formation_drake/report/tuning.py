@@ -77,11 +77,12 @@ def _selected_mark(ax, x: float, y: float, size: float = 14) -> None:
     )
 
 
-def _auto_log(set_scale, values) -> None:
-    """A log axis when the values are positive and span more than a factor of 30."""
+def _auto_log(axis, values) -> None:
+    """A log axis (`_log_ticks`) when the values are positive and span more than a factor
+    of 30."""
     v = [x for x in values if x is not None and math.isfinite(x)]
     if v and min(v) > 0 and max(v) / min(v) > 30:
-        set_scale("log")
+        _log_ticks(axis, v)
 
 
 def _objective_label(setup, k: int = 0) -> str:
@@ -138,7 +139,7 @@ def history_figure(setup, study, path: Path, best=None) -> None:
         ]
         if bad:
             ax.plot(bad, [top] * len(bad), marker, color=colours.BAND, label=label)
-    _auto_log(ax.set_yscale, ys)
+    _auto_log(ax.yaxis, ys)
     from matplotlib.ticker import MaxNLocator
 
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -231,7 +232,7 @@ def slices_figure(setup, study, path: Path, best=None) -> bool:
             _selected_mark(ax, best.params[p.path], best.values[0])
         if p.range.log:
             _log_ticks(ax.xaxis, xs)
-        _auto_log(ax.set_yscale, ys)
+        _auto_log(ax.yaxis, ys)
         ax.set_xlabel(f"{p.path} [block units]")
         ax.set_ylabel(setup.objectives[0].text)
         ax.grid(alpha=0.3)
@@ -253,17 +254,21 @@ def slices_figure(setup, study, path: Path, best=None) -> bool:
 
 
 def _log_ticks(axis, values) -> None:
-    """A log scale with labelled ticks at 1, 2, 5 x 10^k when the values span at most two
-    decades (at 10^k beyond), so that every panel has labels and none overlap."""
+    """A log scale on `axis` with labelled ticks at 1, 2, 5 x 10^k when the values span
+    at most two decades (at 10^k beyond) and unlabelled minor ticks, so that every panel
+    has labels and none overlap."""
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-    axis.axes.set_xscale("log")
+    if axis is axis.axes.xaxis:
+        axis.axes.set_xscale("log")
+    else:
+        axis.axes.set_yscale("log")
     v = [x for x in values if isinstance(x, int | float) and x > 0]
     decades = math.log10(max(v) / min(v)) if v else 0.0
     subs = (1.0, 2.0, 5.0) if decades <= 2 else (1.0,)
     axis.set_major_locator(LogLocator(base=10.0, subs=subs))
     axis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
-    axis.set_minor_formatter(NullFormatter())  # labelled minor ticks overlap
+    axis.set_minor_formatter(NullFormatter())
 
 
 def pareto_figure(setup, study, path: Path, best=None) -> bool:
@@ -288,8 +293,8 @@ def pareto_figure(setup, study, path: Path, best=None) -> bool:
     )
     if best is not None:
         _selected_mark(ax, best.values[0], best.values[1], size=18)
-    _auto_log(ax.set_xscale, [p[0] for p in pts])
-    _auto_log(ax.set_yscale, [p[1] for p in pts])
+    _auto_log(ax.xaxis, [p[0] for p in pts])
+    _auto_log(ax.yaxis, [p[1] for p in pts])
     ax.set_xlabel(_objective_label(setup, 0))
     ax.set_ylabel(_objective_label(setup, 1))
     ax.set_title(f"{setup.name} on {Path(setup.scenario).stem}: Pareto front")
