@@ -419,7 +419,7 @@ def test_the_page_names_a_default_selection_and_shows_pruning_reasons(tmp_path):
     assert pruned, "the objective prunes trials with q_min above 2"
     section = html[html.index('id="reasons"') :]
     for t in pruned:
-        assert f"<tr><td>{t.number}</td><td>PRUNED</td>" in section
+        assert f'<tr><td>{t.number}</td><td style="text-align: left">PRUNED</td>' in section
         assert "seed 1000: safety violation (docs/safety.md)" in section
 
 

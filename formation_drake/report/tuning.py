@@ -399,7 +399,13 @@ def reasons_html(study) -> str:
     shown = rows[:MAX_REASON_ROWS]
     more = len(rows) - len(shown)
     note = f"<p>{more} more in trials.csv.</p>" if more else ""
-    return _table(["trial", "state", "reason"], shown) + note
+    left = ' style="text-align: left"'  # text columns read from the left
+    body = "".join(
+        f"<tr><td>{n}</td><td{left}>{esc(state)}</td><td{left}>{esc(why)}</td></tr>"
+        for n, state, why in shown
+    )
+    head = f"<tr><th>trial</th><th{left}>state</th><th{left}>reason</th></tr>"
+    return f"<table>{head}{body}</table>{note}"
 
 
 def write_tuning_page(
