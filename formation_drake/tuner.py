@@ -27,18 +27,25 @@ import yaml
 from formation_drake.atomic_io import write_json, write_text
 from formation_drake.batch import STATUS_OK, RunSpec, run_many
 from formation_drake.errors import UserError
-from formation_drake.tuning import (
+from formation_drake.tuning import (  # noqa: F401 (trial helpers used as tuner.<name>)
     COMPLETE,
     FAIL,
     PRUNED,
     Constraint,
     Objective,
     Parameter,
+    StabilityCondition,
     TrialScore,
+    broken_conditions,
+    complete_trials,
+    counted,
     flat_values,
+    is_default_selection,
     knee_point,
     params_tree,
     score_trial,
+    selected_values,
+    trial_counts,
 )
 
 
@@ -59,6 +66,11 @@ class TuneSetup:
         overrides: scenario overrides of every run (environment, --set, plant).
         block_files: block files shipped with every run (`registry.file_texts`).
         command: the command line, for the outputs.
+        conditions: the block's stability conditions with the scenario's bounds
+            (`tuning.stability_conditions`), searched parameters or not: the page warns
+            when the selection breaks one.
+        run_params: the block's params as every run has them before the sampled values
+            (`defaults` with the overrides applied; {}: `defaults`).
     """
 
     scenario: str
@@ -77,6 +89,8 @@ class TuneSetup:
     given_params: dict = field(default_factory=dict)
     label: str | None = None
     allow_unsafe: bool = False
+    conditions: list[StabilityCondition] = field(default_factory=list)
+    run_params: dict = field(default_factory=dict)
 
     def settings(self) -> dict:
         """What makes two studies the same study (checked when one is resumed)."""
@@ -277,22 +291,6 @@ def make_sampler(setup: TuneSetup, seed: int, trials: int, offset: int):
     return optuna.samplers.NSGAIISampler(seed=seed + offset, population_size=population)
 
 
-def counted(trial) -> bool:
-    """Whether a trial counts against the budget (finished, not interrupted)."""
-    import optuna
-
-    state = trial.state
-    if state == optuna.trial.TrialState.FAIL and trial.user_attrs.get("interrupted"):
-        return False
-    if trial.user_attrs.get("invalid"):
-        return False
-    return state in (
-        optuna.trial.TrialState.COMPLETE,
-        optuna.trial.TrialState.PRUNED,
-        optuna.trial.TrialState.FAIL,
-    )
-
-
 def recover_interrupted(study) -> int:
     """Fail trials left running by a killed session and queue their params again.
 
@@ -366,6 +364,12 @@ def optimize(
     (`tuning.score_trial`) and tells the study at once, so that a finished trial is in
     the storage before the next starts. Ctrl-C marks the running trial as interrupted
     (failed, queued again on resume) and re-raises.
+
+    A sampled set of parameters that an earlier trial already ran (NSGA-II repeats
+    parents) reuses that trial's result: it is told to the study with the same state and
+    values, marked ``duplicate_of``, and neither runs nor counts against the budget
+    (docs/tuning.md, "Repeated parameters"). After MAX_REPEATED repeats in a row the
+    sampler is taken to have nothing new to offer and the study ends early.
     """
     from tqdm import tqdm
 
@@ -380,12 +384,27 @@ def optimize(
         disable=not progress or None,
         dynamic_ncols=True,
     )
-    ran = refused = 0
+    ran = refused = repeated = 0
+    seen = {params_key(t.params): t for t in study.get_trials(deepcopy=False) if counted(t)}
     try:
         _show_best(bar, setup, study)
         while ran < todo:
             trial = study.ask(distributions)
             values = {p.path: trial.params[p.path] for p in setup.parameters}
+            earlier = seen.get(params_key(values))
+            if earlier is not None:
+                _reuse(study, trial, earlier)
+                repeated += 1
+                if repeated >= MAX_REPEATED:
+                    print(
+                        f"note: the sampler proposed {repeated} already evaluated parameter "
+                        f"sets in a row; the study ends after {done + ran} of {trials} trials "
+                        "(a small or exhausted space)",
+                        file=sys.stderr,
+                    )
+                    break
+                continue
+            repeated = 0
             reason = invalid_reason(setup, values)
             if reason is not None:
                 # Refused by the block's own checks (q_min above q_max, ...): no run, no
@@ -417,6 +436,7 @@ def optimize(
                 study.tell(trial, values=score.values)
             else:
                 study.tell(trial, state=_state(score.state))
+            seen[params_key(values)] = study.get_trials(deepcopy=False)[trial.number]
             ran += 1
             bar.update(1)
             _show_best(bar, setup, study)
@@ -427,6 +447,33 @@ def optimize(
 
 # Sampled combinations in a row that the block may refuse before the study gives up.
 MAX_REFUSED = 500
+# Repeats of evaluated parameter sets in a row after which a study ends early.
+MAX_REPEATED = 100
+
+
+def params_key(values: dict[str, object]) -> str:
+    """A trial's parameters as a text that is equal exactly when the values are."""
+    return json.dumps({k: repr(v) for k, v in sorted(values.items())})
+
+
+def _reuse(study, trial, earlier) -> None:
+    """Tell `trial` (the parameters of `earlier` again) with `earlier`'s result, no run."""
+    import optuna
+
+    trial.set_user_attr("duplicate_of", earlier.number)
+    for key in ("values", "per_seed", "run_ids"):
+        if key in earlier.user_attrs:
+            trial.set_user_attr(key, earlier.user_attrs[key])
+    why = earlier.user_attrs.get("reason", "")
+    trial.set_user_attr(
+        "reason",
+        f"the parameters of trial {earlier.number} again: its result reused, no run"
+        + (f" ({why})" if why else ""),
+    )
+    if earlier.state == optuna.trial.TrialState.COMPLETE:
+        study.tell(trial, values=list(earlier.values))
+    else:
+        study.tell(trial, state=earlier.state)
 
 
 def invalid_reason(setup: TuneSetup, values: dict[str, object]) -> str | None:
@@ -463,15 +510,6 @@ def _show_best(bar, setup: TuneSetup, study) -> None:
     else:
         front = len(study.best_trials)
         bar.set_postfix_str(f"Pareto front: {front} trial(s)", refresh=False)
-
-
-def complete_trials(study) -> list:
-    """The study's complete trials, in order."""
-    import optuna
-
-    return [
-        t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE
-    ]
 
 
 def select_best(setup: TuneSetup, study):
@@ -552,6 +590,7 @@ def trial_rows(setup: TuneSetup, study) -> list[dict]:
             row[p.path] = t.params.get(p.path)
         row["interrupted"] = bool(t.user_attrs.get("interrupted"))
         row["refused"] = bool(t.user_attrs.get("invalid"))  # no run; not counted
+        row["duplicate_of"] = t.user_attrs.get("duplicate_of")  # no run; not counted
         row["reason"] = t.user_attrs.get("reason", "")
         row["wall_time"] = t.user_attrs.get("wall_time")
         rows.append(row)
@@ -581,7 +620,8 @@ def best_yaml(setup: TuneSetup, best, held: HeldOut | None, total: int) -> str:
     lines = [f"# {setup.command}"] if setup.command else []
     lines.append(
         f"# selected trial {best.number} ({total} trials ran; combinations the block "
-        f"refused do not count); training seeds {seeds_text(setup.train_seeds)}: "
+        "refused and repeated parameter sets do not count); training seeds "
+        f"{seeds_text(setup.train_seeds)}: "
         + ", ".join(
             f"{o.text} = {v:.6g}" for o, v in zip(setup.objectives, best.values, strict=True)
         )
@@ -631,10 +671,7 @@ def number_text(x: float | None) -> str:
 
 def summary(setup: TuneSetup, study, best, held: HeldOut | None) -> dict:
     """tune.json: the settings, the selected trial and the held-out numbers."""
-    counts: dict[str, int] = {}
-    for t in study.get_trials(deepcopy=False):
-        key = "REFUSED" if t.user_attrs.get("invalid") else t.state.name
-        counts[key] = counts.get(key, 0) + 1
+    counts = trial_counts(study)
     out: dict = {
         "settings": setup.settings(),
         "test_seeds": setup.test_seeds,
@@ -649,6 +686,11 @@ def summary(setup: TuneSetup, study, best, held: HeldOut | None) -> dict:
             "params": plain(values),
             "block_spec": block_spec_text(setup, values, label=setup.tuned_label()),
             "training": dict(zip([o.text for o in setup.objectives], best.values, strict=True)),
+            "is_default": is_default_selection(setup, best),
+            "broken_conditions": [
+                {"condition": c.text(), "value": plain(v)}
+                for c, v in broken_conditions(setup, best)
+            ],
         }
     if held is not None:
         out["held_out"] = {
@@ -738,6 +780,12 @@ def run_study(
     if best is not None and held_out:
         held = evaluate_held_out(setup, dict(best.params), evaluate)
     info = write_outputs(setup, study, out, best, held)
+    for c, value in broken_conditions(setup, best):
+        print(
+            f"warning: the selection breaks a stability condition: {c.path} = "
+            f"{value_text(value)} does not exceed {c.text().split(' > ', 1)[1]}",
+            file=sys.stderr,
+        )
     return StudyResult(study, best, held, info)
 
 
