@@ -19,6 +19,11 @@ from formation_drake.report.figure_file import save_figure  # noqa: E402
 DPI = 130
 # Up to this many robots the trajectory legend names each one (f1..fN).
 MAX_LEGEND_ROBOTS = 8
+# Up to this many robots the trajectory shows the formation at a few instants; beyond,
+# the formation where the run ended.
+MAX_SNAPSHOT_ROBOTS = 30
+# Up to this many robots the torque figure draws one line per robot; beyond, a band.
+MAX_TORQUE_LINES = 8
 
 
 def robot_colors(n: int) -> list:
@@ -52,7 +57,7 @@ def plot_trajectory(
     n = x.shape[1]
     colors = robot_colors(n)
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
-    many = n > 30
+    many = n > MAX_SNAPSHOT_ROBOTS
     listed = n <= MAX_LEGEND_ROBOTS
     for i in range(n):
         ax.plot(
@@ -349,4 +354,73 @@ def plot_index_bars(
         ax.legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
+    return save_figure(fig, path, dpi=DPI, close=True)
+
+
+def plot_wheel_torque(
+    t: np.ndarray,
+    torque: np.ndarray,
+    path: str | Path,
+    limit: float | None = None,
+    title: str = "",
+    tracking_start: float | None = None,
+) -> Path:
+    """The applied wheel torque per robot over time, with the binding limit.
+
+    The applied torque is the logged command u clipped to `limit` (the tightest limit in
+    force, `verdict.torque_limits`): what the plant applied. Right wheel on top, left
+    wheel below, one line per robot in its colour (report/colours.py) up to
+    MAX_TORQUE_LINES robots, beyond that the 5-95 % band over robots and the largest |u|
+    of any robot; ± `limit` as dashed grey lines.
+
+    Args:
+        t: control-rate times, shape (T,) [s].
+        torque: the logged wheel torques, robot-major (u_R0, u_L0, u_R1, ...), (T, 2N).
+        path: the image file.
+        limit: the binding limit on u [N m], or None without one.
+        title: the figure's title.
+        tracking_start: end of the initialization [s], marked by a dotted line.
+    """
+    t = np.asarray(t, dtype=float)
+    u = np.asarray(torque, dtype=float)
+    if limit is not None and np.isfinite(limit):
+        u = np.clip(u, -limit, limit)
+    n = u.shape[1] // 2
+    colors = robot_colors(n)
+    # Short spikes (a path switch on the ideal plant reaches thousands of N m) would
+    # flatten the rest: beyond 20 x the 95th percentile of |u| the axis turns logarithmic.
+    mag = np.abs(u[np.isfinite(u)])
+    typical = float(np.percentile(mag, 95)) if mag.size else 0.0
+    linear_up_to = None
+    if typical > 0 and float(mag.max()) > 20 * typical:
+        p = 10.0 ** np.floor(np.log10(typical))
+        linear_up_to = float(min(k * p for k in (1, 2, 5, 10) if k * p >= typical))
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for ax, wheel, name in ((axes[0], 0, "right"), (axes[1], 1, "left")):
+        w = u[:, wheel::2]
+        if n <= MAX_TORQUE_LINES:
+            for i in range(n):
+                ax.plot(t, w[:, i], lw=0.8, color=colors[i], label=f"f{i + 1}")
+        else:
+            lo, hi = np.percentile(w, [5, 95], axis=1)
+            ax.fill_between(t, lo, hi, color=colours.BAND, alpha=0.5, lw=0,
+                            label=f"5-95 % of {n} robots")  # fmt: skip
+            big = np.abs(w).max(axis=1)
+            ax.plot(t, big, color=colours.LEADER, lw=0.7, label="largest |u| of any robot")
+        if limit is not None and np.isfinite(limit):
+            for sign in (1, -1):
+                ax.axhline(sign * limit, color=colours.BOUND, ls=colours.BOUND_STYLE, lw=1.0,
+                           label=f"limit ±{limit:g} N m" if sign > 0 else None)  # fmt: skip
+        if tracking_start is not None and 0 < tracking_start < t[-1]:
+            ax.axvline(tracking_start, color=colours.BAND, ls=":", lw=1.0,
+                       label="tracking starts" if wheel == 0 else None)  # fmt: skip
+        ax.set_ylabel(f"{name}-wheel torque [N m]")
+        if linear_up_to is not None:
+            ax.set_yscale("symlog", linthresh=linear_up_to)
+            ax.set_ylabel(f"{name}-wheel torque [N m]\n(log beyond ±{linear_up_to:g})")
+        ax.grid(True, alpha=0.3)
+    axes[1].set_xlabel("time t [s]")
+    axes[0].set_title(title or "Applied wheel torque")
+    handles, labels = axes[0].get_legend_handles_labels()
+    axes[0].legend(handles, labels, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return save_figure(fig, path, dpi=DPI, close=True)

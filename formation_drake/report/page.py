@@ -23,7 +23,12 @@ from formation_drake.metrics import DISPLAY, F_OF_MEAN_ERROR, F_ROBOT_MEAN, OF_M
 
 PAGE_NAME = "index.html"
 # A run's figures, the one that answers "did it work" first (the page opens with it).
-RUN_FIGURES = ("trajectory.png", "velocity_errors.png", "fuzzy_gain.png")
+RUN_FIGURES = ("trajectory.png", "velocity_errors.png", "torque.png", "fuzzy_gain.png")
+# The page's content width [px] (its body's max-width) and the greatest height of the
+# first figure [px]: what the reading rule of the figures' texts measures against
+# (docs/visualization.md, "Text in figures").
+PAGE_WIDTH = 1200
+FIRST_FIGURE_MAX_HEIGHT = 560
 # The other files of a run folder, linked from its page.
 RUN_DATA_FILES = (
     "metrics.json",
@@ -50,15 +55,114 @@ FIGURE_CAPTIONS = {
     "(top) and |w_d - w| (bottom) on a log axis against the time since tracking started; "
     "the dotted grey lines are the settling bands (metrics.settle_band), a dashed vertical "
     "line marks when the error entered its band for good (paper Fig. 8/9).",
+    "torque.png": "The wheel torque the plant applied per robot over the run, right "
+    "wheel (top) and left wheel (bottom), with the binding torque limit as dashed grey "
+    "lines when one is in force.",
     "fuzzy_gain.png": "The fuzzy switching gains q_v(t), q_w(t) beside the sliding "
     "variables s_v, s_w per robot (robot colours; above 8 robots a shaded 5-95 % band "
     "over robots with its median), dashed grey lines at q_min and q_max, and how often "
     "each rule fired (Eq. (16), Fig. 6).",
 }
 
+
+def trajectory_caption(
+    num_robots: int,
+    obstacles: int,
+    initialization: bool,
+    formation: str,
+    violations: int,
+) -> str:
+    """The caption of one run's trajectory.png: only the marks that figure has.
+
+    Args:
+        num_robots: N.
+        obstacles: how many obstacles the scenario has.
+        initialization: whether the allocated initialization paths are drawn.
+        formation: "snapshots" (the outline at a few instants), "final" (the formation
+            where the run ended, beyond `figures.MAX_SNAPSHOT_ROBOTS` robots) or "" (none).
+        violations: how many worst safety violations are marked.
+    """
+    colour = (
+        "one colour per robot along the colour bar"
+        if num_robots > 7
+        else "one colour per robot, the same in every figure and the replay"
+    )
+    parts = [
+        f"Did the formation form and hold? Robot paths f1..f{num_robots} ({colour}), "
+        "the virtual leader's path (black dashed)"
+    ]
+    if initialization:
+        parts.append("the allocated initialization paths (grey dotted) from the start circles")
+    if formation == "snapshots":
+        parts.append("the formation's outline at a few instants with their times")
+    elif formation == "final":
+        parts.append("the formation's outline where the run ended")
+    if obstacles:
+        parts.append(
+            f"the {obstacles} obstacle{'s' if obstacles > 1 else ''} as grey discs to scale "
+            "inside a dashed grey margin ring"
+        )
+    if violations:
+        parts.append("the worst safety violation (magenta ring, see Safety)")
+    text = ", ".join(parts[:-1]) + " and " + parts[-1] if len(parts) > 1 else parts[0]
+    return text + " (paper Fig. 7)."
+
+
+def velocity_caption(settled: bool) -> str:
+    """The caption of one run's velocity_errors.png; the dashed settling lines are
+    mentioned only when an error settled."""
+    text = (
+        "How fast the speeds settled: the robot-averaged |v_d - v| (top) and |w_d - w| "
+        "(bottom) on a log axis against the time since tracking started; the dotted grey "
+        "lines are the settling bands (metrics.settle_band)"
+    )
+    if settled:
+        text += ", a dashed vertical line marks when the error entered its band for good"
+    else:
+        text += "; neither error stayed inside its band, so no settling time is marked"
+    return text + " (paper Fig. 8/9)."
+
+
+def torque_caption(limited: bool, num_robots: int, band: bool) -> str:
+    """The caption of torque.png (`figures.plot_wheel_torque`)."""
+    who = (
+        f"the 5-95 % band over the {num_robots} robots (grey) with the largest |u| "
+        "of any robot (black)"
+        if band
+        else "one line per robot in its colour"
+    )
+    text = (
+        "The wheel torque the plant applied, right wheel (top) and left wheel (bottom), "
+        f"over the run: {who}"
+    )
+    if limited:
+        text += (
+            "; the dashed grey lines are the binding torque limit ±, so a curve along them "
+            "is a controller at its limit (the commanded torque beyond it is in the "
+            "Result table)"
+        )
+    else:
+        text += "; no torque limit is in force, so the applied torque is the commanded one"
+    return text + "."
+
+
+def gain_caption(band: bool) -> str:
+    """The caption of fuzzy_gain.png; `band`: more robots than the figure draws lines."""
+    who = (
+        "a shaded 5-95 % band over the robots with its median"
+        if band
+        else "one line per robot in its colour"
+    )
+    return (
+        "The fuzzy switching gains q_v(t), q_w(t) beside the sliding variables s_v, s_w "
+        f"({who}), dashed grey lines at q_min and q_max, and how often each rule fired "
+        "(Eq. (16), Fig. 6)."
+    )
+
+
 _STYLE = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif;
-       margin: 0 auto; max-width: 1200px; padding: 1em 2em 3em; color: #1d1d1f; }
+       margin: 0 auto; max-width: PAGE_WIDTHpx; padding: 1em 2em 3em; color: #1d1d1f; }
 h1 { font-size: 1.6em; margin-bottom: 0.2em; }
 h2 { font-size: 1.25em; margin-top: 1.8em; border-bottom: 1px solid #ddd; }
 p.lead { color: #444; margin-top: 0; }
@@ -72,7 +176,7 @@ figure { margin: 1em 0 2em; }
 figure img { max-width: 100%; border: 1px solid #eee; }
 figcaption { color: #555; font-size: 0.9em; }
 figcaption code { font-size: 0.95em; }
-div.first img { max-height: 620px; width: auto; }
+div.first img { max-height: FIRST_HEIGHTpx; width: auto; }
 p.verdict { font-size: 1.05em; background: #f4f6f8; border-left: 4px solid #888;
             padding: 0.5em 0.8em; }
 iframe.replay { width: 100%; aspect-ratio: 4 / 3; border: 1px solid #ccc; }
@@ -80,8 +184,13 @@ div.diagram { border: 1px solid #eee; }
 img.diagram { max-width: 100%; height: auto; }
 .note { color: #8a5300; }
 div.verdict { border: 2px solid #b00020; color: #b00020; padding: 0 1em; margin: 1em 0; }
+h1 .outcome { font-size: 0.8em; padding: 0.05em 0.45em; border-radius: 4px; color: #fff; }
+h1 .outcome.ok { background: #2e7d32; }
+h1 .outcome.failed { background: #b00020; }
+h1 .outcome.untracked { background: #8a5300; }
+table.torque td:first-child { font-weight: 600; }
 nav a { margin-right: 1em; }
-"""
+""".replace("PAGE_WIDTH", str(PAGE_WIDTH)).replace("FIRST_HEIGHT", str(FIRST_FIGURE_MAX_HEIGHT))
 
 
 @dataclass
@@ -115,20 +224,34 @@ def _fmt(x: object) -> str:
     return f"{v:.3f}".rstrip("0").rstrip(".") if abs(v) < 100 else f"{v:.1f}"
 
 
-def render_page(title: str, sections: Sequence[Section], subtitle: str = "") -> str:
-    """A complete, self-contained HTML document (inline style, no scripts, no network)."""
+def render_page(
+    title: str, sections: Sequence[Section], subtitle: str = "", outcome: str = ""
+) -> str:
+    """A complete, self-contained HTML document (inline style, no scripts, no network).
+
+    Args:
+        title: the page's heading and (with `outcome`) its window title.
+        sections: the page's blocks, in order.
+        subtitle: a line under the heading.
+        outcome: a word after the title, on a coloured badge ("ok", "FAILED", "no
+            tracking phase"; `run_outcome`), so the tab and the heading say it.
+    """
     nav = " ".join(f'<a href="#{esc(s.anchor)}">{esc(s.title)}</a>' for s in sections if s.anchor)
+    badge = ""
+    if outcome:
+        kind = {"ok": "ok", "FAILED": "failed"}.get(outcome, "untracked")
+        badge = f' <span class="outcome {kind}">{esc(outcome)}</span>'
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en">',
         "<head>",
         '<meta charset="utf-8">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
-        f"<title>{esc(title)}</title>",
+        f"<title>{esc(title)}{esc(': ' + outcome) if outcome else ''}</title>",
         f"<style>{_STYLE}</style>",
         "</head>",
         "<body>",
-        f"<h1>{esc(title)}</h1>",
+        f"<h1>{esc(title)}{badge}</h1>",
     ]
     if subtitle:
         parts.append(f'<p class="lead">{esc(subtitle)}</p>')
@@ -148,9 +271,10 @@ def write_page(
     sections: Sequence[Section],
     subtitle: str = "",
     name: str = PAGE_NAME,
+    outcome: str = "",
 ) -> Path:
     """Write `render_page(...)` to `out_dir/name` atomically; returns the path."""
-    return write_text(Path(out_dir) / name, render_page(title, sections, subtitle))
+    return write_text(Path(out_dir) / name, render_page(title, sections, subtitle, outcome))
 
 
 # ---------------------------------------------------------------------------------------
@@ -262,12 +386,17 @@ def links_html(out_dir: str | Path, names: Sequence[str]) -> str:
     return f"<ul>{''.join(items)}</ul>" if items else "<p>none</p>"
 
 
-def metrics_table_html(metrics: dict) -> str:
+def metrics_table_html(metrics: dict, torque: dict | None = None) -> str:
     """The metrics of a run as an HTML table (Table 2 layout, `metrics.DISPLAY` units).
 
     One row per index: paper unit, each detection point f1..fN (or min / median / max
     over robots beyond MAX_ROBOT_COLUMNS robots), the mean f in paper units and in SI.
     Below: the steady-state means and the formation-level numbers.
+
+    Args:
+        metrics: the run's metrics (metrics.json).
+        torque: the commanded and applied torque (`verdict.applied_torque`): the
+            formation-level numbers then give both beside each other.
     """
     per, mean = metrics.get("per_robot", {}), metrics.get("mean", {})
     if not per:
@@ -343,7 +472,10 @@ def metrics_table_html(metrics: dict) -> str:
     if form:
         labels = {
             "min_distance": ("Minimum distance between robots, tracking phase", "m"),
-            "max_abs_torque": ("Largest wheel torque", "N m"),
+            "max_abs_torque": (
+                "Largest commanded wheel torque, tracking phase (before any limit)",
+                "N m",
+            ),
             "tracking_start": ("Tracking starts (end of initialization)", "s"),
             "averaged_from": ("Averages from", "s"),
             "duration": ("Tracking phase simulated", "s"),
@@ -353,6 +485,14 @@ def metrics_table_html(metrics: dict) -> str:
             for key, (label, unit) in labels.items()
             if key in form
         ]
+        if torque and torque.get("max_abs_applied") is not None:
+            frows.append(
+                (
+                    "Largest wheel torque, whole run: commanded / applied",
+                    f"{_fmt(torque.get('max_abs_commanded'))} N m / "
+                    f"{_fmt(torque.get('max_abs_applied'))} N m",
+                )
+            )
         out.append(facts_html(frows))
     return "\n".join(out)
 
@@ -379,37 +519,54 @@ def safety_html(safety: dict, tracking_start: float) -> str:
         v = safety.get(key)
         return "n/a" if v is None or not math.isfinite(float(v)) else f"f{int(v) + 1}"
 
+    def measured(key: str) -> bool:
+        v = safety.get(key)
+        return v is not None and math.isfinite(float(v))
+
     rows = [
-        ("Footprint radius (robot.footprint_radius)", f"{_fmt(safety.get('footprint_radius'))} m"),
-        (
-            "Minimum obstacle clearance (distance - influence radius - footprint)",
-            f"{_fmt(safety.get('min_obstacle_clearance'))} m (robot "
-            f"{robot('obstacle_worst_robot')}, obstacle "
-            f"{_fmt(safety.get('obstacle_worst_obstacle'))}, t = "
-            f"{_fmt(safety.get('obstacle_worst_time'))} s)",
-        ),
-        (
-            "... during initialization / tracking",
-            f"{_fmt(safety.get('min_obstacle_clearance_initialization'))} m / "
-            f"{_fmt(safety.get('min_obstacle_clearance_tracking'))} m",
-        ),
-        ("Time inside an obstacle", f"{_fmt(safety.get('obstacle_violation_time'))} s"),
-        (
-            "Minimum distance between robots (whole run)",
-            f"{_fmt(safety.get('min_robot_distance'))} m (robots {robot('robot_worst_i')}, "
-            f"{robot('robot_worst_j')}, t = {_fmt(safety.get('robot_worst_time'))} s; "
-            f"safety distance {_fmt(safety.get('safety_distance'))} m)",
-        ),
-        (
-            "... during initialization / tracking",
-            f"{_fmt(safety.get('min_robot_distance_initialization'))} m / "
-            f"{_fmt(safety.get('min_robot_distance_tracking'))} m",
-        ),
-        (
-            "Time closer than the safety distance",
-            f"{_fmt(safety.get('robot_violation_time'))} s",
-        ),
+        ("Footprint radius (robot.footprint_radius)", f"{_fmt(safety.get('footprint_radius'))} m")
     ]
+    # Only what the run has: a scenario without obstacles (or with one robot) gets one
+    # line that says so instead of rows of n/a.
+    if measured("min_obstacle_clearance"):
+        obstacle = safety.get("obstacle_worst_obstacle")
+        rows += [
+            (
+                "Minimum obstacle clearance (distance - influence radius - footprint)",
+                f"{_fmt(safety.get('min_obstacle_clearance'))} m (robot "
+                f"{robot('obstacle_worst_robot')}, allocation.obstacles[{int(obstacle)}], "
+                f"t = {_fmt(safety.get('obstacle_worst_time'))} s)",
+            ),
+            (
+                "... during initialization / tracking",
+                f"{_fmt(safety.get('min_obstacle_clearance_initialization'))} m / "
+                f"{_fmt(safety.get('min_obstacle_clearance_tracking'))} m",
+            ),
+            ("Time inside an obstacle", f"{_fmt(safety.get('obstacle_violation_time'))} s"),
+        ]
+    else:
+        rows.append(("Obstacles", "none in this scenario (allocation.obstacles is empty)"))
+    if measured("min_robot_distance"):
+        rows += [
+            (
+                "Minimum distance between robots (whole run)",
+                f"{_fmt(safety.get('min_robot_distance'))} m (robots "
+                f"{robot('robot_worst_i')}, {robot('robot_worst_j')}, t = "
+                f"{_fmt(safety.get('robot_worst_time'))} s; safety distance "
+                f"{_fmt(safety.get('safety_distance'))} m)",
+            ),
+            (
+                "... during initialization / tracking",
+                f"{_fmt(safety.get('min_robot_distance_initialization'))} m / "
+                f"{_fmt(safety.get('min_robot_distance_tracking'))} m",
+            ),
+            (
+                "Time closer than the safety distance",
+                f"{_fmt(safety.get('robot_violation_time'))} s",
+            ),
+        ]
+    else:
+        rows.append(("Distance between robots", "one robot: no pair to measure"))
     return head + facts_html(rows)
 
 
@@ -529,6 +686,69 @@ def missing_outputs_html(missing: Sequence[str]) -> str:
     return f'<div class="note"><p><strong>Missing outputs:</strong></p><ul>{items}</ul></div>'
 
 
+def binding_limit(limits: Sequence[tuple[str, float]]) -> tuple[str, float] | None:
+    """The tightest of the torque limits in force (`verdict.torque_limits`: description,
+    limit on the logged wheel torque u [N m]), the one that decides the applied torque;
+    None without a limit."""
+    return min(limits, key=lambda lim: lim[1]) if limits else None
+
+
+def torque_table_html(torque: dict, limits: Sequence[tuple[str, float]] = ()) -> str:
+    """Commanded and applied wheel torque side by side, with the limit that binds.
+
+    The commanded torque is the controller's output u; the applied one is u clipped to
+    the tightest limit in force (docs/failures.md "A failed run says so"), so a run at
+    its plant's motor limit shows both numbers in one row.
+
+    Args:
+        torque: `verdict.applied_torque` (max_abs_commanded, max_abs_applied,
+            saturated_share).
+        limits: `verdict.torque_limits` of the run.
+    """
+    bind = binding_limit(limits)
+    if bind is None:
+        limit = "none: no torque limit in force"
+    else:
+        others = [d for d, _ in limits if d != bind[0]]
+        limit = f"{_fmt(bind[1])} N m on u: {bind[0]}" + (
+            f" (also in force: {'; '.join(others)})" if others else ""
+        )
+    share = torque.get("saturated_share")
+    at = (
+        f"{100 * float(share):.0f} % of the tracking phase"
+        if share is not None and math.isfinite(float(share))
+        else "n/a (no limit)"
+        if bind is None
+        else "n/a (no tracking phase)"
+    )
+    head = ["Wheel torque", "commanded (controller)", "applied (plant)", "binding limit"]
+    head.append("at the limit")
+    row = [
+        "largest |u|, whole run",
+        f"{_fmt(torque.get('max_abs_commanded'))} N m",
+        f"{_fmt(torque.get('max_abs_applied'))} N m",
+        limit,
+        at,
+    ]
+    return (
+        '<table class="torque"><thead><tr>'
+        + "".join(f"<th>{esc(h)}</th>" for h in head)
+        + "</tr></thead><tbody><tr>"
+        + "".join(f"<td>{esc(c)}</td>" for c in row)
+        + "</tr></tbody></table>"
+    )
+
+
+def run_outcome(metrics: dict, verdict: Sequence[str]) -> str:
+    """The run's outcome in a word for its title: "FAILED" (a verdict line), "no
+    tracking phase" (nothing to judge) or "ok"."""
+    if verdict:
+        return "FAILED"
+    if not metrics.get("per_robot"):
+        return "no tracking phase"
+    return "ok"
+
+
 def torque_text(torque: dict) -> str:
     """Largest commanded and applied wheel torque, and the time at the limit."""
     commanded, applied = torque.get("max_abs_commanded"), torque.get("max_abs_applied")
@@ -550,8 +770,14 @@ def write_run_page(
     verdict: Sequence[str] = (),
     missing: Sequence[str] = (),
     torque: dict | None = None,
+    limits: Sequence[tuple[str, float]] = (),
+    captions: dict[str, str] | None = None,
 ) -> Path:
     """Write the run's index.html into `out_dir` (after every other file of the run).
+
+    The title names the scenario, the controller, the plant and the outcome
+    (`run_outcome`); the first screen holds the verdict, the commanded and applied
+    torque beside the binding limit, then the trajectory figure.
 
     Args:
         out_dir: the run's folder; every link of the page is relative to it.
@@ -564,13 +790,17 @@ def write_run_page(
         verdict: why the run failed (`formation_drake.verdict.run_verdict`), shown first.
         missing: the optional outputs that could not be written, one line each.
         torque: the commanded and applied torque (`verdict.applied_torque`).
+        limits: the torque limits in force (`verdict.torque_limits`).
+        captions: a caption per figure that describes what this run's figure shows
+            (default FIGURE_CAPTIONS).
 
     Returns:
         The path of index.html.
     """
     s, r = scenario, result
     c = s.controller
-    title = f"{s.name}: {r.controller}"
+    plant = getattr(r, "plant", s.plant.name)
+    title = f"{s.name}: {r.controller} on the {plant} plant"
     params = describe_params(c.params)
     plant_params = describe_params(s.plant.params)
     facts = [
@@ -581,11 +811,7 @@ def write_run_page(
             f"{r.controller} at {c.rate_hz:g} Hz"
             + (f"; params {params}" if params else "; its default params"),
         ),
-        (
-            "Plant",
-            getattr(r, "plant", s.plant.name)
-            + (f"; params {plant_params}" if plant_params else ""),
-        ),
+        ("Plant", plant + (f"; params {plant_params}" if plant_params else "")),
         ("Robots", r.num_robots),
         ("Seed", r.seed),
         ("Seed changes", randomization.describe(s)),
@@ -597,22 +823,25 @@ def write_run_page(
     if torque:
         facts.append(("Wheel torque", torque_text(torque)))
     overview = facts_html(facts)
-    # Figures first: the trajectory answers "did it work", then the verdict, then tables.
+    # The first screen: the verdict and the torque against its limit, then the figure
+    # that answers "did it work", then the notes; the tables follow.
     first, rest = list(figures[:1]), list(figures[1:])
     summary = run_summary(r.metrics, r.tracking_start, notes)
+    captions = {**FIGURE_CAPTIONS, **(captions or {})}
     result_body = (
-        f'<div class="first">{figures_html(out_dir, first)}</div>'
-        + verdict_html(verdict)
+        verdict_html(verdict)
         + f'<p class="verdict">{esc(summary)}</p>'
+        + (torque_table_html(torque, limits) if torque else "")
         + missing_outputs_html(missing)
+        + f'<div class="first">{figures_html(out_dir, first, captions)}</div>'
     )
     if notes:
         result_body += "".join(f'<p class="note">{esc(n)}</p>' for n in notes)
     sections = [
         Section("Result", result_body, "result"),
-        Section("Metrics (Table 2 layout)", metrics_table_html(r.metrics), "metrics"),
+        Section("Metrics (Table 2 layout)", metrics_table_html(r.metrics, torque), "metrics"),
         Section("Safety", safety_html(r.metrics.get("safety", {}), r.tracking_start), "safety"),
-        Section("More figures", figures_html(out_dir, rest), "figures"),
+        Section("More figures", figures_html(out_dir, rest, captions), "figures"),
         Section("Meshcat replay", replay_html(out_dir), "replay"),
         *([Section("Movie", movie_html(out_dir), "movie")] if movie_html(out_dir) else []),
         Section("Diagram", diagram_html(out_dir), "diagram"),
@@ -621,7 +850,8 @@ def write_run_page(
         Section("Files", links_html(out_dir, files), "files"),
     ]
     subtitle = s.description or ""
-    return write_page(out_dir, title, sections, subtitle=subtitle)
+    outcome = run_outcome(r.metrics, verdict)
+    return write_page(out_dir, title, sections, subtitle=subtitle, outcome=outcome)
 
 
 def write_comparison_page(

@@ -7,6 +7,7 @@ the rest. Files of a run folder, each written atomically, index.html last:
     log.npz              logged signals (pipeline.save_logs)
     trajectory.png       paper Fig. 7
     velocity_errors.png  paper Fig. 8/9
+    torque.png           the applied wheel torque per robot over time, with its limit
     fuzzy_gain.png       q_v(t), q_w(t) and the sliding variables (fsmc only)
     diagram.dot/.svg     the closed loop in the layout of Fig. 4/6 (SVG with Graphviz)
     replay.html          the recorded Meshcat animation (unless meshcat is off)
@@ -37,7 +38,7 @@ from formation_drake.simulate import RunResult
 RUN_FILES = (*RUN_DATA_FILES, *RUN_FIGURES, PAGE_NAME)
 # The figure functions, imported at the figure stage (matplotlib is heavy, and a run
 # that fails before its figures, or a verb that only reads RUN_FILES, never needs it).
-_FIGURE_NAMES = ("plot_trajectory", "plot_velocity_errors", "robot_colors")
+_FIGURE_NAMES = ("plot_trajectory", "plot_velocity_errors", "plot_wheel_torque", "robot_colors")
 # The fuzzy-gain figure draws at most this many robots (evenly spread over the indices).
 MAX_GAIN_ROBOTS = 8
 
@@ -216,6 +217,65 @@ def _velocity_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[str]
     return ["velocity_errors.png: " + msg]
 
 
+def _torque_figure(
+    s: Scenario, result: RunResult, out_dir: Path, limits: list[tuple[str, float]]
+) -> list[str]:
+    """torque.png: the applied wheel torque per robot with the binding limit."""
+    from formation_drake.report.page import binding_limit
+
+    lg = result.logs
+    if "torque" not in lg or not np.asarray(lg["torque"]).size:
+        return ["torque.png: not drawn, log.npz has no wheel torque."]
+    bind = binding_limit(limits)
+    limit = None if bind is None else bind[1]
+    what = f"limit {limit:g} N m" if limit is not None else "no torque limit"
+    _figure("plot_wheel_torque")(
+        lg["t_control"],
+        lg["torque"],
+        out_dir / "torque.png",
+        limit=limit,
+        title=f"{s.name}: applied wheel torque ({result.controller}, {result.plant} plant, "
+        f"{what})",
+        tracking_start=result.tracking_start,
+    )
+    return []
+
+
+def run_captions(s: Scenario, result: RunResult, limits: list[tuple[str, float]]) -> dict:
+    """The captions of this run's figures: each names only the marks its figure has
+    (no obstacles in a scenario without any, no snapshots where none are drawn)."""
+    from formation_drake.report import page
+
+    try:  # already imported for the figures; without matplotlib, the generic captions
+        from formation_drake.report.figures import MAX_SNAPSHOT_ROBOTS, MAX_TORQUE_LINES
+    except ImportError:
+        return {}
+    n = result.num_robots
+    t = result.logs["t"]
+    init = float(getattr(result.allocation, "init_time", 0.0) or 0.0)
+    tracked = bool(t.size and np.any(t >= init) and n >= 2)
+    formation = "" if not tracked else "final" if n > MAX_SNAPSHOT_ROBOTS else "snapshots"
+    mean = result.metrics.get("mean") or {}
+    settled = any(
+        isinstance(mean.get(k), int | float) and np.isfinite(mean.get(k))
+        for k in ("settle_v", "settle_w")
+    )
+    captions = {
+        "trajectory.png": page.trajectory_caption(
+            n,
+            len(s.allocation.obstacles),
+            init > 0,
+            formation,
+            len(worst_cases(result.metrics.get("safety", {}))),
+        ),
+        "torque.png": page.torque_caption(bool(limits), n, n > MAX_TORQUE_LINES),
+        "fuzzy_gain.png": page.gain_caption(n > MAX_GAIN_ROBOTS),
+    }
+    if result.metrics.get("per_robot"):
+        captions["velocity_errors.png"] = page.velocity_caption(settled)
+    return captions
+
+
 def _write_replay(s: Scenario, built, result: RunResult, out_dir: Path, mc, tuner) -> None:
     """replay.html: the recorded Meshcat animation, framed on what was logged."""
     viz = built.systems["meshcat_visualizer"]
@@ -278,6 +338,9 @@ def render_outputs(run: Run, movie: bool = False) -> list[str]:
     tuned = run.tuned()
     notes = list(run.notes)
     verdict, torque = run.verdict, run.torque
+    from formation_drake.verdict import torque_limits
+
+    limits = torque_limits(s, getattr(built, "plant", None))
 
     warnings: list[str] = []
     parent_warnings: list[str] = []
@@ -332,6 +395,9 @@ def render_outputs(run: Run, movie: bool = False) -> list[str]:
                 "velocity_errors.png": figure(
                     "velocity_errors.png", lambda: _velocity_figure(s, result, out_dir)
                 ),
+                "torque.png": figure(
+                    "torque.png", lambda: _torque_figure(s, result, out_dir, limits)
+                ),
                 "fuzzy_gain.png": figure("fuzzy_gain.png", gain_figure),
             },
             parent_work=write_the_rest,
@@ -366,6 +432,8 @@ def render_outputs(run: Run, movie: bool = False) -> list[str]:
             verdict=verdict,
             missing=missing,
             torque=torque,
+            limits=limits,
+            captions=run_captions(s, result, limits),
         ),
         warnings,
     )
