@@ -402,6 +402,7 @@ def write_outputs(
             verdict=rc.comparison_verdict(
                 files.rows, comp.controllers, len(comp.rows), failures(comp.rows)
             ),
+            outcome=rc.comparison_outcome(len(comp.rows), failures(comp.rows)),
             runs=rc.name_run_folders(
                 comp.out_dir / "runs",
                 # The rows name each run by its label (a spec may be a BlockSpec).
@@ -598,7 +599,8 @@ def main(argv: list[str] | None = None) -> int:
     comp = collect(out, controllers, specs, rows, log_dir)
     comp.test = args.test
     check_tracking(comp, args.duration)
-    title = f"{Path(args.scenario).stem}: {' vs '.join(controllers)}"
+    plant = Path(str(getattr(s.plant, "name", "") or "wheeled")).stem
+    title = f"{Path(args.scenario).stem}: {' vs '.join(controllers)} on the {plant} plant"
     if args.actual_environment:
         title += " (actual environment)"
     write_outputs(comp, title, settings)

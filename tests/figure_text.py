@@ -61,6 +61,7 @@ class WrittenFigure:
     width_px: float  # the written image's width [px]
     height_px: float
     texts: list[TextSize] = field(default_factory=list)
+    colour_bars: int = 0  # how many colour bars it has
 
     def shown(self, displayed_width: float) -> list[tuple[str, float]]:
         """(text, height on screen [px]) of every text when the image is shown
@@ -183,7 +184,9 @@ def capture_figures() -> Iterator[list[WrittenFigure]]:
             base = os.path.basename(os.fspath(fname))
             m = re.match(r"^\.?(.+?\.(?:png|gif|svg|pdf|jpg))", base)
             name = m.group(1) if m else base
-        written.append(WrittenFigure(name, dpi, width, height, figure_texts(self, renderer)))
+        bars = sum(hasattr(ax, "_colorbar") for ax in self.axes)
+        texts = figure_texts(self, renderer)
+        written.append(WrittenFigure(name, dpi, width, height, texts, bars))
         return result
 
     Figure.savefig = savefig

@@ -12,7 +12,9 @@ One meaning per colour, written down once (docs/visualization.md, "Colours"):
   ring dashed;
 * bounds, bands and reference lines: greys with dashes (BOUND, BAND), the virtual
   leader black dashed, initialization paths grey dotted;
-* the worst safety violation: magenta (WORST_CASE), a hue no robot palette uses.
+* the worst safety violation: magenta (WORST_CASE), a hue no robot palette uses;
+* a highlighted mark (the selected trial of a study, a chosen point): black with a white
+  edge (HIGHLIGHT, HIGHLIGHT_EDGE), which no robot, controller or colour map uses.
 
 Colours are (r, g, b) tuples in [0, 1]; `hex_colour` gives the page's CSS form.
 """
@@ -53,6 +55,11 @@ LEADER = (0.0, 0.0, 0.0)  # the virtual leader, black dashed
 INIT_PATH = (0.3, 0.3, 0.3)  # allocated initialization paths, dotted
 OUTLINE = (0.5, 0.5, 0.5)  # the formation's outline
 WORST_CASE = (0.9, 0.0, 0.9)  # the worst safety violation
+# A highlighted mark (a selected trial, a chosen point): black filled, white edged, so it
+# stands out on the robots' palette, the controllers' and viridis (which ends in dark
+# purple, not black).
+HIGHLIGHT = (0.0, 0.0, 0.0)
+HIGHLIGHT_EDGE = (1.0, 1.0, 1.0)
 # Line styles of the neutral marks (matplotlib).
 BOUND_STYLE = "--"
 BAND_STYLE = ":"

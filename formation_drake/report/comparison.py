@@ -74,6 +74,9 @@ TABLE_METRICS = (
 POSITION_INDICES = ("ave_x", "ave_y", "ave_theta", "ave_c_pos")
 VELOCITY_INDICES = ("ave_v", "ave_w", "ave_c_vel", "ave_c")
 CHATTERING_INDICES = ("tv_torque", "hf_share")
+# The index bars' panels a row, and each panel's size [in].
+INDEX_COLUMNS = 2
+INDEX_PANEL = (5.0, 2.9)
 # Length of the torque window drawn in chattering.png [s].
 TORQUE_WINDOW = 0.25
 
@@ -195,11 +198,17 @@ def plot_index_bars_spread(
     no star.
     """
     metrics = [m for m in metrics if any(r["metric"] == m for r in rows)]
+    # Two panels a row, so that the figure is about as wide as the page that shows it
+    # and its texts stay readable there (docs/visualization.md, "Text in figures").
+    cols = min(max(len(metrics), 1), INDEX_COLUMNS)
+    nrows = -(-max(len(metrics), 1) // cols)
     fig, axes = plt.subplots(
-        1, max(len(metrics), 1), figsize=(4.2 * max(len(metrics), 1), 3.9), squeeze=False
+        nrows, cols, figsize=(INDEX_PANEL[0] * cols, INDEX_PANEL[1] * nrows), squeeze=False
     )
+    for ax in axes.ravel()[len(metrics) :]:
+        ax.set_axis_off()
     width = 0.8 / max(len(controllers), 1)
-    for ax, name in zip(axes[0], metrics, strict=False):
+    for ax, name in zip(axes.ravel(), metrics, strict=False):
         d = _DISPLAY[name]
         points: list[str] = []
         for k, c in enumerate(controllers):
@@ -472,6 +481,18 @@ def comparison_verdict(
             sig = "differs" if float(p) < SIGNIFICANCE else "no significant difference"
             parts.append(f"{c} vs {ref}: {sig} (p Holm = {float(p):.2g})")
     return "; ".join(parts) + "."
+
+
+def comparison_outcome(num_runs: int, failed: Sequence[str] = ()) -> str:
+    """The comparison's outcome for its title: "all 8 runs ok" or "2 of 8 runs FAILED".
+
+    Args:
+        num_runs: how many runs the comparison asked for.
+        failed: lines naming the failed runs (`failures`).
+    """
+    if failed:
+        return f"{len(failed)} of {num_runs} runs FAILED"
+    return f"all {num_runs} runs ok"
 
 
 def run_folder_name(controller: str, seed: int) -> str:

@@ -126,7 +126,7 @@ def plot_trajectory(
         ax.annotate(
             label,
             (vx, vy),
-            fontsize=7,
+            fontsize=9,
             color=colours.WORST_CASE,
             xytext=(8, -10),
             textcoords="offset points",
@@ -154,7 +154,7 @@ def plot_trajectory(
             pad=0.1,
         )
         bar.set_label("robot f1 .. fN (path colour)")
-    ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    ax.legend(handles=handles, fontsize=9, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Formation trajectories (paper Fig. 7)")
     return save_figure(fig, path, dpi=DPI, close=True)
 
@@ -229,7 +229,7 @@ def _draw_snapshots(ax, t, x, track, snapshots: int, colors, edges) -> None:
         ax.annotate(
             f"{t[k]:.0f} s",
             tip,
-            fontsize=7,
+            fontsize=9,
             xytext=(9 * u[0], 9 * u[1]),
             textcoords="offset points",
             ha="left" if u[0] > 0.3 else "right" if u[0] < -0.3 else "center",

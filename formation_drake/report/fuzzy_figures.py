@@ -64,7 +64,7 @@ def _plot_terms(ax, var, xlabel: str, rb: FuzzyRuleBase | None = None, index: in
     ax.set_xlabel(xlabel)
     ax.set_ylabel("membership degree [-]")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=9, loc="best")
 
 
 def _gain_curve(ax, rb: FuzzyRuleBase, ch: FuzzyChannel, key: str, bound: float | None) -> None:
@@ -91,7 +91,7 @@ def _gain_curve(ax, rb: FuzzyRuleBase, ch: FuzzyChannel, key: str, bound: float 
     ax.set_ylabel(f"$q_{sym}$ [{q_unit}]")
     ax.set_title(f"{key} channel (s$_{sym}$ = {sym}$_c$ - {sym})", fontsize=9)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=9, loc="lower right")
 
 
 def _gain_surface(fig, spec, rb: FuzzyRuleBase, ch: FuzzyChannel, key: str) -> None:
@@ -107,13 +107,13 @@ def _gain_surface(fig, spec, rb: FuzzyRuleBase, ch: FuzzyChannel, key: str) -> N
     Q = gain_from_output(ch, y, tuple(rb.output.universe)).reshape(A.shape)
     ax = fig.add_subplot(spec, projection="3d")
     surf = ax.plot_surface(A, P, Q, cmap="viridis", linewidth=0, antialiased=True)
-    ax.set_xlabel(f"$|s_{sym}|$ [{s_unit}]", fontsize=8)
-    ax.set_ylabel(f"$s_{sym}\\,\\dot s_{sym}$ [{p_unit}]", fontsize=8)
-    ax.set_zlabel(f"$q_{sym}$ [{q_unit}]", fontsize=8)
-    ax.set_title(f"{key} channel: $q_{sym}$ surface", fontsize=9)
-    ax.tick_params(labelsize=7)
+    ax.set_xlabel(f"$|s_{sym}|$ [{s_unit}]", fontsize=10)
+    ax.set_ylabel(f"$s_{sym}\\,\\dot s_{sym}$ [{p_unit}]", fontsize=10)
+    ax.set_zlabel(f"$q_{sym}$ [{q_unit}]", fontsize=10)
+    ax.set_title(f"{key} channel: $q_{sym}$ surface", fontsize=10)
+    ax.tick_params(labelsize=8)
     cb = fig.colorbar(surf, ax=ax, shrink=0.6, pad=0.12)
-    cb.set_label(f"$q_{sym}$ [{q_unit}]", fontsize=8)
+    cb.set_label(f"$q_{sym}$ [{q_unit}]", fontsize=10)
 
 
 def _rule_matrix(ax, rb: FuzzyRuleBase) -> None:
@@ -160,7 +160,7 @@ def plot_rule_base(
     rb = config.rule_base
     bounds = disturbance_bounds or (None, None)
     two = len(rb.inputs) == 2
-    fig = Figure(figsize=(13.5, 8.5) if two else (11, 8), dpi=110, layout="constrained")
+    fig = Figure(figsize=(12, 8.5) if two else (11, 8), dpi=110, layout="constrained")
     fig.suptitle("Fuzzy switching gain q(t) of the speed loops (Eq. (16), Fig. 6)")
     if not two:
         axs = fig.subplots(2, 2)
@@ -219,7 +219,7 @@ def _gain_bounds(ax, ch: FuzzyChannel) -> None:
             textcoords="offset points",
             ha="right",
             va=where,
-            fontsize=7,
+            fontsize=11,
             color=colours.BOUND,
         )
     lo, hi = ax.get_ylim()
@@ -306,12 +306,12 @@ def plot_gain_history(
     ):
         w, count = _mean_strengths(rb, ch, t, S)
         ax.bar(pos, w, color=colours.CURVE, label=f"{key} channel, mean over {count} samples")
-        ax.set_xticks(pos, names, rotation=60, ha="right", fontsize=7)
+        ax.set_xticks(pos, names, rotation=60, ha="right", fontsize=8)
         ax.set_xlabel("rule [-]")
         ax.set_ylabel("mean firing strength [-]")
         ax.set_title(f"{key} channel: which rules fired", fontsize=9)
         ax.grid(True, axis="y", alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=8)
     # Fixed-size axes in one measuring pass (report/axes_grid.py), the title above them
     # and the robots' legend right of them: the figure is drawn once, when written.
     renderer = figure_renderer(fig)

@@ -32,7 +32,7 @@ FPS = 20
 MAX_FRAMES = 400
 # Size of the MP4 [px] (even numbers, as H.264's 4:2:0 needs) and of the GIF's width.
 SIZE = (960, 720)
-GIF_WIDTH = 480
+GIF_WIDTH = 720
 GIF_FPS = 10
 # Slot squares are drawn up to this many robots (beyond, the outline shows the shape).
 MAX_SLOT_ROBOTS = 100
@@ -199,7 +199,7 @@ def write_movie(
     if abs(speedup - 1.0) > 0.05:
         ax.text(
             0.985, 0.975, f"{speedup:.2g}x real time", transform=ax.transAxes,
-            ha="right", va="top", fontsize=9, color="0.3",
+            ha="right", va="top", fontsize=10, color="0.3",
         )  # fmt: skip
     from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
@@ -221,7 +221,7 @@ def write_movie(
         mpatches.Patch(fc="none", ec=colours.dark(cols[0]), label="slot"),
         mpatches.Patch(color=colours.OBSTACLE, label="obstacle (+ dashed margin)"),
     ]
-    ax.legend(handles=legend if obstacles else legend[:2], fontsize=8, loc="lower left")
+    ax.legend(handles=legend if obstacles else legend[:2], fontsize=10, loc="lower left")
 
     def draw(k: int) -> None:
         i = int(index[k])

@@ -233,13 +233,14 @@ def render_page(
         title: the page's heading and (with `outcome`) its window title.
         sections: the page's blocks, in order.
         subtitle: a line under the heading.
-        outcome: a word after the title, on a coloured badge ("ok", "FAILED", "no
-            tracking phase"; `run_outcome`), so the tab and the heading say it.
+        outcome: a few words after the title, on a coloured badge ("ok", "FAILED", "no
+            tracking phase"; `run_outcome`; "all 8 runs ok", "2 of 8 runs FAILED"), so
+            the tab and the heading say it: red with FAILED, green ending in "ok".
     """
     nav = " ".join(f'<a href="#{esc(s.anchor)}">{esc(s.title)}</a>' for s in sections if s.anchor)
     badge = ""
     if outcome:
-        kind = {"ok": "ok", "FAILED": "failed"}.get(outcome, "untracked")
+        kind = "failed" if "FAILED" in outcome else "ok" if outcome.endswith("ok") else "untracked"
         badge = f' <span class="outcome {kind}">{esc(outcome)}</span>'
     parts = [
         "<!DOCTYPE html>",
@@ -865,6 +866,7 @@ def write_comparison_page(
     name: str = PAGE_NAME,
     verdict: str = "",
     runs: Sequence[tuple[str, str]] = (),
+    outcome: str = "",
 ) -> Path:
     """Write the index.html of a comparison (`compare`) into `out_dir`.
 
@@ -880,6 +882,7 @@ def write_comparison_page(
         name: the page's file name.
         verdict: one line shown under the first figure (`comparison_verdict`).
         runs: (label, relative folder) of each per-seed run, linked in "Runs".
+        outcome: the badge after the title (`comparison.comparison_outcome`).
 
     Returns:
         The path written.
@@ -914,4 +917,4 @@ def write_comparison_page(
         )
     if links:
         sections.append(Section("Files", links_html(out_dir, links), "files"))
-    return write_page(out_dir, title, sections, name=name)
+    return write_page(out_dir, title, sections, name=name, outcome=outcome)

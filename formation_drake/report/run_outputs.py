@@ -280,6 +280,14 @@ def _write_replay(s: Scenario, built, result: RunResult, out_dir: Path, mc, tune
     """replay.html: the recorded Meshcat animation, framed on what was logged."""
     viz = built.systems["meshcat_visualizer"]
     viz.frame(_logged_extent(s, result.logs), min_slot_spacing(built.slots))
+    lg = result.logs
+    if lg["t"].size:  # the replay ends where the run ended, not at its last kept publish
+        viz.finish(
+            float(lg["t"][-1]),
+            lg["state"][-1].reshape(-1),
+            lg["reference"][-1].reshape(-1),
+            lg["leader"][-1],
+        )
     viz.record_map()
     for k, (x, y, _) in enumerate(worst_cases(result.metrics.get("safety", {}))):
         viz.mark_violation(k, x, y)

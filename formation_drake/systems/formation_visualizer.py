@@ -380,10 +380,36 @@ class FormationVisualizer(LeafSystem):
         self._count += 1
         if not keep:
             return
-        t = context.get_time()
-        x = self._state_port.Eval(context).reshape(-1, 5)
-        r = self._ref_port.Eval(context).reshape(-1, 5)
-        leader = self._leader_port.Eval(context)
+        self._emit(
+            context.get_time(),
+            self._state_port.Eval(context),
+            self._ref_port.Eval(context),
+            self._leader_port.Eval(context),
+        )
+
+    def finish(
+        self, t: float, state: np.ndarray, reference: np.ndarray, leader: np.ndarray
+    ) -> bool:
+        """Record the run's last instant as the replay's last frame, so the replay ends
+        at the run's end (a reduced replay keeps one publish in `frame_step`, and the
+        last publish can fall before the end); call it after the run, before
+        `record_map`. Returns whether a frame was added.
+
+        Args:
+            t: the time of the run's last logged sample [s].
+            state: the stacked (5N,) robot states then; reference: their (5N,)
+                references; leader: the (3,) leader pose.
+        """
+        if self._times and t <= self._times[-1] + 1e-9:
+            return False
+        self._emit(float(t), state, reference, leader)
+        return True
+
+    def _emit(self, t: float, state, reference, leader) -> None:
+        """One frame of the map at time `t`: robots, slots, leader, trails."""
+        x = np.asarray(state, dtype=float).reshape(-1, 5)
+        r = np.asarray(reference, dtype=float).reshape(-1, 5)
+        leader = np.asarray(leader, dtype=float)
         m, p = self._meshcat, self._prefix
         for i in range(self.num_robots):
             pose = RigidTransform(RollPitchYaw(0, 0, x[i, 2]), [x[i, 0], x[i, 1], 0.05])
