@@ -219,7 +219,13 @@ def test_page_shows_everything_offline(run_dir: Path, browser) -> None:
     )
     assert broken == []
     names = {Path(u).name for u in requests if u.startswith("file:")}
-    assert {"trajectory.png", "velocity_errors.png", "fuzzy_gain.png", "replay.html"} <= names
+    assert {
+        "trajectory.png",
+        "velocity_errors.png",
+        "torque.png",
+        "fuzzy_gain.png",
+        "replay.html",
+    } <= names
     assert all(u.startswith(("file:", "data:", "blob:")) for u in requests), requests
     page.close()
 
@@ -342,8 +348,10 @@ def test_compare_page_header_settings_and_tables(compare_dir: Path, browser) -> 
     requests: list[str] = []
     page.on("request", lambda r: requests.append(r.url))
     page.goto((compare_dir / "index.html").as_uri())
-    assert page.locator("h1").all_inner_texts() == ["triangle_line: fsmc vs smc"]
-    assert page.get_by_text("triangle_line: fsmc vs smc", exact=True).count() == 1
+    # The title and the outcome (a badge after it), shown once.
+    assert page.locator("h1").all_inner_texts() == ["triangle_line: fsmc vs smc all 8 runs ok"]
+    assert page.locator("h1 .outcome").inner_text() == "all 8 runs ok"
+    assert page.get_by_text("triangle_line: fsmc vs smc", exact=False).count() == 1
     # The settings are one bulleted list, each line its own item, shown once.
     items = page.locator("ul").first.locator("li").all_inner_texts()
     assert items == [
@@ -451,6 +459,8 @@ def test_multibody_replay_shows_3d_robots_with_turning_wheels(tmp_path: Path, br
 # ---------------------------------------------------------------------------------------
 
 PAGE_VIEWPORT = {"width": 1280, "height": 900}
+# A laptop's screen: the run page's verdict and torque must be on it.
+FIRST_SCREEN = {"width": 1280, "height": 800}
 # The first figure of a page starts above this many pixels from the top.
 FIRST_FIGURE_MAX_TOP = 1000
 
@@ -462,22 +472,29 @@ def _open_page(browser, path: Path):
     return page
 
 
-def test_run_page_opens_with_the_trajectory_then_the_verdict(run_dir: Path, browser) -> None:
-    """The picture that answers "did it work" first, then the verdict, then the tables;
-    every figure captioned; the diagram shown whole at its size inside the page."""
-    page = _open_page(browser, run_dir / "index.html")
-    first = page.locator("figure img").first
-    assert first.get_attribute("src") == "trajectory.png"
-    top = first.bounding_box()["y"]
-    assert top < FIRST_FIGURE_MAX_TOP, top
+def test_run_page_opens_with_the_verdict_and_torque_then_the_trajectory(
+    run_dir: Path, browser
+) -> None:
+    """On the first screen of a 1280 x 800 window: the title with the plant and the
+    outcome, the verdict, the commanded and applied torque, then the picture that
+    answers "did it work"; every figure captioned; the diagram shown whole at its size."""
+    page = browser.new_page(viewport=FIRST_SCREEN)
+    page.goto((run_dir / "index.html").as_uri())
+    page.wait_for_function("() => [...document.images].every(i => i.complete)", timeout=10_000)
+    assert page.locator("h1").inner_text() == "triangle_line: fsmc on the wheeled plant ok"
     verdict = page.locator("p.verdict")
     assert verdict.count() == 1
     text = verdict.inner_text()
     assert "settled" in text and "safety: no violation" in text, text
-    table_top = page.locator("table").first.bounding_box()["y"]
-    assert top < verdict.bounding_box()["y"] < table_top
+    torque = page.locator("table.torque").bounding_box()
+    box = verdict.bounding_box()
+    assert box["y"] + box["height"] < torque["y"] + torque["height"] <= FIRST_SCREEN["height"]
+    first = page.locator("figure img").first
+    assert first.get_attribute("src") == "trajectory.png"
+    top = first.bounding_box()["y"]
+    assert torque["y"] < top < FIRST_SCREEN["height"], top
     captions = page.locator("figcaption").all_inner_texts()
-    assert len(captions) == 3 and all(len(c) > 120 for c in captions), captions
+    assert len(captions) == 4 and all(len(c) > 120 for c in captions), captions
     assert "grey" in captions[0] and "dashed" in captions[0]  # how to read the marks
     diagram = page.evaluate(
         """() => { const i = document.querySelector("img.diagram");

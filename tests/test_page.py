@@ -156,13 +156,16 @@ def test_run_page_shows_the_run_and_links_only_existing_files(tmp_path: Path) ->
         (tmp_path / name).write_bytes(PNG)
     (tmp_path / "metrics.json").write_text("{}")
     path = write_run_page(
-        tmp_path, s, result, "allocation: robot 0->target 1", notes=["fuzzy_gain.png: a note"]
+        tmp_path, s, result, "allocation: f1->slot 2", notes=["fuzzy_gain.png: a note"]
     )
     assert path == tmp_path / "index.html"
     page = path.read_text()
-    assert "<h1>triangle_line: fsmc</h1>" in page
+    assert (
+        '<h1>triangle_line: fsmc on the wheeled plant <span class="outcome ok">ok</span></h1>'
+        in page
+    )
     assert "Paper Sec. 4: triangle formation on the straight line" in page
-    assert "allocation: robot 0-&gt;target 1" in page
+    assert "allocation: f1-&gt;slot 2" in page
     assert "fuzzy_gain.png was not written" in page and "a note" in page
     assert "real-time factor 2.00" in page
     assert "d_R = sin 1t + cos 1t" in page

@@ -18,6 +18,7 @@ FILES = (
     "log.npz",
     "trajectory.png",
     "velocity_errors.png",
+    "torque.png",
     "fuzzy_gain.png",
     "diagram.dot",
     "index.html",
@@ -103,7 +104,7 @@ def test_run_writes_every_file(plain_run) -> None:
     assert not (out / "replay.html").exists()  # --no-meshcat
     # Nothing half-written is left behind (atomic writes use hidden temporary names).
     assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
-    assert "allocation: robot" in proc.stdout
+    assert "allocation (robot f1..fN -> formation slot 1..N): f1->slot" in proc.stdout
     assert "no tracking phase in the simulated time" in proc.stdout
     assert "tracking starts at t = 5.355 s" in proc.stdout
 
