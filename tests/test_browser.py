@@ -614,8 +614,10 @@ def test_grid_300_replay_is_small_and_ready_quickly(grid_dir: Path, browser) -> 
     ready = time.monotonic() - t0
     duration = page.evaluate("() => viewer.animator.duration")
     page.close()
+    # The whole run, in fewer frames, to its end (the last frame is the run's last
+    # logged instant, not the last kept publish at 29.64 s).
+    assert duration == pytest.approx(30.0, abs=0.02), duration
     assert ready < GRID_MAX_READY_S, ready
-    assert duration > 29.0  # the whole run, in fewer frames
     # The page says what the replay leaves out.
     html = (grid_dir / "index.html").read_text()
     assert "replay.html is reduced for 300 robots" in html
