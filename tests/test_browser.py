@@ -461,8 +461,6 @@ def test_multibody_replay_shows_3d_robots_with_turning_wheels(tmp_path: Path, br
 PAGE_VIEWPORT = {"width": 1280, "height": 900}
 # A laptop's screen: the run page's verdict and torque must be on it.
 FIRST_SCREEN = {"width": 1280, "height": 800}
-# The first figure of a page starts above this many pixels from the top.
-FIRST_FIGURE_MAX_TOP = 1000
 
 
 def _open_page(browser, path: Path):
@@ -532,11 +530,15 @@ def test_diagram_has_no_label_on_an_arrowhead(run_dir: Path, browser) -> None:
     assert found["overlaps"] == [], found
 
 
-def test_compare_page_opens_with_a_figure_then_the_verdict(compare_dir: Path, browser) -> None:
-    page = _open_page(browser, compare_dir / "index.html")
+def test_compare_page_opens_with_the_verdict_then_a_figure(compare_dir: Path, browser) -> None:
+    page = browser.new_page(viewport=FIRST_SCREEN)
+    page.goto((compare_dir / "index.html").as_uri())
+    page.wait_for_function("() => [...document.images].every(i => i.complete)", timeout=10_000)
     first = page.locator("figure img").first
     assert first.get_attribute("src") == "velocity_indices.png"
-    assert first.bounding_box()["y"] < FIRST_FIGURE_MAX_TOP
+    box = page.locator("p.verdict").bounding_box()
+    # The verdict on the first screen of a 1280 x 800 window, the figure right under it.
+    assert box["y"] + box["height"] < first.bounding_box()["y"] < FIRST_SCREEN["height"]
     verdict = page.locator("p.verdict").inner_text()
     # The fixture has no combined index: the verdict names the first index it has.
     assert verdict.startswith("8 of 8 runs ok; Ave_x at f [10^-3 m], lower is better: fsmc ")

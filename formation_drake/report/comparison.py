@@ -232,7 +232,8 @@ def plot_index_bars_spread(
                     top = (m + (s if math.isfinite(s) else 0.0)) * d.scale
                     ax.annotate("*", (x, top), ha="center", va="bottom", fontsize=9)
         ax.set_xticks(np.arange(len(points)), points)
-        ax.set_ylabel(f"{d.label} [{d.paper_unit}]")
+        # Two lines: a long index name and unit stays within its panel's height.
+        ax.set_ylabel(f"{d.label}\n[{d.paper_unit}]")
         ax.set_xlabel("detection point")
         ax.grid(True, axis="y", alpha=0.3)
         ax.legend(fontsize=8)

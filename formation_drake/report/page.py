@@ -188,6 +188,7 @@ h1 .outcome { font-size: 0.8em; padding: 0.05em 0.45em; border-radius: 4px; colo
 h1 .outcome.ok { background: #2e7d32; }
 h1 .outcome.failed { background: #b00020; }
 h1 .outcome.untracked { background: #8a5300; }
+table.torque td { text-align: left; }
 table.torque td:first-child { font-weight: 600; }
 nav a { margin-right: 1em; }
 """.replace("PAGE_WIDTH", str(PAGE_WIDTH)).replace("FIRST_HEIGHT", str(FIRST_FIGURE_MAX_HEIGHT))
@@ -593,8 +594,9 @@ def run_summary(metrics: dict, tracking_start: float, notes: Sequence[str] = ())
                 "(robot-averaged error inside its band)"
             )
         else:
-            which = " and ".join(k for k, good in zip(("v", "w"), ok, strict=True) if not good)
-            settled = f"NOT settled: {which} never stayed inside its band"
+            bad = [k for k, good in zip(("v", "w"), ok, strict=True) if not good]
+            band = "its band" if len(bad) == 1 else "their bands"
+            settled = f"NOT settled: {' and '.join(bad)} never stayed inside {band}"
     safety = metrics.get("safety") or {}
     lines = violation_lines(safety, tracking_start) if safety else []
     if not safety:
@@ -887,17 +889,18 @@ def write_comparison_page(
     Returns:
         The path written.
 
-    The page opens with the first figure (the one that answers "which is better"), the
-    verdict, then the tables, the other figures, the runs and the files.
+    The page opens with the verdict and the first figure (the one that answers "which
+    is better"), then the tables, the other figures, the runs and the files.
     """
     sections = []
     table = strip_title(table, title)
     body = (markdown_to_html(intro) + "\n" if intro else "") + markdown_to_html(table)
     captions = captions or {}
     if figures:
-        head = f'<div class="first">{figures_html(out_dir, figures[:1], captions)}</div>'
-        if verdict:
-            head += f'<p class="verdict">{esc(verdict)}</p>'
+        # The verdict first, on the first screen, then the figure that answers "which is
+        # better".
+        head = f'<p class="verdict">{esc(verdict)}</p>' if verdict else ""
+        head += f'<div class="first">{figures_html(out_dir, figures[:1], captions)}</div>'
         sections.append(Section("Result", head, "result"))
     sections.append(Section("Tables", body, "results"))
     if len(figures) > 1:
