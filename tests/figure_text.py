@@ -184,7 +184,8 @@ def capture_figures() -> Iterator[list[WrittenFigure]]:
             base = os.path.basename(os.fspath(fname))
             m = re.match(r"^\.?(.+?\.(?:png|gif|svg|pdf|jpg))", base)
             name = m.group(1) if m else base
-        bars = sum(hasattr(ax, "_colorbar") for ax in self.axes)
+        axes = [*self.axes, *(c for ax in self.axes for c in ax.child_axes)]
+        bars = sum(hasattr(ax, "_colorbar") for ax in set(axes))
         texts = figure_texts(self, renderer)
         written.append(WrittenFigure(name, dpi, width, height, texts, bars))
         return result

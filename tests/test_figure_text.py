@@ -73,6 +73,24 @@ def test_movie_frame_text_is_readable_in_the_mp4_and_the_gif(run_figures) -> Non
     assert frames[0].too_small(gif_width) == [], gif_width
 
 
+def test_many_robots_movie_frame_has_a_colour_bar_and_readable_text(tmp_path: Path) -> None:
+    """12 robots coloured along the colour map: the movie says which colour is which."""
+    from formation_drake.report.movie import GIF_WIDTH, write_movie
+
+    n, k = 12, 40
+    t = np.linspace(0.0, 2.0, k)
+    ang = 2 * np.pi * np.arange(n) / n
+    x = np.zeros((k, n, 5))
+    x[..., 0] = t[:, None] + 2 * np.cos(ang)
+    x[..., 1] = 2 * np.sin(ang)
+    leader = np.stack([t, 0 * t, 0 * t], 1)
+    np.savez(tmp_path / "log.npz", t=t, state=x, reference=x, leader=leader)
+    with capture_figures() as frames:
+        write_movie(tmp_path, max_frames=2, gif=False)
+    assert frames[0].colour_bars == 1
+    assert frames[0].too_small(GIF_WIDTH) == []
+
+
 def test_many_robots_trajectory_and_torque_read_and_key_their_colours(tmp_path: Path) -> None:
     """12 robots: paths coloured along a colour map get a colour bar; the torque figure
     draws a band; both readable as the run page shows them."""

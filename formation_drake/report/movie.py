@@ -128,13 +128,17 @@ def write_movie(
 
     w, h = SIZE
     fig = Figure(figsize=(w / 100, h / 100), dpi=100)
-    ax = fig.add_axes((0.08, 0.07, 0.9, 0.86))
+    # Beyond the palette's robots a colour bar above the map says which colour is which
+    # robot; the map gives it room.
+    cmap = colours.robot_colormap(n)
+    top = 0.86 if cmap is None else 0.82
+    ax = fig.add_axes((0.08, 0.07, 0.9, top))
     pts = [x[..., :2].reshape(-1, 2), ref[..., :2].reshape(-1, 2), leader[:, :2]]
     if obstacles:
         pts.append(np.asarray(obstacles, dtype=float)[:, :2])
     xmin, xmax, ymin, ymax = view_box(np.vstack(pts))
     # Fit the box into the axes' aspect so that x and y share one scale.
-    aspect = (0.86 * h) / (0.9 * w)
+    aspect = (top * h) / (0.9 * w)
     cx, cy = (xmin + xmax) / 2, (ymin + ymax) / 2
     half_w = max((xmax - xmin) / 2, (ymax - ymin) / 2 / aspect)
     ax.set_xlim(cx - half_w, cx + half_w)
@@ -148,7 +152,7 @@ def write_movie(
         title += f": {info['controller']}"
     if info.get("plant"):
         title += f", {info['plant']} plant"
-    ax.set_title(f"{title} ({n} robots)", fontsize=11)
+    ax.set_title(f"{title} ({n} robots)", fontsize=11, loc="center" if cmap is None else "left")
 
     import matplotlib.patches as mpatches
 
@@ -222,6 +226,22 @@ def write_movie(
         mpatches.Patch(color=colours.OBSTACLE, label="obstacle (+ dashed margin)"),
     ]
     ax.legend(handles=legend if obstacles else legend[:2], fontsize=10, loc="lower left")
+    if cmap is not None:  # colour is the robot's index: say which colour is which
+        from matplotlib.cm import ScalarMappable
+        from matplotlib.colors import Normalize
+
+        # Top right, above the map (the title moves left), ticks above the bar.
+        bar_ax = fig.add_axes((0.72, 0.07 + top + 0.03, 0.24, 0.018))
+        bar = fig.colorbar(
+            ScalarMappable(Normalize(1, n), cmap),
+            cax=bar_ax,
+            orientation="horizontal",
+            ticks=sorted({1, (n + 1) // 2, n}),
+        )
+        bar.ax.set_xticklabels([f"f{i}" for i in sorted({1, (n + 1) // 2, n})])
+        bar.ax.xaxis.set_ticks_position("top")
+        bar.ax.tick_params(labelsize=10)
+        fig.text(0.71, 0.07 + top + 0.039, "robot colour", ha="right", va="center", fontsize=10)
 
     def draw(k: int) -> None:
         i = int(index[k])
