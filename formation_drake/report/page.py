@@ -109,8 +109,13 @@ def trajectory_caption(
 
 
 def velocity_caption(settled: bool) -> str:
-    """The caption of one run's velocity_errors.png; the dashed settling lines are
-    mentioned only when an error settled."""
+    """The caption of one run's velocity_errors.png (docs/visualization.md, "The run
+    page"); the dashed settling lines are mentioned only when an error settled.
+
+    Args:
+        settled: whether the robot-averaged |e_v| or |e_w| settled (metrics' settle_v,
+            settle_w finite).
+    """
     text = (
         "How fast the speeds settled: the robot-averaged |v_d - v| (top) and |w_d - w| "
         "(bottom) on a log axis against the time since tracking started; the dotted grey "
@@ -124,7 +129,14 @@ def velocity_caption(settled: bool) -> str:
 
 
 def torque_caption(limited: bool, num_robots: int, band: bool) -> str:
-    """The caption of torque.png (`figures.plot_wheel_torque`)."""
+    """The caption of torque.png (`figures.plot_wheel_torque`; docs/visualization.md,
+    "Reading the figures").
+
+    Args:
+        limited: whether a torque limit is in force (drawn as dashed lines).
+        num_robots: N.
+        band: whether the figure draws a band over robots instead of one line each.
+    """
     who = (
         f"the 5-95 % band over the {num_robots} robots (grey) with the largest |u| "
         "of any robot (black)"
@@ -147,7 +159,11 @@ def torque_caption(limited: bool, num_robots: int, band: bool) -> str:
 
 
 def gain_caption(band: bool) -> str:
-    """The caption of fuzzy_gain.png; `band`: more robots than the figure draws lines."""
+    """The caption of fuzzy_gain.png (docs/visualization.md, "Reading the figures").
+
+    Args:
+        band: more robots than the figure draws lines for (a 5-95 % band instead).
+    """
     who = (
         "a shaded 5-95 % band over the robots with its median"
         if band
@@ -690,9 +706,13 @@ def missing_outputs_html(missing: Sequence[str]) -> str:
 
 
 def binding_limit(limits: Sequence[tuple[str, float]]) -> tuple[str, float] | None:
-    """The tightest of the torque limits in force (`verdict.torque_limits`: description,
-    limit on the logged wheel torque u [N m]), the one that decides the applied torque;
-    None without a limit."""
+    """The tightest of the torque limits in force, the one that decides the applied
+    torque (docs/failures.md "A failed run says so"); None without a limit.
+
+    Args:
+        limits: `verdict.torque_limits`: (description, limit on the logged wheel torque
+            u [N m]) of each limit in force.
+    """
     return min(limits, key=lambda lim: lim[1]) if limits else None
 
 
@@ -743,8 +763,13 @@ def torque_table_html(torque: dict, limits: Sequence[tuple[str, float]] = ()) ->
 
 
 def run_outcome(metrics: dict, verdict: Sequence[str]) -> str:
-    """The run's outcome in a word for its title: "FAILED" (a verdict line), "no
-    tracking phase" (nothing to judge) or "ok"."""
+    """The run's outcome in a word for its title (docs/visualization.md, "The run
+    page"): "FAILED" (a verdict line), "no tracking phase" (nothing to judge) or "ok".
+
+    Args:
+        metrics: the run's metrics (an empty per_robot: no tracking phase).
+        verdict: `verdict.run_verdict`'s lines.
+    """
     if verdict:
         return "FAILED"
     if not metrics.get("per_robot"):

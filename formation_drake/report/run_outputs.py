@@ -220,7 +220,8 @@ def _velocity_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[str]
 def _torque_figure(
     s: Scenario, result: RunResult, out_dir: Path, limits: list[tuple[str, float]]
 ) -> list[str]:
-    """torque.png: the applied wheel torque per robot with the binding limit."""
+    """torque.png: the applied wheel torque per robot with the binding limit; returns
+    its notes for the page (one when the log has no torque)."""
     from formation_drake.report.page import binding_limit
 
     lg = result.logs
@@ -243,7 +244,14 @@ def _torque_figure(
 
 def run_captions(s: Scenario, result: RunResult, limits: list[tuple[str, float]]) -> dict:
     """The captions of this run's figures: each names only the marks its figure has
-    (no obstacles in a scenario without any, no snapshots where none are drawn)."""
+    (no obstacles in a scenario without any, no snapshots where none are drawn;
+    docs/visualization.md, "The run page").
+
+    Args:
+        s: the scenario that ran (its obstacles).
+        result: its result (robots, logs, allocation, metrics).
+        limits: `verdict.torque_limits` of the run.
+    """
     from formation_drake.report import page
 
     try:  # already imported for the figures; without matplotlib, the generic captions
