@@ -204,7 +204,7 @@ h1 .outcome { font-size: 0.8em; padding: 0.05em 0.45em; border-radius: 4px; colo
 h1 .outcome.ok { background: #2e7d32; }
 h1 .outcome.failed { background: #b00020; }
 h1 .outcome.untracked { background: #8a5300; }
-table.torque td { text-align: left; }
+table.torque td, table.torque th { text-align: left; }
 table.torque td:first-child { font-weight: 600; }
 nav a { margin-right: 1em; }
 """.replace("PAGE_WIDTH", str(PAGE_WIDTH)).replace("FIRST_HEIGHT", str(FIRST_FIGURE_MAX_HEIGHT))
