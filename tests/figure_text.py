@@ -49,7 +49,7 @@ class TextSize:
     fontsize: float  # [pt]
     image_px: float  # its height in the image [px]
     box: tuple[float, float, float, float]  # x0, y0, x1, y1 in the figure's pixels
-    role: str  # "title", "tick" or "text"
+    role: str  # "title", "tick" (of a 3-D axes: "tick3d") or "text"
 
 
 @dataclass
@@ -101,7 +101,9 @@ def _role(fig: Figure, t: Text) -> str:
             return "title"
         for axis in ax._axis_map.values():
             if t in axis.get_ticklabels() or t in axis.get_ticklabels(minor=True):
-                return "tick"
+                # A 3-D axes' tick boxes are projected and meet at its corners: their
+                # own role, measured for size but not for overlaps.
+                return "tick3d" if ax.name == "3d" else "tick"
     return "text"
 
 
@@ -123,7 +125,7 @@ def figure_texts(fig: Figure, renderer=None) -> list[TextSize]:
             continue
         seen.add(id(t))
         role = _role(fig, t)
-        if role == "tick" and t not in ticks:
+        if role in ("tick", "tick3d") and t not in ticks:
             continue
         if t.figure is None:
             continue
@@ -143,8 +145,8 @@ def overlaps(figure: WrittenFigure, role: str = "title", other: str = "tick") ->
     a = [t for t in figure.texts if t.role == role]
     b = [t for t in figure.texts if t.role == other]
     hits = []
-    for s in a:
-        for o in b:
+    for k, s in enumerate(a):
+        for o in b[k + 1 :] if role == other else b:
             if (
                 s.box[0] < o.box[2]
                 and o.box[0] < s.box[2]

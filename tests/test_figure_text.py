@@ -27,6 +27,7 @@ def _check(fig: WrittenFigure, shown: float) -> None:
     assert fig.texts, fig.name  # the capture saw the texts
     assert fig.too_small(shown) == [], (fig.name, shown, fig.width_px)
     assert overlaps(fig, "title", "tick") == [], fig.name
+    assert overlaps(fig, "tick", "tick") == [], fig.name  # no crowded tick labels
 
 
 @pytest.fixture(scope="module")
@@ -105,14 +106,18 @@ def test_many_robots_trajectory_and_torque_read_and_key_their_colours(tmp_path: 
     x[..., 0] = t[:, None] + 2 * np.cos(ang)
     x[..., 1] = 2 * np.sin(ang)
     logs = {"t": t, "state": x, "reference": x.copy(), "leader": np.stack([t, 0 * t, 0 * t], 1)}
-    torque = np.sin(t[:, None] * np.arange(1, 2 * n + 1))
+    torque = 3.0 * np.sin(t[:, None] * np.arange(1, 2 * n + 1))
+    torque[100, :] = 4000.0  # a path switch's spike: the axis turns logarithmic beyond 10
     with capture_figures() as figs:
         plot_trajectory(logs, SimpleNamespace(init_time=0.0), [], tmp_path / "trajectory.png")
-        plot_wheel_torque(t, torque, tmp_path / "torque.png", limit=0.5)
-    trajectory, torque_fig = figs
+        plot_wheel_torque(t, torque, tmp_path / "torque.png")
+        plot_wheel_torque(t, torque, tmp_path / "limited.png", limit=2.0)
+    trajectory, torque_fig, limited = figs
     assert trajectory.colour_bars == 1
     _check(trajectory, displayed_width(trajectory.width_px, trajectory.height_px, first=True))
-    _check(torque_fig, displayed_width(torque_fig.width_px, torque_fig.height_px))
+    assert "right-wheel torque [N m]\n(log beyond ±10)" in [t.text for t in torque_fig.texts]
+    for fig in (torque_fig, limited):
+        _check(fig, displayed_width(fig.width_px, fig.height_px))
 
 
 def _comparison_rows():

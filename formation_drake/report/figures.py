@@ -388,13 +388,13 @@ def plot_wheel_torque(
     n = u.shape[1] // 2
     colors = robot_colors(n)
     # Short spikes (a path switch on the ideal plant reaches thousands of N m) would
-    # flatten the rest: beyond 20 x the 95th percentile of |u| the axis turns logarithmic.
+    # flatten the rest: when they exceed 20 x the 95th percentile of |u|, the axis turns
+    # logarithmic beyond the power of ten above that percentile.
     mag = np.abs(u[np.isfinite(u)])
     typical = float(np.percentile(mag, 95)) if mag.size else 0.0
     linear_up_to = None
     if typical > 0 and float(mag.max()) > 20 * typical:
-        p = 10.0 ** np.floor(np.log10(typical))
-        linear_up_to = float(min(k * p for k in (1, 2, 5, 10) if k * p >= typical))
+        linear_up_to = float(10.0 ** np.ceil(np.log10(typical)))  # a power of ten
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for ax, wheel, name in ((axes[0], 0, "right"), (axes[1], 1, "left")):
         w = u[:, wheel::2]
@@ -416,8 +416,18 @@ def plot_wheel_torque(
                        label="tracking starts" if wheel == 0 else None)  # fmt: skip
         ax.set_ylabel(f"{name}-wheel torque [N m]")
         if linear_up_to is not None:
-            ax.set_yscale("symlog", linthresh=linear_up_to)
+            ax.set_yscale("symlog", linthresh=linear_up_to, linscale=1.5)
             ax.set_ylabel(f"{name}-wheel torque [N m]\n(log beyond ±{linear_up_to:g})")
+            # 0, ± the end of the linear part and the decades beyond it: no ticks
+            # crowded inside the linear part.
+            top = float(np.nanmax(np.abs(w))) if w.size else linear_up_to
+            first = round(float(np.log10(linear_up_to)))
+            last = max(first, int(np.ceil(np.log10(max(top, linear_up_to)))))
+            ticks = [0.0, *(10.0 ** np.arange(first, last + 1))]
+            ax.set_yticks(
+                [-v for v in ticks[:0:-1]] + ticks,
+                [f"{-v:g}" for v in ticks[:0:-1]] + [f"{v:g}" for v in ticks],
+            )
         ax.grid(True, alpha=0.3)
     axes[1].set_xlabel("time t [s]")
     axes[0].set_title(title or "Applied wheel torque")

@@ -112,6 +112,11 @@ def _gain_surface(fig, spec, rb: FuzzyRuleBase, ch: FuzzyChannel, key: str) -> N
     ax.set_zlabel(f"$q_{sym}$ [{q_unit}]", fontsize=10)
     ax.set_title(f"{key} channel: $q_{sym}$ surface", fontsize=10)
     ax.tick_params(labelsize=8)
+    # Few ticks on the floor's two axes, so that their labels do not meet at the corner.
+    from matplotlib.ticker import MaxNLocator
+
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_locator(MaxNLocator(4))
     cb = fig.colorbar(surf, ax=ax, shrink=0.6, pad=0.12)
     cb.set_label(f"$q_{sym}$ [{q_unit}]", fontsize=10)
 
