@@ -32,7 +32,7 @@ FPS = 20
 MAX_FRAMES = 400
 # Size of the MP4 [px] (even numbers, as H.264's 4:2:0 needs) and of the GIF's width.
 SIZE = (960, 720)
-GIF_WIDTH = 480
+GIF_WIDTH = 720
 GIF_FPS = 10
 # Slot squares are drawn up to this many robots (beyond, the outline shows the shape).
 MAX_SLOT_ROBOTS = 100
@@ -128,13 +128,17 @@ def write_movie(
 
     w, h = SIZE
     fig = Figure(figsize=(w / 100, h / 100), dpi=100)
-    ax = fig.add_axes((0.08, 0.07, 0.9, 0.86))
+    # Beyond the palette's robots a colour bar above the map says which colour is which
+    # robot; the map gives it room.
+    cmap = colours.robot_colormap(n)
+    top = 0.86 if cmap is None else 0.82
+    ax = fig.add_axes((0.08, 0.07, 0.9, top))
     pts = [x[..., :2].reshape(-1, 2), ref[..., :2].reshape(-1, 2), leader[:, :2]]
     if obstacles:
         pts.append(np.asarray(obstacles, dtype=float)[:, :2])
     xmin, xmax, ymin, ymax = view_box(np.vstack(pts))
     # Fit the box into the axes' aspect so that x and y share one scale.
-    aspect = (0.86 * h) / (0.9 * w)
+    aspect = (top * h) / (0.9 * w)
     cx, cy = (xmin + xmax) / 2, (ymin + ymax) / 2
     half_w = max((xmax - xmin) / 2, (ymax - ymin) / 2 / aspect)
     ax.set_xlim(cx - half_w, cx + half_w)
@@ -148,7 +152,7 @@ def write_movie(
         title += f": {info['controller']}"
     if info.get("plant"):
         title += f", {info['plant']} plant"
-    ax.set_title(f"{title} ({n} robots)", fontsize=11)
+    ax.set_title(f"{title} ({n} robots)", fontsize=11, loc="center" if cmap is None else "left")
 
     import matplotlib.patches as mpatches
 
@@ -199,7 +203,7 @@ def write_movie(
     if abs(speedup - 1.0) > 0.05:
         ax.text(
             0.985, 0.975, f"{speedup:.2g}x real time", transform=ax.transAxes,
-            ha="right", va="top", fontsize=9, color="0.3",
+            ha="right", va="top", fontsize=10, color="0.3",
         )  # fmt: skip
     from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
@@ -221,7 +225,23 @@ def write_movie(
         mpatches.Patch(fc="none", ec=colours.dark(cols[0]), label="slot"),
         mpatches.Patch(color=colours.OBSTACLE, label="obstacle (+ dashed margin)"),
     ]
-    ax.legend(handles=legend if obstacles else legend[:2], fontsize=8, loc="lower left")
+    ax.legend(handles=legend if obstacles else legend[:2], fontsize=10, loc="lower left")
+    if cmap is not None:  # colour is the robot's index: say which colour is which
+        from matplotlib.cm import ScalarMappable
+        from matplotlib.colors import Normalize
+
+        # Top right, above the map (the title moves left), ticks above the bar.
+        bar_ax = fig.add_axes((0.72, 0.07 + top + 0.03, 0.24, 0.018))
+        bar = fig.colorbar(
+            ScalarMappable(Normalize(1, n), cmap),
+            cax=bar_ax,
+            orientation="horizontal",
+            ticks=sorted({1, (n + 1) // 2, n}),
+        )
+        bar.ax.set_xticklabels([f"f{i}" for i in sorted({1, (n + 1) // 2, n})])
+        bar.ax.xaxis.set_ticks_position("top")
+        bar.ax.tick_params(labelsize=10)
+        fig.text(0.71, 0.07 + top + 0.039, "robot colour", ha="right", va="center", fontsize=10)
 
     def draw(k: int) -> None:
         i = int(index[k])

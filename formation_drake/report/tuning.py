@@ -60,7 +60,7 @@ def _close(fig) -> None:
 
 
 def _selected_mark(ax, x: float, y: float, size: float = 14) -> None:
-    """The selected trial: a black star with a white edge (colours.SELECTED), a colour
+    """The selected trial: a black star with a white edge (colours.HIGHLIGHT), a colour
     no robot uses."""
     from formation_drake.report import colours
 
@@ -68,8 +68,8 @@ def _selected_mark(ax, x: float, y: float, size: float = 14) -> None:
         [x],
         [y],
         "*",
-        color=colours.SELECTED,
-        markeredgecolor="white",
+        color=colours.HIGHLIGHT,
+        markeredgecolor=colours.HIGHLIGHT_EDGE,
         markeredgewidth=0.8,
         markersize=size,
         label="selected",
