@@ -31,6 +31,8 @@ import math
 
 import numpy as np
 
+from formation_drake.text_tables import markdown_table
+
 # Above this many robots the nearest neighbours come from a k-d tree per sample.
 DENSE_MAX_ROBOTS = 64
 # Samples x robots x (robots or obstacles) evaluated at once.
@@ -415,20 +417,26 @@ def safety_markdown(results: dict[str, list[dict]], controllers: list[str]) -> s
         results: controller -> metric dicts of its ok runs (each with a "safety" group).
         controllers: row order.
     """
+    header = [
+        "Controller",
+        "runs",
+        "with a violation",
+        "inside an obstacle",
+        "closer than the safety distance",
+        "min obstacle clearance [m]",
+        "min robot distance [m]",
+    ]
+    body = []
+    for c in controllers:
+        k = safety_counts(list(results.get(c, [])))
+        body.append(
+            [c, k["runs"], k["violation"], k["obstacle"], k["robots"]]
+            + [_cell(k["min_obstacle_clearance"]), _cell(k["min_robot_distance"])]
+        )
     lines = [
         "## Safety over the whole run",
         "",
-        "| Controller | runs | with a violation | inside an obstacle | closer than the safety "
-        "distance | min obstacle clearance [m] | min robot distance [m] |",
-        "|---|---:|---:|---:|---:|---:|---:|",
-    ]
-    for c in controllers:
-        k = safety_counts(list(results.get(c, [])))
-        lines.append(
-            f"| {c} | {k['runs']} | {k['violation']} | {k['obstacle']} | {k['robots']} | "
-            f"{_cell(k['min_obstacle_clearance'])} | {_cell(k['min_robot_distance'])} |"
-        )
-    lines += [
+        markdown_table(header, body, ["left"] + ["right"] * 6).rstrip("\n"),
         "",
         "Clearance = distance to the obstacle's centre - influence radius - robot footprint "
         "radius; robot distance between centres, against allocation.safety_distance; both "

@@ -38,6 +38,7 @@ from formation_drake.registry import (
 from formation_drake.run_spec import RunSpec, prepare_scenario, scenario_field_paths
 from formation_drake.safety import safety_counts
 from formation_drake.scenario import load_scenario, moved_field_message
+from formation_drake.text_tables import terminal_table
 
 EPILOG = """\
 seeds: seed k is realisation k of the scenario's randomization section (start jitter,
@@ -314,9 +315,7 @@ def summary_table(points: list, specs: list[RunSpec], rows: list[dict]) -> str:
         for key, _ in SAFETY_COLUMNS:
             cells.append(str(counts[key]) if key == "violation" else _min_cell(counts[key]))
         table.append(cells)
-    widths = [max(len(r[i]) for r in table) for i in range(len(header))]
-    lines = [" | ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in table]
-    lines.insert(1, "-+-".join("-" * w for w in widths))
+    lines = terminal_table(header, table[1:])
     if fixed:
         lines.insert(0, "every point: " + _label(tuple((k, dict(points[0])[k]) for k in fixed)))
     errors = sorted({r["error"] for r in rows if r["status"] != STATUS_OK})

@@ -113,3 +113,48 @@ def _drawn_png(path: Path, min_width: int = 300, min_height: int = 200) -> None:
 def assert_drawn_png() -> Callable[..., None]:
     """`assert_drawn_png(path)`: the PNG holds a drawing, not an empty canvas."""
     return _drawn_png
+
+
+def _row_cells(line: str) -> list[str]:
+    """The cells of one pipe-table row, stripped; an escaped ``\\|`` stays in its cell."""
+    cells, cur, i = [], "", 0
+    body = line.strip()
+    body = body[1:] if body.startswith("|") else body
+    while i < len(body):
+        if body[i] == "\\" and i + 1 < len(body):
+            cur += body[i : i + 2]
+            i += 2
+            continue
+        if body[i] == "|":
+            cells.append(cur.strip())
+            cur = ""
+        else:
+            cur += body[i]
+        i += 1
+    if cur.strip():
+        cells.append(cur.strip())
+    return cells
+
+
+def _unpadded(text: str) -> str:
+    """Markdown with every pipe-table line written compactly: ``| a | b |``, rules
+    ``|---|---:|``, so a test can compare a row with one literal string whatever the
+    column widths (text_tables.markdown_table pads them to line up)."""
+    out = []
+    for line in text.split("\n"):
+        if not line.startswith("|"):
+            out.append(line)
+        elif set(line) <= set("|-: "):
+            out.append(
+                "|"
+                + "".join(("---:" if c.endswith(":") else "---") + "|" for c in _row_cells(line))
+            )
+        else:
+            out.append("| " + " | ".join(_row_cells(line)) + " |")
+    return "\n".join(out)
+
+
+@pytest.fixture(scope="session")
+def unpadded() -> Callable[[str], str]:
+    """`unpadded(markdown)`: its tables' rows as ``| a | b |`` without the padding."""
+    return _unpadded

@@ -112,10 +112,12 @@ def test_table_means_stds_and_welch_p_against_hand_values():
     assert f["B.p"] == pytest.approx(ref.pvalue, rel=1e-9)
 
 
-def test_paired_table_against_hand_values_and_markdown():
+def test_paired_table_against_hand_values_and_markdown(unpadded):
     rows = comparison_rows(results_by_controller(hand_rows(), ["A", "B"]), metrics=["ave_x"])
-    md = comparison_markdown(
-        rows, ["A", "B"], "hand", settings=["seeds: 0..2"], failed=failures(hand_rows())
+    md = unpadded(
+        comparison_markdown(
+            rows, ["A", "B"], "hand", settings=["seeds: 0..2"], failed=failures(hand_rows())
+        )
     )
     lines = md.splitlines()
     assert lines[0] == "# hand"
@@ -242,10 +244,10 @@ OUTPUTS = (
 
 
 @pytest.mark.slow
-def test_cli_end_to_end_files_and_identical_numbers_on_rerun(tmp_path, capsys):
+def test_cli_end_to_end_files_and_identical_numbers_on_rerun(tmp_path, capsys, unpadded):
     a, b = tmp_path / "a", tmp_path / "b"
     assert main([*TINY, "--out", str(a)]) == 0
-    printed = capsys.readouterr().out
+    printed = unpadded(capsys.readouterr().out)
     assert "| Target | Unit | Detection point | fsmc | fagntsmc |" in printed
     assert "| p (paired t) | p (Wilcoxon) | p (Holm) | pairs |" in printed
     for name in OUTPUTS:

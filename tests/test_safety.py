@@ -138,11 +138,16 @@ def test_obstacle_clearance_is_the_same_in_small_chunks(monkeypatch) -> None:
     assert whole[2] == pytest.approx(brute.min(axis=0))  # (N, K): per robot and obstacle
 
 
-def test_safety_markdown_counts_runs_with_a_violation_per_controller() -> None:
+def test_safety_markdown_counts_runs_with_a_violation_per_controller(unpadded) -> None:
     bad, good = summary(), safety_summary(T3, XY + [[0, 5], [0, -5]], OBSTACLES, 0.1, 0.3, 0.15)
-    md = safety_markdown(
-        {"fsmc": [{"safety": good}, {"safety": good}], "smc": [{"safety": bad}, {"safety": good}]},
-        ["fsmc", "smc"],
+    md = unpadded(
+        safety_markdown(
+            {
+                "fsmc": [{"safety": good}, {"safety": good}],
+                "smc": [{"safety": bad}, {"safety": good}],
+            },
+            ["fsmc", "smc"],
+        )
     )
     assert "| fsmc | 2 | 0 | 0 | 0 |" in md
     assert "| smc | 2 | 1 | 1 | 1 | -0.100 | 0.200 |" in md

@@ -164,9 +164,9 @@ def test_comparison_table_reference_and_missing_controller_data():
         comparison_table(RESULTS, SPECS, test="student")
 
 
-def test_table_markdown_layout():
+def test_table_markdown_layout(unpadded):
     rows = comparison_table(RESULTS, SPECS)
-    text = table_markdown(rows, ["fsmc", "smc"])
+    text = unpadded(table_markdown(rows, ["fsmc", "smc"]))
     lines = text.splitlines()
     assert lines[0] == "| Target | Unit | Detection point | fsmc | smc |"
     assert lines[1] == "|---|---|---|---|---|"
@@ -197,7 +197,7 @@ def test_table_markdown_layout():
     assert lines[head + 3].split(" | ")[7].endswith("*")  # Holm p < 0.05 is starred
     assert "family of the 2 tests in this table (2 indices x 1 controller at f)" in text
     assert "2/2^n, 0.25 for n = 3" in text
-    si = table_markdown(rows, ["fsmc", "smc"], si=True).splitlines()
+    si = unpadded(table_markdown(rows, ["fsmc", "smc"], si=True)).splitlines()
     assert "2.00 ± 1.0 (2.000e-03 m)" in si[2]
 
 
@@ -303,7 +303,7 @@ def test_csv_and_json_round_trip(tmp_path, results):
     assert os.listdir(tmp_path / "sub") == ["t.json"]
 
 
-def test_degenerate_table_never_crashes():
+def test_degenerate_table_never_crashes(unpadded):
     paired_rows = comparison_table(_degenerate_results(), SPECS)
     assert paired_rows[0]["fagntsmc.p"] == 0.0 and math.isnan(paired_rows[0]["smc.p"])
     table_markdown(paired_rows, ["fsmc", "smc", "fagntsmc"])
@@ -314,9 +314,9 @@ def test_degenerate_table_never_crashes():
     assert f1["fagntsmc.p"] == 0.0 and f1["fagntsmc.t"] == math.inf
     f2 = rows[1]
     assert f2["fagntsmc.p"] == 1.0  # constant and equal
-    text = table_markdown(rows, ["fsmc", "smc", "fagntsmc"])
+    text = unpadded(table_markdown(rows, ["fsmc", "smc", "fagntsmc"]))
     assert "| f1 | 1.00 ± 0 | 2.00 | 3.00 ± 0 |" in text
     assert (
-        table_markdown([], ["fsmc"]).splitlines()[0]
+        unpadded(table_markdown([], ["fsmc"])).splitlines()[0]
         == "| Target | Unit | Detection point | fsmc |"
     )

@@ -1,5 +1,6 @@
 """docs/tutorial: the jupytext pair holds the same cells, and the notebook runs."""
 
+import re
 from pathlib import Path
 
 import jupytext
@@ -31,4 +32,4 @@ def test_the_tutorial_runs_and_shows_its_figures(tmp_path):
     assert len(figures) == 3  # the run's trajectory, the study's history, the comparison
     text = "".join(o.get("text", "") for o in outputs)
     assert "kanayama_p_tuned" in text  # best.yaml's block spec, printed
-    assert "| Ave_x |" in text  # compare's table, against fsmc
+    assert re.search(r"^\| Ave_x +\|", text, re.M)  # compare's table, against fsmc

@@ -2,7 +2,9 @@
 
 Two blocks: the indices, whose f is the mean of f1..fN ("f (robot mean)"), then the
 settling times, whose f is the settling time of the robot-averaged error ("f (of the
-mean error)", the paper's Fig. 8), which is not the mean of f1..fN.
+mean error)", the paper's Fig. 8), which is not the mean of f1..fN. Both are laid out
+by `formation_drake.text_tables.terminal_table`, whose escaped cells keep a row name
+such as ``Ave |v_c - v|`` in one column.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import math
 
 from formation_drake.metrics import DISPLAY, F_OF_MEAN_ERROR, F_ROBOT_MEAN, OF_MEAN_ERROR
+from formation_drake.text_tables import terminal_table
 
 MAX_COLUMNS = 6  # beyond this many robots, print min / max over robots instead
 
@@ -27,14 +30,6 @@ def _fmt(x: float) -> str:
 def si_text(value: float, unit: str) -> str:
     """A value in SI with its unit; a unit of 1 is written as "(fraction)"."""
     return f"{_fmt(value)} (fraction)" if unit == "1" else f"{_fmt(value)} {unit}"
-
-
-def _block(header: list[str], rows: list[list[str]]) -> list[str]:
-    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
-    line = " | ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))
-    out = [line, "-+-".join("-" * w for w in widths)]
-    out += [" | ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
-    return out
 
 
 def metrics_table(metrics: dict, title: str = "") -> str:
@@ -69,7 +64,7 @@ def metrics_table(metrics: dict, title: str = "") -> str:
             name = "Settling time" if of_mean_error else "Index"
             if of_mean_error:
                 out.append("")
-            out += _block([name, "Paper unit", *cols, f_col, "f in SI units"], rows)
+            out += terminal_table([name, "Paper unit", *cols, f_col, "f in SI units"], rows)
     steady = metrics.get("steady")
     if steady:
         shown = [d for d in DISPLAY if d.name in steady and d.name not in ("tv_torque",)]

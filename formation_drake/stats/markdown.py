@@ -2,7 +2,9 @@
 
 `table_markdown` prints the rows of `formation_drake.stats.table.comparison_table` in
 the paper's units (Tables 2 and 3 of the paper), `means_markdown` and `tests_markdown`
-its two halves; nothing here computes a statistic.
+its two halves; nothing here computes a statistic. The tables are written by
+`formation_drake.text_tables.markdown_table`: cells escaped (a row name such as
+``Ave |v_c - v|`` stays one cell) and padded so the raw text lines up in a terminal.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from typing import Any
 
 from formation_drake.stats.inference import EFFECT, MAX_SEEDS, SIGNIFICANCE
 from formation_drake.stats.table import family_size
+from formation_drake.text_tables import markdown_table
 
 
 def _num(value: float, digits: int) -> str:
@@ -83,7 +86,7 @@ def means_markdown(
         si: also show each mean in SI units, in parentheses.
     """
     header = ["Target", "Unit", "Detection point", *controllers]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    body: list[list[str]] = []
     previous = None
     for row in rows:
         first = row["metric"] != previous
@@ -94,8 +97,8 @@ def means_markdown(
             point_label(row),
             *(_cell(row, c, si) for c in controllers),
         ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        body.append(cells)
+    return markdown_table(header, body)
 
 
 def tests_markdown(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str]) -> str:
@@ -123,7 +126,7 @@ def tests_markdown(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str]
         "Detectable (80 %)",
         f"Seeds for {EFFECT * 100:g} %",
     ]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    body: list[list[str]] = []
     for row in rows:
         if row["point"] != "f":
             continue
@@ -149,8 +152,8 @@ def tests_markdown(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str]
                 _shown(row.get(f"{c}.mde", math.nan), s, 2),
                 _seeds_text(row.get(f"{c}.seeds_10pct", math.nan)),
             ]
-            lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+            body.append(cells)
+    return markdown_table(header, body)
 
 
 def table_markdown(
