@@ -72,8 +72,9 @@ def markdown_table(
         )
         return "| " + " | ".join(padded) + " |"
 
-    rule = "|" + "|".join(
-        "-" * (w + 1) + (":" if a == "right" else "-") for w, a in zip(widths, align, strict=True)
+    rule = "|" + "".join(
+        "-" * (w + 1) + (":" if a == "right" else "-") + "|"
+        for w, a in zip(widths, align, strict=True)
     )
     body = [line(table[0]), rule, *(line(r) for r in table[1:])]
     return "\n".join(body) + "\n"
