@@ -348,8 +348,9 @@ def test_compare_outputs_keep_every_cell(tmp_path, capsys):
 def test_sweep_summary_keeps_every_cell(tmp_path, capsys):
     from formation_drake.sweep import main
 
-    argv = ["triangle_line", "--grid", "controller.name=fsmc,smc", "--seeds", "1"]
-    argv += ["--duration", "1", "--workers", "0", "--no-progress", *TINY_SETS]
+    grid = ["controller.name=fsmc,smc", "allocation.enabled=false", "initial.poses=[]"]
+    argv = ["triangle_line", *(a for g in grid for a in ("--grid", g)), "--seeds", "1"]
+    argv += ["--duration", "1", "--workers", "0", "--no-progress"]
     assert main([*argv, "--out", str(tmp_path)]) == 0
     (table,) = check_terminal((tmp_path / "summary.txt").read_text())
     assert len(table) == 3 and [r[1] for r in table[1:]] == ["1", "1"]
