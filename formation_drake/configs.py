@@ -49,7 +49,7 @@ def check_value(
     """Check raw YAML `value` against type `tp`; UserError naming `path` in one line.
 
     Args:
-        value: as `yaml.safe_load` gives it.
+        value: as `formation_drake.yaml_numbers.load_yaml` gives it.
         tp: the field's type.
         path: the dotted path shown in errors.
         moved: looks a key up among fields that moved (message) before "unknown key".
@@ -107,6 +107,27 @@ def check_value(
     elif tp is str:
         if not isinstance(value, str):
             raise UserError(f"{path}: expected a string, got {value!r}")
+
+
+def text_field_paths(schema: type, path: str = "") -> frozenset[str]:
+    """Dotted paths of the text (``str``) fields of dataclass `schema`, nested ones too.
+
+    What `formation_drake.yaml_numbers.load_yaml` keeps as written (``name: 1e3`` stays
+    ``'1e3'``; docs/extending.md "Numbers in YAML").
+
+    Args:
+        schema: a config dataclass (the scenario, a block's config).
+        path: the prefix of the paths (its place in a larger mapping).
+    """
+    out: set[str] = set()
+    for key, tp in typing.get_type_hints(schema).items():
+        where = f"{path}.{key}" if path else key
+        tp = _optional_inner(tp) or tp
+        if tp is str:
+            out.add(where)
+        elif dataclasses.is_dataclass(tp):
+            out |= text_field_paths(tp, where)  # type: ignore[arg-type]
+    return frozenset(out)
 
 
 def check_mapping(

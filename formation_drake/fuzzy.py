@@ -73,12 +73,14 @@ def load_fuzzy_config_file(path: str | Path) -> FuzzyGainConfig:
     import yaml
     from pydrake.common.yaml import yaml_load_typed
 
+    from formation_drake.yaml_numbers import load_yaml
+
     path = Path(path)
     if not path.is_file():
         raise UserError(f"--rule-base: no such file {str(path)!r}")
     text = path.read_text()
     try:
-        raw = yaml.safe_load(text)
+        raw = load_yaml(text)
     except yaml.YAMLError as e:
         raise UserError(f"{path}: not valid YAML: {str(e).splitlines()[0]}") from None
     try:

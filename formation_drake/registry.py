@@ -49,6 +49,7 @@ from formation_drake.blocks import (
 )
 from formation_drake.configs import build_config, to_raw
 from formation_drake.errors import UserError
+from formation_drake.yaml_numbers import load_yaml
 
 # A registry group and the block kinds it holds. The "controller" group is what
 # `--controller` names: a whole controller, or speed loops behind the paper's position loop.
@@ -425,6 +426,8 @@ def block_config(entry: Entry, params: dict | None, field: str) -> Any:
 
 
 SPEC_KEYS = ("name", "params", "label")
+# The keys that hold text: `label: 1e3` is the label "1e3", not a number (load_yaml).
+SPEC_TEXT_KEYS = ("name", "label")
 _LABEL = re.compile(r"^[A-Za-z0-9_.+-]+$")
 
 
@@ -449,7 +452,7 @@ def parse_block_spec(text: str, option: str) -> BlockSpec:
             raise UserError(f"{option}: empty block name")
         return BlockSpec(text)
     try:
-        raw = yaml.safe_load(text)
+        raw = load_yaml(text, SPEC_TEXT_KEYS)
     except yaml.YAMLError as e:
         problem = getattr(e, "problem", None) or " ".join(str(e).split())
         mark = getattr(e, "problem_mark", None)
@@ -492,7 +495,7 @@ def _spec_file_text(path: str, option: str) -> str:
     if not p.is_file():
         raise UserError(f"{option}: no such block spec file {path!r}")
     try:
-        raw = yaml.safe_load(p.read_text())
+        raw = load_yaml(p.read_text(), SPEC_TEXT_KEYS)
     except yaml.YAMLError as e:
         first = " ".join(str(e).split())
         raise UserError(f"{option}: {path}: not valid YAML ({first})") from None

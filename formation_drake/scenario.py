@@ -8,6 +8,7 @@ of the wrong type, is reported with its dotted path (``controller.rate_hz``).
 
 import copy
 import dataclasses
+import functools
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,10 +17,11 @@ import yaml
 from pydrake.common.yaml import yaml_load_typed
 
 from formation_drake.blocks import BlockSpec
-from formation_drake.configs import check_mapping, check_value, merge, set_path
+from formation_drake.configs import check_mapping, check_value, merge, set_path, text_field_paths
 from formation_drake.errors import UserError
 from formation_drake.laws.plant import RobotParams
 from formation_drake.laws.position_loop import POSITION_LAWS, PositionLoopConfig
+from formation_drake.yaml_numbers import load_yaml
 
 __all__ = ["POSITION_LAWS", "PositionLoopConfig"]  # re-exported: the position loop's config
 
@@ -295,9 +297,13 @@ def resolve_scenario_path(name_or_path: str) -> Path:
 
 
 def load_scenario_text(text: str, source: str = "<string>") -> Scenario:
-    """Parse and validate scenario YAML text; UserError names the bad field."""
+    """Parse and validate scenario YAML text; UserError names the bad field.
+
+    Numbers as people write them (``1e12``) are numbers, the text fields keep their text
+    (`formation_drake.yaml_numbers`); pydrake's ``yaml_load_typed`` reads the same values.
+    """
     try:
-        raw = yaml.safe_load(text)
+        raw = load_yaml(text, _text_fields())
     except yaml.YAMLError as e:
         raise UserError(f"{source}: not valid YAML: {str(e).splitlines()[0]}") from None
     if raw is None:
@@ -323,6 +329,12 @@ def load_scenario_text(text: str, source: str = "<string>") -> Scenario:
         getattr(scenario, group).params = value
     validate_scenario(scenario)
     return scenario
+
+
+@functools.cache
+def _text_fields() -> frozenset[str]:
+    """The scenario's text fields by dotted path (name, controller.name, ...)."""
+    return text_field_paths(Scenario)
 
 
 def load_scenario(name_or_path: str) -> Scenario:
@@ -484,7 +496,7 @@ def apply_override(s: Scenario, dotted: str, value: str) -> None:
         # Another block starts from its own defaults: the params belong to the old one.
         section = getattr(s, parts[0])
         try:
-            name = yaml.safe_load(value)
+            name = load_yaml(value, ("",))
         except yaml.YAMLError:
             raise UserError(f"{dotted}: cannot parse value {value!r}") from None
         _check_value(name, str, dotted)
@@ -497,7 +509,7 @@ def apply_override(s: Scenario, dotted: str, value: str) -> None:
         # (controller.params.fuzzy.linear.q_max); validate_scenario checks them against
         # the block's config type.
         try:
-            parsed = yaml.safe_load(value)
+            parsed = load_yaml(value)
         except yaml.YAMLError:
             raise UserError(f"{dotted}: cannot parse value {value!r}") from None
         section = getattr(s, parts[0])
@@ -513,7 +525,7 @@ def apply_override(s: Scenario, dotted: str, value: str) -> None:
         raise UserError(f"{dotted}: unknown scenario field")
     tp = typing.get_type_hints(type(obj))[last]
     try:
-        parsed = yaml.safe_load(value)
+        parsed = load_yaml(value, ("",) if tp in (str, str | None) else ())
     except yaml.YAMLError:
         raise UserError(f"{dotted}: cannot parse value {value!r}") from None
     if tp is float and isinstance(parsed, int) and not isinstance(parsed, bool):

@@ -10,13 +10,12 @@ import dataclasses
 import difflib
 from collections.abc import Sequence
 
-import yaml
-
 from formation_drake.blocks import BlockSpec
 from formation_drake.errors import UserError
 from formation_drake.registry import config_type
 from formation_drake.run_spec import scenario_field_paths
 from formation_drake.scenario import moved_field_message, resolve_scenario_path
+from formation_drake.yaml_numbers import load_yaml
 
 # --actual-environment (the paper's Table 3), each unless the scenario file or --set sets
 # it; the reasons and the torque measurements behind the values are in docs/comparison.md.
@@ -35,7 +34,7 @@ ACTUAL_ENVIRONMENT: tuple[tuple[str, str], ...] = (
 
 def scenario_file_keys(scenario: str) -> set[str]:
     """Dotted keys the scenario's YAML file sets explicitly (``initial.jitter``, ...)."""
-    raw = yaml.safe_load(resolve_scenario_path(scenario).read_text()) or {}
+    raw = load_yaml(resolve_scenario_path(scenario).read_text()) or {}
     keys: set[str] = set()
 
     def walk(node: object, prefix: str) -> None:

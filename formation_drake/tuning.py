@@ -33,6 +33,7 @@ from formation_drake.blocks import SEARCH_METADATA, SearchRange
 from formation_drake.errors import UserError
 from formation_drake.metrics import DISPLAY, PER_ROBOT_METRICS
 from formation_drake.safety import SAFETY_KEYS
+from formation_drake.yaml_numbers import load_yaml
 
 # The scalar entries of metrics.json's "formation" group (metrics.compute_metrics).
 FORMATION_METRICS = (
@@ -206,7 +207,7 @@ def read_space_file(path: str | Path, option: str = "--space") -> dict:
     if not p.is_file():
         raise UserError(f"{option}: no such file {str(p)!r}")
     try:
-        data = yaml.safe_load(p.read_text())
+        data = load_yaml(p.read_text())
     except yaml.YAMLError as e:
         raise UserError(f"{option}: {p}: not valid YAML: {str(e).splitlines()[0]}") from None
     if data is None:
