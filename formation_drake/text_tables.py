@@ -51,7 +51,8 @@ def markdown_table(
     rows: Sequence[Sequence[object]],
     align: Sequence[str] | None = None,
 ) -> str:
-    """A GitHub pipe table with escaped cells, padded so that the raw text lines up.
+    """A GitHub pipe table with escaped cells, padded so that the raw text lines up
+    (docs/comparison.md "The tables as text").
 
     Args:
         header: the column names.
@@ -82,7 +83,8 @@ def markdown_table(
 
 def terminal_table(header: Sequence[object], rows: Sequence[Sequence[object]]) -> list[str]:
     """The lines of a plain-text table: ``a | b`` cells padded to their column, a ``-+-``
-    rule under the header; cells escaped as in Markdown, so no cell holds a bare ``|``.
+    rule under the header; cells escaped as in Markdown, so no cell holds a bare ``|``
+    (docs/comparison.md "The tables as text").
 
     Args:
         header: the column names.
