@@ -236,7 +236,7 @@ def recorded_batch_rows() -> list[dict]:
 
 
 def _p_value(cell: str) -> float:
-    """A p-value cell: a number in [0, 1], "*" after it when Holm's p < 0.05."""
+    """A p-value cell as a number (NaN for n/a); "*" after it marks Holm's p < 0.05."""
     assert re.fullmatch(r"(\d+(\.\d*)?(e-\d+)?|n/a)\*?", cell), cell
     return math.nan if cell.startswith("n/a") else float(cell.rstrip("*"))
 
@@ -260,7 +260,7 @@ def check_comparison_tables(text: str, rows: list[dict], controllers: list[str])
         "p (Wilcoxon)",
         "p (Holm)",
     ]
-    shown = [r for r in tests["rows"]]
+    shown = tests["rows"]
     assert len(shown) == len({r["metric"] for r in rows}) * len(others)
     metric = None
     for k, cells in enumerate(shown):
