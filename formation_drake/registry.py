@@ -49,7 +49,7 @@ from formation_drake.blocks import (
 )
 from formation_drake.configs import build_config, to_raw
 from formation_drake.errors import UserError
-from formation_drake.yaml_numbers import load_yaml
+from formation_drake.yaml_numbers import dump_flow_yaml, load_yaml
 
 # A registry group and the block kinds it holds. The "controller" group is what
 # `--controller` names: a whole controller, or speed loops behind the paper's position loop.
@@ -501,7 +501,7 @@ def _spec_file_text(path: str, option: str) -> str:
         raise UserError(f"{option}: {path}: not valid YAML ({first})") from None
     if not isinstance(raw, dict):
         raise UserError(f"{option}: {path}: expected a block spec {{name, params, label}}")
-    return yaml.safe_dump(raw, default_flow_style=True, sort_keys=False, width=10**6).strip()
+    return dump_flow_yaml(raw)
 
 
 def spec_text(spec: BlockSpec) -> str:
@@ -513,7 +513,7 @@ def spec_text(spec: BlockSpec) -> str:
         raw["params"] = spec.params
     if spec.label is not None:
         raw["label"] = spec.label
-    return yaml.safe_dump(raw, default_flow_style=True, sort_keys=False, width=10**6).strip()
+    return dump_flow_yaml(raw)
 
 
 def make_block(

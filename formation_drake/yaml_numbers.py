@@ -10,7 +10,8 @@ resolves as before (``1.0e+12``, ``1_000``, ``.inf``, ``true``; a quoted ``'1e12
 string). Every place that reads YAML written by a user goes through `load_yaml`: scenario
 files, ``--set KEY=VALUE``, tune's ``--space`` files, block specs given as flow mappings
 (``'{name: fsmc, params: {kp: 1e3}}'``) or files, fuzzy rule bases (docs/extending.md
-"Numbers in YAML").
+"Numbers in YAML"). `dump_flow_yaml` writes a block spec back so that `load_yaml` reads
+it equal (a string such as ``'1e3'`` quoted).
 """
 
 from __future__ import annotations
@@ -33,6 +34,27 @@ class NumberLoader(yaml.SafeLoader):
 
 
 NumberLoader.add_implicit_resolver(FLOAT_TAG, EXPONENT_FLOAT, list("-+0123456789."))
+
+
+class NumberDumper(yaml.SafeDumper):
+    """`yaml.SafeDumper` that quotes a string `NumberLoader` would read as a number
+    (``'1e3'``), so that what it writes reads back the same."""
+
+
+NumberDumper.add_implicit_resolver(FLOAT_TAG, EXPONENT_FLOAT, list("-+0123456789."))
+
+
+def dump_flow_yaml(data: object) -> str:
+    """`data` as one line of YAML flow style that `load_yaml` reads back equal
+    (a block spec: ``{name: fsmc, params: {kp: 1000.0}, label: '1e3'}``).
+
+    Args:
+        data: plain mappings, lists, strings, numbers, booleans.
+    """
+    text = yaml.dump(
+        data, Dumper=NumberDumper, default_flow_style=True, sort_keys=False, width=10**6
+    )
+    return text.strip()
 
 
 def _yaml11_typed(value: str) -> bool:

@@ -13,8 +13,9 @@ import pytest
 import yaml
 
 from formation_drake import run
+from formation_drake.blocks import BlockSpec
 from formation_drake.errors import UserError
-from formation_drake.registry import config_type, parse_block_spec
+from formation_drake.registry import config_type, parse_block_spec, spec_text
 from formation_drake.run_spec import RunSpec, prepare_scenario
 from formation_drake.scenario import block_settings, load_scenario
 from formation_drake.study_overrides import comparison_overrides, parse_sets
@@ -163,3 +164,12 @@ def test_block_spec_flow_mapping_and_file_with_exponents(tmp_path):
     path.write_text("name: fsmc\nparams:\n  command_filter_hz: 1e1\nlabel: 2e2\n")
     spec = parse_block_spec(str(path), "--controller")
     assert (spec.name, spec.params, spec.label) == ("fsmc", {"command_filter_hz": 10.0}, "2e2")
+
+
+def test_a_block_spec_written_back_reads_back_equal():
+    # compare hands tune its items as text (registry.spec_text): a string that reads as
+    # a number is quoted, a number is written so that it reads back as the same float.
+    spec = BlockSpec("fsmc", {"mode": "1e3", "kp": 1e12, "eps": [1e-5, 2.0], "on": "true"}, "1e3")
+    text = spec_text(spec)
+    assert "mode: '1e3'" in text and "label: '1e3'" in text
+    assert parse_block_spec(text, "--controllers") == spec
