@@ -42,18 +42,37 @@ from formation_drake.run_spec import (  # noqa: F401 - re-exported for the studi
     prepare_scenario,
     scenario_field_paths,
 )
+from formation_drake.verdict import (
+    applied_torque,
+    run_failure,
+    run_verdict,
+    torque_limits,
+    verdict_cells,
+)
 
 
 def _error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
 
-def failed_row(spec: RunSpec, exc: BaseException, wall_time: float | None = None) -> dict:
-    """The row of a run that raised `exc` before producing a result."""
+def failed_row(
+    spec: RunSpec, exc: BaseException, wall_time: float | None = None, name: str | None = None
+) -> dict:
+    """The row of a run that raised `exc` before producing a result.
+
+    Args:
+        spec: the run.
+        exc: what it raised.
+        wall_time: the time until the failure [s].
+        name: the controller block's name, if the diagram was built (the name an ok
+            run's row has; otherwise it is resolved from the spec, `controller_name`).
+    """
     row = _spec_row(spec)
     row.update(
+        controller=spec.label or name or controller_name(spec),
         status=STATUS_FAILED,
         error=_error_text(exc),
+        verdict="",
         wall_time=wall_time,
         realtime_factor=None,
         num_robots=None,
@@ -62,6 +81,27 @@ def failed_row(spec: RunSpec, exc: BaseException, wall_time: float | None = None
         longest_path=None,
     )
     return row
+
+
+def controller_name(spec: RunSpec) -> str:
+    """The name a row gives the spec's controller: its label, or the block's own name.
+
+    A file block is named as an ok run names it (``my_block`` for ``/path/my_block.py``),
+    not by its path; a block that cannot be resolved (the reason its run failed) keeps
+    the name as given.
+    """
+    c = spec.controller
+    if spec.label:
+        return spec.label
+    text = c.name if isinstance(c, BlockSpec) else c
+    if not text:
+        return ""
+    from formation_drake.registry import block_name
+
+    try:
+        return block_name("controller", text)
+    except Exception:  # noqa: BLE001 - the row must still be written
+        return Path(str(text).partition(":")[0]).stem if ".py" in str(text) else str(text)
 
 
 def _spec_row(spec: RunSpec) -> dict:
@@ -82,7 +122,12 @@ def run_one(spec: RunSpec, log_dir: str | None = None) -> dict:
     """Simulate one spec (no Meshcat) and return its table row; never raises for the run.
 
     A UserError, DivergenceError or any other Exception becomes a row with status
-    "failed" and error "<ExceptionType>: message". `wall_time` is the simulation's
+    "failed" and error "<ExceptionType>: message". A run that finished has status "ok"
+    and its verdict (`formation_drake.verdict.run_verdict`) in the ``verdict`` column,
+    "ok" or "failed" with the problems in ``error`` (``verdict failed: ...``); whether a
+    row's run failed is `verdict.run_failure` (docs/failures.md "What counts as a failed
+    run"). The controller is named by its label or the block's own name (``my_ctrl``),
+    never by a file's path, whether the run failed or not. `wall_time` is the simulation's
     (initialization, allocation and integration; `RunResult.wall_time`) for an ok run,
     the time until the failure for a failed one.
 
@@ -96,11 +141,14 @@ def run_one(spec: RunSpec, log_dir: str | None = None) -> dict:
     t0 = time.perf_counter()
     seen: dict = {}
     try:
-        _, _, result = simulate_spec(
-            spec, log_dir, on_built=lambda b: seen.update(num_robots=b.num_robots)
+        s, built, result = simulate_spec(
+            spec,
+            log_dir,
+            on_built=lambda b: seen.update(num_robots=b.num_robots, name=b.controller_name),
         )
+        problems = result_verdict(s, built, result)
     except Exception as exc:  # a run-level failure is data, not a crash of the batch
-        row = failed_row(spec, exc, wall_time=time.perf_counter() - t0)
+        row = failed_row(spec, exc, wall_time=time.perf_counter() - t0, name=seen.get("name"))
         row["num_robots"] = seen.get("num_robots")
         return row
     a = result.allocation
@@ -110,7 +158,7 @@ def run_one(spec: RunSpec, log_dir: str | None = None) -> dict:
         controller=spec.label or result.controller,
         duration=float(result.duration),
         status=STATUS_OK,
-        error="",
+        **verdict_cells(problems),
         wall_time=float(result.wall_time),
         realtime_factor=float(result.realtime_factor),
         num_robots=int(result.num_robots),
@@ -120,6 +168,13 @@ def run_one(spec: RunSpec, log_dir: str | None = None) -> dict:
     )
     row.update(flatten_metrics(result.metrics))
     return row
+
+
+def result_verdict(s, built, result) -> list[str]:
+    """The verdict's problem lines of a finished study run (as `run` prints them)."""
+    limits = torque_limits(s, built.plant)
+    torque = applied_torque(result.logs, limits, result.tracking_start)
+    return run_verdict(result.metrics, torque, tuple(s.metrics.settle_band))
 
 
 def _progress_bar(total: int, enabled: bool):
@@ -322,7 +377,7 @@ def run_many(
         def on_row(row: dict) -> None:
             nonlocal failed
             table.append(row)
-            failed += row["status"] != STATUS_OK
+            failed += run_failure(row) is not None
             bar.set_postfix(failed=failed, refresh=False)
             bar.update(1)
 

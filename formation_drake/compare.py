@@ -34,7 +34,13 @@ from formation_drake.batch import (
 )
 from formation_drake.blocks import BlockSpec
 from formation_drake.configs import describe_params
-from formation_drake.errors import EXIT_RUN_FAILED, UserError, cli_entry
+from formation_drake.errors import (
+    EXIT_RUN_FAILED,
+    UserError,
+    cli_entry,
+    failed_runs_line,
+    help_epilog,
+)
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.registry import file_texts, parse_block_spec, resolve_option
 from formation_drake.scenario import load_scenario
@@ -43,6 +49,12 @@ from formation_drake.study_overrides import (
     comparison_overrides,
     item_overrides,
     parse_sets,
+)
+from formation_drake.verdict import (
+    failed_rows,
+    failure_summary,
+    limits_text,
+    scenario_torque_limits,
 )
 
 EPILOG = """\
@@ -99,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
         "the paired statistics of every controller against the first (difference with "
         "95 % CI, ratio, paired t and Wilcoxon p, Holm-corrected) and the figures of "
         "the paper's Fig. 8-11 plus chattering.",
-        EPILOG,
+        help_epilog(EPILOG),
     )
     options.add_scenario(p)
     p.add_argument(
@@ -311,8 +323,8 @@ def settings_lines(
         "environment: "
         + ("actual (Table 3)" if actual_environment else "as in the scenario")
         + f"; sensor noise std {env.sensor_noise}, actuation delay "
-        f"{'on' if env.actuation_delay else 'off'}, torque limit "
-        + (f"{env.torque_limit:g} N m per wheel" if env.torque_limit > 0 else "none"),
+        f"{'on' if env.actuation_delay else 'off'}, torque limits: "
+        + limits_text(scenario_torque_limits(s)),
         "overrides: " + (", ".join(f"{k}={v}" for k, v in overrides) or "none"),
     ]
     for item in items:
@@ -603,14 +615,14 @@ def main(argv: list[str] | None = None) -> int:
         title += " (actual environment)"
     write_outputs(comp, title, settings)
     print(comp.markdown)
-    failed = sum(r["status"] != STATUS_OK for r in rows)
+    # docs/failures.md "What counts as a failed run": crashed, diverged or failed its verdict.
+    failed = len(failed_rows(rows))
+    print(f"{failure_summary(rows)}; results written to {out}/", file=sys.stderr)
     if failed:
         print(
-            f"warning: {failed} of {len(rows)} runs failed (listed in comparison.md; exit "
-            "status 3 unless --allow-failures)",
+            failed_runs_line(failed, len(rows), f"{out / 'comparison.md'}", args.allow_failures),
             file=sys.stderr,
         )
-    print(f"results written to {out}/", file=sys.stderr)
     return EXIT_RUN_FAILED if failed and not args.allow_failures else 0
 
 

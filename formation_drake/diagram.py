@@ -9,9 +9,10 @@
 import argparse
 import copy
 import sys
+import textwrap
 from pathlib import Path
 
-from formation_drake.errors import ArgumentParser, UserError, cli_entry
+from formation_drake.errors import ArgumentParser, UserError, cli_entry, help_epilog
 from formation_drake.registry import CONTROLLER_HELP, PLANT_HELP, builtin_names
 from formation_drake.report.diagram_render import STYLES
 
@@ -20,16 +21,22 @@ def build_parser() -> argparse.ArgumentParser:
     """Command-line interface of `diagram` (README "The verbs")."""
     p = ArgumentParser(
         prog="python -m formation_drake.diagram",
-        description="Write the scenario's Drake diagram as <scenario>-<controller>.dot and, "
-        "with Graphviz installed, .svg. The default `paper` style is computed from the "
-        "built Diagram and reads like the paper's Fig. 4 (three closed loops) and Fig. 6 "
-        "(fuzzy sliding-mode structure): allocation and virtual leader, outer position "
-        "loop, speed loops with the gain scheduler, torque mix, plant and disturbance, "
-        "one row each from top to bottom, with the measured state fed back up the "
-        "right-hand side and the log sinks left out. `--style drake` writes Drake's own "
-        "GetGraphvizString output.",
-        epilog="example: python -m formation_drake.diagram triangle_curve triangle_line "
-        "--every-controller --out diagrams/  (regenerates the committed diagrams)",
+        description=textwrap.fill(
+            "Write the scenario's Drake diagram as <scenario>-<controller>.dot and, "
+            "with Graphviz installed, .svg. The default `paper` style is computed from the "
+            "built Diagram and reads like the paper's Fig. 4 (three closed loops) and Fig. 6 "
+            "(fuzzy sliding-mode structure): allocation and virtual leader, outer position "
+            "loop, speed loops with the gain scheduler, torque mix, plant and disturbance, "
+            "one row each from top to bottom, with the measured state fed back up the "
+            "right-hand side and the log sinks left out. `--style drake` writes Drake's own "
+            "GetGraphvizString output.",
+            88,
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=help_epilog(
+            "example: python -m formation_drake.diagram triangle_curve triangle_line "
+            "--every-controller --out diagrams/  (regenerates the committed diagrams)"
+        ),
     )
     p.add_argument("scenario", nargs="+", help="shipped scenario name(s) or YAML path(s)")
     who = p.add_mutually_exclusive_group()

@@ -5,10 +5,14 @@ stderr and one of the statuses below, never to a traceback:
 
     0    every run ok
     2    user error (bad option, scenario, value; a folder that cannot be written)
-    3    a run diverged or failed (compare, sweep: any failed run, unless --allow-failures)
+    3    a run crashed, diverged or failed its verdict (formation_drake/verdict.py), in
+         any verb, after every result is written; --allow-failures makes it 0
     130  interrupted by Ctrl-C (SIGINT)
     143  terminated by SIGTERM (a scheduler, `timeout`, systemd)
     141  stdout closed early (`| head`): nothing more is said, as Unix tools do
+
+`EXIT_STATUS_RULE` says this in one sentence; README "Exit statuses", docs/extending.md,
+docs/failures.md and every verb's ``--help`` repeat it word for word (a test checks).
 """
 
 from __future__ import annotations
@@ -29,10 +33,47 @@ EXIT_INTERRUPTED = 130
 EXIT_BROKEN_PIPE = 141
 EXIT_TERMINATED = 143
 
+# The exit-status contract in one sentence, repeated word for word by README "Exit
+# statuses", docs/extending.md, docs/failures.md and every verb's --help (`help_epilog`).
+EXIT_STATUS_RULE = (
+    "Exit status: 0 when every run is ok; 2 for a user error (one line starting with "
+    "error:); 3 when a run crashed, diverged or failed its verdict (in tune: a held-out "
+    "run, or no trial completed), after every result is written, unless --allow-failures "
+    "is given; 130 on Ctrl-C, 143 on SIGTERM and 141 when stdout is closed early."
+)
+
 INTERRUPTED_LINE = "interrupted: results written so far are kept"
 TERMINATED_LINE = "terminated (SIGTERM): results written so far are kept"
 
 F = TypeVar("F", bound=Callable[..., int | None])
+
+
+def help_epilog(epilog: str) -> str:
+    """A verb's ``--help`` epilog with `EXIT_STATUS_RULE` as its last paragraph.
+
+    The parser must print its epilog as written (``RawDescriptionHelpFormatter``):
+    argparse's own wrapping would split ``--allow-failures`` at its hyphens.
+    """
+    import textwrap
+
+    rule = textwrap.fill(EXIT_STATUS_RULE, width=88, break_on_hyphens=False)
+    return epilog.rstrip("\n") + "\n\n" + rule + "\n"
+
+
+def failed_runs_line(failed: int, total: int, where: str, allow_failures: bool) -> str:
+    """The last line of a verb whose runs failed: ``error:`` (exit 3) or ``warning:``.
+
+    Args:
+        failed: how many runs failed (`formation_drake.verdict.run_failure`).
+        total: how many runs there were.
+        where: where they are listed (``comparison.md``, a table's path).
+        allow_failures: --allow-failures was given (exit 0, a warning).
+    """
+    kind = "warning" if allow_failures else "error"
+    status = "--allow-failures: exit status 0" if allow_failures else "exit status 3; "
+    if not allow_failures:
+        status += "--allow-failures exits 0"
+    return f"{kind}: {failed} of {total} runs failed (listed in {where}; {status})"
 
 
 class UserError(Exception):

@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import textwrap
 import typing
 from pathlib import Path
 
-from formation_drake.errors import ArgumentParser, UserError, cli_entry
+from formation_drake.errors import ArgumentParser, UserError, cli_entry, help_epilog
 from formation_drake.laws.fuzzy import (
     FuzzyGainConfig,
     disturbance_bounds,
@@ -129,18 +130,23 @@ def build_parser() -> argparse.ArgumentParser:
     """Command-line interface of `fuzzy` (README "The verbs")."""
     parser = ArgumentParser(
         prog="python -m formation_drake.fuzzy",
-        description=(
+        description=textwrap.fill(
             "Plot the fuzzy rule base that schedules the switching gain q(t) of the "
             "linear (middle) and angular (inner) sliding-mode speed loops (Eq. (16), "
             "Fig. 6 of the paper): the membership functions of the inputs |s| (and "
             "s s') and of the output, and the control surface q_v(|s_v|), q_w(|s_w|) "
-            f"in physical units. Writes {FIGURE_NAME} into --out and prints its path."
+            f"in physical units. Writes {FIGURE_NAME} into --out and prints its path.",
+            88,
         ),
-        epilog=(
-            "Without --scenario, --rule-base or --example the default rule base is "
-            "drawn (docs/fuzzy_gain.md). A rule-base file is a FuzzyGainConfig in YAML "
-            "(keys rule_base, linear, angular; fsmc's 'controller.params.fuzzy' in a "
-            "scenario); --dump-yaml prints one to start from."
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=help_epilog(
+            textwrap.fill(
+                "Without --scenario, --rule-base or --example the default rule base is "
+                "drawn (docs/fuzzy_gain.md). A rule-base file is a FuzzyGainConfig in YAML "
+                "(keys rule_base, linear, angular; fsmc's 'controller.params.fuzzy' in a "
+                "scenario); --dump-yaml prints one to start from.",
+                88,
+            )
         ),
     )
     source = parser.add_mutually_exclusive_group()

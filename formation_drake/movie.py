@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from formation_drake.errors import ArgumentParser, cli_entry, exit_process
+from formation_drake.errors import ArgumentParser, cli_entry, exit_process, help_epilog
 
 EPILOG = """\
 examples:
@@ -28,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m formation_drake.movie",
         description="Write a run's top-down movie (trails, time, scale) from its saved "
         "log as movie.mp4 and movie.gif in the run folder, for papers and slides.",
-        epilog=EPILOG,
+        epilog=help_epilog(EPILOG),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("run_dir", type=Path, help="a run folder written by `run` (has log.npz)")

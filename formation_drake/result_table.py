@@ -3,8 +3,10 @@
 The table (`results.csv`) is an append-only log with one row per finished run:
 
 * Columns: ``run_id, scenario, controller, seed, duration``, the override keys (one
-  column per dotted scenario field), ``status`` ("ok" | "failed"), ``error``
-  ("<ExceptionType>: message", empty if ok), ``wall_time``, ``realtime_factor``,
+  column per dotted scenario field), ``status`` ("ok": the run finished | "failed":
+  it crashed or diverged), ``error`` ("<ExceptionType>: message"; for a finished run
+  that failed its verdict "verdict failed: <problems>"; empty if ok), ``verdict``
+  ("ok" | "failed"; empty without a result; docs/failures.md), ``wall_time``, ``realtime_factor``,
   ``num_robots``, ``init_time``, ``total_path``, ``longest_path``, then every metric as
   ``mean.<name>``, ``formation.<name>`` and ``per_robot.<name>.<i>`` (docs/equations.md "Metrics").
 * Each row is one physical line (newlines inside messages become spaces) written with a
@@ -54,6 +56,7 @@ SPEC_COLUMNS = ("run_id", "scenario", "controller", "seed", "duration")
 RUN_COLUMNS = (
     "status",
     "error",
+    "verdict",
     "wall_time",
     "realtime_factor",
     "num_robots",
@@ -61,7 +64,7 @@ RUN_COLUMNS = (
     "total_path",
     "longest_path",
 )
-TEXT_COLUMNS = frozenset({"run_id", "scenario", "controller", "status", "error"})
+TEXT_COLUMNS = frozenset({"run_id", "scenario", "controller", "status", "error", "verdict"})
 METRIC_GROUPS = ("mean", "formation", "per_robot")
 # The last column of every row: `_row_check` of its other cells.
 ROW_CHECK = "row_check"

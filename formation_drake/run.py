@@ -11,6 +11,7 @@ on and a terminal on stdin, it keeps the live Meshcat showing the recording unti
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -18,7 +19,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from formation_drake import atomic_io, run_spec
-from formation_drake.errors import UserError, cli_entry, exit_process, say
+from formation_drake.errors import (
+    EXIT_RUN_FAILED,
+    UserError,
+    cli_entry,
+    exit_process,
+    help_epilog,
+    say,
+)
 from formation_drake.options import add_duration, add_out, add_scenario, add_set, verb_parser
 from formation_drake.registry import add_block_arguments
 from formation_drake.run_spec import RunSpec
@@ -58,6 +66,11 @@ FLAGS = (
         "(python -m formation_drake.movie; needs imageio-ffmpeg or an ffmpeg)",
     ),
     ("--interactive", "live tuning: Meshcat sliders for the gains and a stop button (real time)"),
+    (
+        "--allow-failures",
+        "exit 0 even when the run failed its verdict (by default: exit status 3, after "
+        "every file is written; docs/failures.md)",
+    ),
 )
 
 
@@ -67,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
         "run",
         "Simulate one formation-control scenario on Drake, print the paper's "
         "metrics table and write figures, logs, the diagram and a Meshcat replay.",
-        EPILOG,
+        help_epilog(EPILOG),
     )
     add_scenario(p)
     add_block_arguments(p)
@@ -192,6 +205,7 @@ def execute_run(
         say(summary_text(run))
     pipeline.warn_violations(run)
     pipeline.save_results(run)
+    result.verdict = list(run.verdict)
     render_outputs(run, movie=movie)
     if not quiet:
         say(f"results written to {run.out_dir}/ (open {run.out_dir / 'index.html'})")
@@ -213,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     from formation_drake.preflight import check_fresh_run_dir
     from formation_drake.report.run_outputs import RUN_FILES
 
-    execute_run(
+    result = execute_run(
         s,
         out_dir=check_fresh_run_dir(
             args.out or default_out_dir(s, _label(args)),
@@ -227,6 +241,19 @@ def main(argv: list[str] | None = None) -> int:
         keep_serving=not args.no_wait,
         movie=args.movie,
     )
+    if result.verdict:  # docs/failures.md "What counts as a failed run"
+        kind = "warning" if args.allow_failures else "error"
+        status = (
+            "--allow-failures: exit status 0"
+            if args.allow_failures
+            else ("exit status 3; --allow-failures exits 0")
+        )
+        print(
+            f"{kind}: the run failed its verdict ({len(result.verdict)} problem"
+            f"{'s' if len(result.verdict) > 1 else ''} above; every file is written; {status})",
+            file=sys.stderr,
+        )
+        return 0 if args.allow_failures else EXIT_RUN_FAILED
     return 0
 
 

@@ -6,6 +6,7 @@ README "Architecture" places it; docs/failures.md says what a divergence does.
 from __future__ import annotations
 
 import contextlib
+import re
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -48,6 +49,9 @@ class RunResult:
     gain_scheduler_config: object = None  # its config dataclass instance
     controller_config: object = None  # the controller block's config (params over defaults)
     plant_config: object = None  # the plant block's config
+    # The verdict's problem lines (formation_drake/verdict.py; empty: it worked), set
+    # once the results are saved.
+    verdict: list[str] = field(default_factory=list)
 
     @property
     def realtime_factor(self) -> float:
@@ -247,17 +251,65 @@ def safety_metrics(s: Scenario, logs: dict[str, np.ndarray], tracking_start: flo
     )
 
 
+# What Drake says when the numbers of a run blow up inside its C++ systems: a NaN the
+# MultibodyPlant finds on its actuation port, a contact solver that does not converge.
+DRAKE_DIVERGENCE = re.compile(
+    r"\bNaN\b|not finite|non-finite|infinit|failed to converge|did not converge|solver",
+    re.IGNORECASE,
+)
+
+
+def drake_divergence(built: BuiltDiagram, context, error: BaseException) -> DivergenceError | None:
+    """The `DivergenceError` a numerical failure Drake raised stands for, or None.
+
+    A RuntimeError raised in Drake's C++ (no Python frame below the simulator call)
+    whose message is one of `DRAKE_DIVERGENCE` (a NaN on a port, a solver that failed)
+    is a diverged run, like a runaway state (docs/failures.md "What counts as a failed
+    run"): exit status 3 in `run`, a "diverged" row in a study. The robot named is the
+    first with a non-finite torque or state in the last logged samples, else the
+    fastest one.
+    """
+    if not isinstance(error, RuntimeError) or not DRAKE_DIVERGENCE.search(str(error)):
+        return None
+    tb = error.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    innermost = Path(tb.tb_frame.f_code.co_filename) if tb is not None else None
+    if innermost is not None and innermost.resolve() != Path(__file__).resolve():
+        return None  # raised by Python code (a block's own RuntimeError), not by Drake
+    n = built.num_robots
+    robot = 0
+    state = built.loggers["state"].FindLog(context).data()
+    torque = built.loggers["control"].FindLog(context).data()[: 2 * n]
+    if torque.shape[1] and not np.isfinite(torque[:, -1]).all():
+        robot = int(np.argwhere(~np.isfinite(torque[:, -1]))[0][0] // 2)
+    elif state.shape[1]:
+        last = state[:, -1].reshape(n, 5)
+        bad = ~np.isfinite(last).all(axis=1)
+        speed = np.where(np.isfinite(last[:, 3]), np.abs(last[:, 3]), np.inf)
+        robot = int(np.argmax(bad)) if bad.any() else int(np.argmax(speed))
+    text = " ".join(str(error).split())
+    return DivergenceError(
+        float(context.get_time()), robot, f"Drake stopped the plant ({built.plant_name}): {text}"
+    )
+
+
 @contextlib.contextmanager
 def _user_block_errors(built: BuiltDiagram, context) -> Iterator[None]:
     """An exception a user's block raises mid-run -> one UserError line naming it.
 
-    A built-in block's exception is a bug of formation_drake and keeps its traceback.
+    A numerical failure Drake raises (`drake_divergence`) is a `DivergenceError`, with or
+    without user blocks. A built-in block's exception is a bug of formation_drake and
+    keeps its traceback.
     """
     try:
         yield
     except (UserError, DivergenceError, KeyboardInterrupt):
         raise
     except Exception as e:
+        diverged = drake_divergence(built, context, e)
+        if diverged is not None:
+            raise diverged from None
         if not built.user_blocks:
             raise
         where = ""

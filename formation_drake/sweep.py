@@ -26,7 +26,13 @@ from formation_drake import atomic_io, options
 from formation_drake.atomic_io import write_json, write_text
 from formation_drake.batch import STATUS_OK, open_table, run_many, where_runs
 from formation_drake.blocks import BlockSpec
-from formation_drake.errors import EXIT_RUN_FAILED, UserError, cli_entry
+from formation_drake.errors import (
+    EXIT_RUN_FAILED,
+    UserError,
+    cli_entry,
+    failed_runs_line,
+    help_epilog,
+)
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.randomization import check_seeds_differ, describe
 from formation_drake.registry import (
@@ -38,6 +44,7 @@ from formation_drake.registry import (
 from formation_drake.run_spec import RunSpec, prepare_scenario, scenario_field_paths
 from formation_drake.safety import safety_counts
 from formation_drake.scenario import load_scenario, moved_field_message
+from formation_drake.verdict import failed_rows, failure_reason, failure_summary, run_failure
 
 EPILOG = """\
 seeds: seed k is realisation k of the scenario's randomization section (start jitter,
@@ -70,8 +77,11 @@ runs are tried again). Rows of results.csv: run_id, scenario, controller, seed,
 duration, one column per grid key, status, error, wall_time, realtime_factor,
 num_robots, init_time, total_path, longest_path, mean.<metric>, formation.<metric>,
 per_robot.<metric>.<i>, safety.<name> (docs/safety.md), row_check (a row that fails it
-is set aside and run again: docs/failures.md). The summary counts the runs with a safety
-violation per grid point. Exit status 3 if any run failed, unless --allow-failures.
+is set aside and run again: docs/failures.md), verdict ("ok" or "failed": the run
+finished but failed its verdict, why in error). The summary counts per grid point the
+failed runs (crashed, diverged or failed their verdict) and the runs with a safety
+violation; the metrics are over the runs that finished, those that failed their verdict
+included.
 """
 
 # Printed per grid point: (column, label, scale into the printed unit).
@@ -91,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
         "sweep",
         "Run the cartesian product of scenario overrides times seeds in "
         "parallel on Dask and collect one table of metrics (one row per run).",
-        EPILOG,
+        help_epilog(EPILOG),
     )
     options.add_scenario(p)
     p.add_argument(
@@ -287,8 +297,10 @@ def _safety_group(row: dict) -> dict:
 
 
 def summary_table(points: list, specs: list[RunSpec], rows: list[dict]) -> str:
-    """Per grid point: ok / failed counts, mean +- std over the seeds of key metrics, and
-    the runs with a safety violation with the worst clearance and robot distance."""
+    """Per grid point: ok / failed counts (`verdict.run_failure`: crashed, diverged or
+    failed its verdict), mean +- std over the seeds of key metrics (every finished run,
+    one that failed its verdict too), and the runs with a safety violation with the
+    worst clearance and robot distance; then the failed runs, one line each."""
     by_point: dict = {p: [] for p in points}
     for spec, row in zip(specs, rows, strict=True):
         by_point[spec.overrides].append(row)
@@ -304,9 +316,10 @@ def summary_table(points: list, specs: list[RunSpec], rows: list[dict]) -> str:
     ]
     table = [header]
     for point, prows in by_point.items():
-        ok = [r for r in prows if r["status"] == STATUS_OK]
+        ok = [r for r in prows if r["status"] == STATUS_OK]  # finished: has metrics
+        failed = len(failed_rows(prows))
         varying = tuple((k, v) for k, v in point if k not in fixed)
-        cells = [_label(varying), str(len(ok)), str(len(prows) - len(ok))]
+        cells = [_label(varying), str(len(prows) - failed), str(failed)]
         for column, _, scale in SUMMARY_METRICS:
             vals = [r.get(column) for r in ok]
             cells.append(_mean_std([v * scale for v in vals if isinstance(v, int | float)]))
@@ -319,13 +332,17 @@ def summary_table(points: list, specs: list[RunSpec], rows: list[dict]) -> str:
     lines.insert(1, "-+-".join("-" * w for w in widths))
     if fixed:
         lines.insert(0, "every point: " + _label(tuple((k, dict(points[0])[k]) for k in fixed)))
-    errors = sorted({r["error"] for r in rows if r["status"] != STATUS_OK})
-    if errors:
+    shown = [
+        f"  {_label(spec.overrides)}, seed {row.get('seed')}: {failure_reason(row)}"
+        for spec, row in zip(specs, rows, strict=True)
+        if run_failure(row) is not None
+    ]
+    if shown:
         lines.append("")
-        lines.append("failures:")
-        lines += [f"  {e}" for e in errors[:10]]
-        if len(errors) > 10:
-            lines.append(f"  ... and {len(errors) - 10} other messages (see results.csv)")
+        lines.append(f"failures: {failure_summary(rows)}")
+        lines += shown[:10]
+        if len(shown) > 10:
+            lines.append(f"  ... and {len(shown) - 10} more (see results.csv)")
     return "\n".join(lines)
 
 
@@ -406,15 +423,15 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join([summary_table(points, specs, rows), *notes])
     print(text)
     write_text(out / "summary.txt", text + "\n")
-    failed = sum(r["status"] != STATUS_OK for r in rows)
-    print(f"{len(rows) - failed} ok, {failed} failed; table: {table_path}")
-    if failed and not args.allow_failures:
+    # docs/failures.md "What counts as a failed run": crashed, diverged or failed its verdict.
+    failed = len(failed_rows(rows))
+    print(f"{failure_summary(rows)}; table: {table_path}")
+    if failed:
         print(
-            f"error: {failed} of {len(rows)} runs failed (their errors are in {table_path}; "
-            "--allow-failures exits 0)",
+            failed_runs_line(failed, len(rows), str(table_path), args.allow_failures),
             file=sys.stderr,
         )
-        return EXIT_RUN_FAILED
+        return 0 if args.allow_failures else EXIT_RUN_FAILED
     return 0
 
 

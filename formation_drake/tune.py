@@ -32,6 +32,8 @@ from formation_drake.errors import (
     UserError,
     cli_entry,
     exit_process,
+    failed_runs_line,
+    help_epilog,
 )
 from formation_drake.tuner import (
     HeldOut,
@@ -91,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m formation_drake.tune",
         description="Tune a block's parameters with Optuna: each trial runs the training "
         "seeds on Dask; the selected parameters are reported on held-out seeds.",
-        epilog=EPILOG,
+        epilog=help_epilog(EPILOG),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scenario", help="shipped scenario name (e.g. triangle_curve) or YAML path")
@@ -170,6 +172,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--sampler-seed", type=int, default=0, metavar="S", help="seed of the sampler (0)"
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--allow-failures",
+        action="store_true",
+        help="exit 0 even when a held-out run failed or no trial completed (by default "
+        "exit status 3, after every file is written; docs/failures.md)",
+    )
     return p
 
 
@@ -380,16 +388,37 @@ def main(argv: list[str] | None = None) -> int:
             cluster.close()
     if result.best is None:
         counts = ", ".join(f"{v} {k.lower()}" for k, v in result.info["trials"].items())
+        kind = "warning" if args.allow_failures else "error"
         print(
-            f"error: no trial completed ({counts}); reasons in {out / 'trials.csv'}",
+            f"{kind}: no trial completed ({counts}); reasons in {out / 'trials.csv'}",
             file=sys.stderr,
         )
-        return EXIT_NO_TRIAL
+        return 0 if args.allow_failures else EXIT_NO_TRIAL
     print(held_out_text(setup, result.best, result.held))
     print(f"best parameters: {out / 'best.yaml'}; page: {out / 'index.html'}", file=sys.stderr)
     seed = setup.test_seeds[0]
     print(f"held-out seed {seed} again: {run_command(setup, seed, str(out / 'best.yaml'))}")
-    return 0
+    return held_out_status(result.held, out, args.allow_failures)
+
+
+def held_out_status(held, out: Path, allow_failures: bool) -> int:
+    """Exit status of a finished study: 3 if a held-out run (of the selected parameters
+    or of the defaults) crashed, diverged or failed its verdict (docs/failures.md "What
+    counts as a failed run"), unless `allow_failures`; the runs are listed first."""
+    from formation_drake.verdict import failure_lines, failure_summary
+
+    rows = list({r["run_id"]: r for r in [*held.tuned_rows, *held.default_rows]}.values())
+    lines = failure_lines(rows)
+    if not lines:
+        return 0
+    print(f"held-out runs: {failure_summary(rows)}", file=sys.stderr)
+    for line in lines:
+        print(f"  {line}", file=sys.stderr)
+    print(
+        failed_runs_line(len(lines), len(rows), str(out / "runs.csv"), allow_failures),
+        file=sys.stderr,
+    )
+    return 0 if allow_failures else EXIT_RUN_FAILED
 
 
 def held_out_text(setup: TuneSetup, best, held: HeldOut) -> str:

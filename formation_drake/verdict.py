@@ -11,6 +11,13 @@ Torque limits in force (`torque_limits`): the scenario's ``environment.torque_li
 ``plant.params.motor_torque_limit`` on k u, k = robot.motor_gain). The logged torque
 is the controller's command after the environment's limit; the torque the plant applied
 is that clipped to the plant's own limit.
+
+One definition of a failed run (docs/failures.md "What counts as a failed run"), used by
+`run`, `compare`, `sweep`, `tune` and the batch executor: a run failed when it crashed
+(raised before it produced results), diverged (a non-finite or runaway state, a
+block's non-finite output, the plant's solver stopping on a NaN) or failed its verdict
+(`run_verdict`). `run_failure` tells which from a results-table row, `failure_summary`
+and `failure_lines` count and list them for a study.
 """
 
 from __future__ import annotations
@@ -27,8 +34,28 @@ POSITION_ERROR_BAND = 0.2
 SATURATION_SHARE = 0.5
 
 
+# The kinds of failed run (`run_failure`), in the order the summaries list them.
+CRASHED = "crashed"
+DIVERGED = "diverged"
+VERDICT_FAILED = "failed its verdict"
+FAILURE_KINDS = (CRASHED, DIVERGED, VERDICT_FAILED)
+# The `verdict` column of a results-table row: "ok" or "failed" (empty: no result).
+VERDICT_OK = "ok"
+VERDICT_FAILED_CELL = "failed"
+# The prefix of a verdict failure's `error` cell, before its problem lines.
+VERDICT_ERROR_PREFIX = "verdict failed: "
+# Exception types (the start of a row's `error`) that mean the simulation diverged.
+DIVERGENCE_ERRORS = ("DivergenceError", "NonFiniteOutputError")
+
+
 def torque_limits(s: object, plant_system: object) -> list[tuple[str, float]]:
-    """(description, limit on the logged wheel torque u [N m]) of every limit in force."""
+    """(description, limit on the logged wheel torque u [N m]) of every limit in force.
+
+    Args:
+        s: the scenario (its ``environment.torque_limit``).
+        plant_system: the plant, or anything with its ``params`` (``motor_torque_limit``)
+            and ``robot`` (``motor_gain``), e.g. `scenario_torque_limits`' view of a config.
+    """
     limits = []
     env = float(getattr(s.environment, "torque_limit", 0.0) or 0.0)
     if env > 0:
@@ -41,6 +68,30 @@ def torque_limits(s: object, plant_system: object) -> list[tuple[str, float]]:
             (f"plant's motor limit {motor:g} N m (plant.params.motor_torque_limit)", motor / gain)
         )
     return limits
+
+
+def scenario_torque_limits(s: object) -> list[tuple[str, float]]:
+    """`torque_limits` of a scenario before its diagram is built (for settings lines).
+
+    The plant's own limit is read from the plant block's config (its defaults updated by
+    ``plant.params``), e.g. the multibody plant's ``motor_torque_limit`` of 10 N m.
+    """
+    from types import SimpleNamespace
+
+    from formation_drake.registry import block_config, resolve
+
+    params = None
+    try:
+        entry = resolve("plant", s.plant.name)
+        params = block_config(entry, s.plant.params, "plant.params")
+    except Exception:  # noqa: BLE001 - a bad plant fails where it is built, named there
+        params = None
+    return torque_limits(s, SimpleNamespace(params=params, robot=s.robot))
+
+
+def limits_text(limits: list[tuple[str, float]]) -> str:
+    """The torque limits in force as one phrase: "none" or their descriptions."""
+    return "; ".join(d for d, _ in limits) or "none"
 
 
 def applied_torque(
@@ -104,3 +155,69 @@ def run_verdict(metrics: dict, torque: dict, settle_band: tuple[float, float]) -
 
 def _finite(x: object) -> bool:
     return isinstance(x, int | float) and math.isfinite(x)
+
+
+def verdict_cells(problems: list[str]) -> dict:
+    """The ``verdict`` and ``error`` cells of a results-table row of a finished run."""
+    if not problems:
+        return {"verdict": VERDICT_OK, "error": ""}
+    return {"verdict": VERDICT_FAILED_CELL, "error": VERDICT_ERROR_PREFIX + "; ".join(problems)}
+
+
+def run_failure(row: dict) -> str | None:
+    """How the run of a results-table row failed (`FAILURE_KINDS`), or None if it did not.
+
+    docs/failures.md "What counts as a failed run": crashed (status "failed", any error
+    but a divergence), diverged (status "failed" with a DivergenceError), or failed its
+    verdict (status "ok", verdict "failed").
+    """
+    if row.get("status") != "ok":
+        error = str(row.get("error") or "")
+        return DIVERGED if error.startswith(DIVERGENCE_ERRORS) else CRASHED
+    if row.get("verdict") == VERDICT_FAILED_CELL:
+        return VERDICT_FAILED
+    return None
+
+
+def failed_rows(rows: list[dict]) -> list[dict]:
+    """The rows of `rows` whose run failed (`run_failure`)."""
+    return [r for r in rows if run_failure(r) is not None]
+
+
+def failure_summary(rows: list[dict]) -> str:
+    """How many runs of a study failed and how, in one phrase.
+
+    ``"4 of 4 runs ok"`` or ``"1 of 4 runs ok, 3 failed (1 diverged, 2 failed their
+    verdict)"``.
+    """
+    kinds = [run_failure(r) for r in rows]
+    failed = [k for k in kinds if k is not None]
+    text = f"{len(rows) - len(failed)} of {len(rows)} runs ok"
+    if not failed:
+        return text
+    parts = []
+    for kind in FAILURE_KINDS:
+        n = failed.count(kind)
+        if n:
+            parts.append(f"{n} {kind.replace('its', 'their') if n > 1 else kind}")
+    return f"{text}, {len(failed)} failed ({', '.join(parts)})"
+
+
+def failure_reason(row: dict) -> str | None:
+    """``<kind>: <why>`` of a failed run's row (None if it did not fail)."""
+    kind = run_failure(row)
+    if kind is None:
+        return None
+    why = str(row.get("error") or "")
+    if kind == VERDICT_FAILED:
+        why = why.removeprefix(VERDICT_ERROR_PREFIX)
+    return f"{kind}: {why}"
+
+
+def failure_lines(rows: list[dict]) -> list[str]:
+    """One line per failed run: ``<label> seed <k>: <kind>: <why>``."""
+    return [
+        f"{r.get('controller')} seed {r.get('seed')}: {failure_reason(r)}"
+        for r in rows
+        if run_failure(r) is not None
+    ]

@@ -110,14 +110,11 @@ def results_by_controller(
 
 
 def failures(rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """One line per failed run: controller, seed and the error."""
-    from formation_drake.batch import STATUS_OK
+    """One line per failed run (crashed, diverged or failed its verdict; docs/failures.md
+    "What counts as a failed run"): controller, seed, how and why (`verdict.failure_lines`)."""
+    from formation_drake.verdict import failure_lines
 
-    return [
-        f"{r.get('controller')} seed {r.get('seed')}: {r.get('error')}"
-        for r in rows
-        if r.get("status") != STATUS_OK
-    ]
+    return failure_lines([dict(r) for r in rows])
 
 
 def comparison_rows(
@@ -172,7 +169,12 @@ def comparison_markdown(
             "mean, so compare the n of those rows in comparison.csv.",
         ]
     if failed:
-        lines += ["", f"Failed runs ({len(failed)}), left out of the table:", ""]
+        lines += [
+            "",
+            f"Failed runs ({len(failed)}; a run that crashed or diverged is left out of "
+            "the table, one that failed its verdict is in it):",
+            "",
+        ]
         lines += [f"- {f}" for f in failed]
     return "\n".join(lines) + "\n"
 
