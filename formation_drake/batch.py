@@ -289,22 +289,40 @@ class _Cluster:
         self.client = self._own_client
 
     def _start_local(self, workers: int | None) -> None:
-        """A LocalCluster of `workers` processes on 127.0.0.1 and its client."""
+        """A LocalCluster of `workers` processes on 127.0.0.1 and its client.
+
+        Its worker processes never see SIGINT (docs/failures.md "Signals"): a Ctrl-C in a
+        terminal reaches the whole process group, and a worker would print its own
+        KeyboardInterrupt traceback; the parent alone decides and closes the cluster.
+        The cluster's event-loop thread, which starts (and restarts) the workers, is
+        created with SIGINT blocked, and a process inherits the signal mask of the
+        thread that started it (across exec too). This thread blocks SIGINT only while
+        the cluster starts; a Ctrl-C meanwhile is held and raised right after. The
+        multiprocessing resource tracker is started first, here: started by the first
+        worker's spawn, it would unblock SIGINT in the event-loop thread.
+        """
         import logging
+        import signal
+        from multiprocessing import resource_tracker
 
         from distributed import Client, LocalCluster
 
-        self._cluster = LocalCluster(
-            n_workers=workers or os.cpu_count() or 1,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-            # Without a dashboard the scheduler still serves /health; on a random
-            # loopback port it never clashes with another cluster's 8787.
-            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-            silence_logs=logging.ERROR,
-        )
+        resource_tracker.ensure_running()
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            self._cluster = LocalCluster(
+                n_workers=workers or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                # Without a dashboard the scheduler still serves /health; on a random
+                # loopback port it never clashes with another cluster's 8787.
+                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                silence_logs=logging.ERROR,
+            )
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
         self._own_client = Client(self._cluster)
 
     def close(self) -> None:

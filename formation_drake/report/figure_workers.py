@@ -15,6 +15,12 @@ worker's traceback as a note; a worker that dies without an answer (killed, cras
 raises `FigureWorkerError` naming its task and exit status. Nothing waits forever on a
 dead worker: its end of the pipe closes when it dies.
 
+Signals (docs/failures.md "Signals"): a worker ignores SIGINT, so a Ctrl-C in a terminal,
+which reaches the whole process group, interrupts only the parent; the parent then stops
+its workers with SIGTERM, on which a worker removes its temporaries and ends without a
+word (no traceback of its own), and the parent prints the verb's one ``interrupted:``
+line.
+
 Forking is used on Linux when the process may run on two or more CPUs and the machine has
 one to spare (1-minute load average below the number of usable CPUs): measured, the
 workers shorten the output stage only when a core is free, and on a busy machine they
@@ -107,6 +113,9 @@ def run_concurrently(
         gc.unfreeze()
         if parent_work is not None:
             parent_work()
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM here: the workers ignore SIGINT, stop them
+        _stop(workers)
+        raise
     finally:
         gc.unfreeze()
         answers = _collect(workers)
@@ -120,20 +129,48 @@ def run_concurrently(
 
 
 def _worker(send, task: Callable[[], object]) -> None:
-    """In the forked child: run the task, send ("ok", value) or ("error", details)."""
+    """In the forked child: run the task, send ("ok", value) or ("error", details).
+
+    SIGINT is ignored (set before the signals blocked over the fork are let in, so a
+    Ctrl-C that arrived meanwhile is dropped too): the parent decides and stops the
+    worker with SIGTERM, which raises `errors.Terminated` here; its temporaries go, and
+    nothing is printed, even if the parent no longer listens. Once it has answered, a
+    SIGTERM ends it at once.
+    """
+    from formation_drake.errors import handle_sigterm
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    handle_sigterm()
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked over the fork
     try:
-        value = task()
-        send.send(("ok", value))
-    except BaseException as e:  # noqa: BLE001 - everything goes back to the parent
         try:
-            exc = pickle.dumps(e)
-            pickle.loads(exc)
-        except Exception:  # noqa: BLE001 - an exception that does not travel
-            exc = None
-        send.send(("error", (exc, f"{type(e).__name__}: {e}", traceback.format_exc())))
+            value = task()
+            answer: tuple = ("ok", value)
+        except BaseException as e:  # noqa: BLE001 - everything goes back to the parent
+            try:
+                exc = pickle.dumps(e)
+                pickle.loads(exc)
+            except Exception:  # noqa: BLE001 - an exception that does not travel
+                exc = None
+            answer = ("error", (exc, f"{type(e).__name__}: {e}", traceback.format_exc()))
+        send.send(answer)
+    except BaseException:  # noqa: BLE001 - stopped while answering, or the parent left
+        pass
     finally:
-        send.close()
+        # Answered: a SIGTERM from now on ends the process at once, quietly (its files
+        # are complete), instead of raising in multiprocessing's exit code.
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        try:
+            send.close()
+        except BaseException:  # noqa: BLE001 - a second signal while closing
+            pass
+
+
+def _stop(workers: list) -> None:
+    """Ask every live worker to stop (SIGTERM: each removes its temporaries)."""
+    for _, proc, _ in workers:
+        if proc.is_alive():
+            proc.terminate()
 
 
 def _collect(workers: list) -> dict[str, tuple[str, object]]:
@@ -148,11 +185,13 @@ def _collect(workers: list) -> dict[str, tuple[str, object]]:
                 answers[name] = ("died", proc.exitcode)
             finally:
                 receive.close()
-    except BaseException:  # Ctrl-C while waiting: the workers got it too; do not linger
+    except BaseException:  # Ctrl-C while waiting: the workers ignore it; stop them
+        _stop(workers)
         for _, proc, _ in workers:
             proc.join(timeout=5.0)
             if proc.is_alive():
-                proc.terminate()
+                proc.kill()
+                proc.join()
         raise
     for _, proc, _ in workers:
         proc.join()
