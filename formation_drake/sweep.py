@@ -263,6 +263,12 @@ def shippable_values(key: str, values: list[str]) -> list[str]:
     return [resolve_option(f"--grid {key}", group, v).spec for v in values]
 
 
+def _point_of(spec: RunSpec, points: list) -> tuple[tuple[str, str], ...]:
+    """The grid point of a spec: its last overrides (before them: --plant's plant.name)."""
+    n = len(points[0]) if points else 0
+    return spec.overrides[len(spec.overrides) - n :]
+
+
 def _label(point: tuple[tuple[str, str], ...]) -> str:
     return ", ".join(f"{k}={v}" for k, v in point) or "(scenario as is)"
 
@@ -303,7 +309,7 @@ def summary_table(points: list, specs: list[RunSpec], rows: list[dict]) -> str:
     worst clearance and robot distance; then the failed runs, one line each."""
     by_point: dict = {p: [] for p in points}
     for spec, row in zip(specs, rows, strict=True):
-        by_point[spec.overrides].append(row)
+        by_point[_point_of(spec, points)].append(row)
     # Keys with one value are the same for every point: print them once, above.
     keys = [k for k, _ in points[0]] if points else []
     fixed = [k for k in keys if len({dict(p)[k] for p in points}) == 1]
@@ -358,7 +364,7 @@ def untracked_points(points: list, specs: list[RunSpec], rows: list[dict]) -> li
         ok = [
             r
             for s, r in zip(specs, rows, strict=True)
-            if s.overrides == point and r["status"] == STATUS_OK
+            if _point_of(s, points) == point and r["status"] == STATUS_OK
         ]
         if ok and not any(_tracked(r) for r in ok):
             out.append((point, max(float(r.get("init_time") or 0.0) for r in ok)))
@@ -369,7 +375,9 @@ def check_tracking(points: list, specs: list[RunSpec], rows: list[dict], duratio
     """UserError if no ok run reached tracking (as compare); else notes on the points
     that did not."""
     missing = untracked_points(points, specs, rows)
-    ok_points = {s.overrides for s, r in zip(specs, rows, strict=True) if r["status"] == STATUS_OK}
+    ok_points = {
+        _point_of(s, points) for s, r in zip(specs, rows, strict=True) if r["status"] == STATUS_OK
+    }
     shown = f"{duration:g} s" if duration is not None else "the scenario's duration"
     if missing and len(missing) == len(ok_points):
         init = max(t for _, t in missing)

@@ -73,12 +73,15 @@ def test_a_row_is_failed_when_it_crashed_diverged_or_failed_its_verdict() -> Non
 def test_a_study_counts_each_kind_and_lists_every_failed_run() -> None:
     rows = [
         _row("ok", controller="fsmc", seed=0),
-        _row("failed", "DivergenceError: simulation diverged at t = 1 s", "", controller="a", seed=0),
+        _row(
+            "failed", "DivergenceError: simulation diverged at t = 1 s", "", controller="a", seed=0
+        ),
         _row("ok", "verdict failed: p1; p2", "failed", controller="fsmc", seed=1),
         _row("ok", "verdict failed: p3", "failed", controller="a", seed=1),
     ]
     assert failure_summary(rows) == "1 of 4 runs ok, 3 failed (1 diverged, 2 failed their verdict)"
     assert failure_summary(rows[:1]) == "1 of 1 runs ok"
+    rows[1]["seed"] = 0
     assert failure_lines(rows) == [
         "a seed 0: diverged: DivergenceError: simulation diverged at t = 1 s",
         "fsmc seed 1: failed its verdict: p1; p2",
@@ -121,8 +124,8 @@ def test_run_that_fails_its_verdict_writes_everything_then_exits_3(tmp_path: Pat
     )
     assert (out / "index.html").is_file() and (out / "metrics.json").is_file()
     assert run.main([*args, "--force", "--allow-failures"]) == 0
-    assert capsys.readouterr().err.splitlines()[-1].startswith(
-        "warning: the run failed its verdict"
+    assert (
+        capsys.readouterr().err.splitlines()[-1].startswith("warning: the run failed its verdict")
     )
 
 

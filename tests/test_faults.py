@@ -401,11 +401,14 @@ def test_compare_with_a_failing_block_is_exit_3(tmp_path: Path, capsys) -> None:
     args += ["--set", "allocation.enabled=false"]
     assert main(args) == EXIT_RUN_FAILED
     err = capsys.readouterr().err.splitlines()
-    assert (
-        "warning: 1 of 2 runs failed (listed in comparison.md; exit status 3 unless "
-        "--allow-failures)"
-    ) in err
-    assert err[-1] == f"results written to {out}/"
+    # fsmc runs, but 1 s without allocation cannot settle: it fails its verdict.
+    assert err[-2] == (
+        f"0 of 2 runs ok, 2 failed (1 crashed, 1 failed its verdict); results written to {out}/"
+    )
+    assert err[-1] == (
+        f"error: 2 of 2 runs failed (listed in {out / 'comparison.md'}; exit status 3; "
+        "--allow-failures exits 0)"
+    )
     rows = ResultTable(out / "runs.csv").read()
     failed = [r for r in rows if r["status"] == "failed"]
     assert len(failed) == 1
@@ -418,7 +421,7 @@ def test_a_run_that_does_not_settle_says_so(tmp_path: Path, capsys) -> None:
 
     out = tmp_path / "run"
     # Without allocation the robots start metres from their slots: 1 s cannot settle.
-    assert run.main([*SHORT, "--duration", "1", "--out", str(out)]) == 0
+    assert run.main([*SHORT, "--duration", "1", "--out", str(out)]) == EXIT_RUN_FAILED
     err = capsys.readouterr().err.splitlines()
     assert (
         "warning: tracking did not settle: the robots' mean |e_v| never stayed inside 0.02 "
