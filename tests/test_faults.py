@@ -35,7 +35,10 @@ pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
 FAILING_BLOCK = REPO / "tests" / "data" / "raises_at_half_second.py"
-SHORT = ("triangle_line", "--set", "allocation.enabled=false", "--no-meshcat", "--no-wait")
+# Short runs fail their verdict (they cannot settle); the faults here are others, so
+# --allow-failures keeps their exit status 0 (test_failed_runs.py checks the 3).
+UNSETTLED_RUN = ("triangle_line", "--set", "allocation.enabled=false", "--no-meshcat", "--no-wait")
+SHORT = (*UNSETTLED_RUN, "--allow-failures")
 
 
 def _env(**extra: str) -> dict[str, str]:
@@ -261,9 +264,10 @@ def test_sweep_resume_redoes_a_corrupted_row_and_a_failed_run_is_exit_3(
     grid = ("--grid", f"controller.name=fsmc,{FAILING_BLOCK}")
     proc = run_verb("sweep", "triangle_line", *SWEEP, *grid, "--duration", "1", "--out", str(out))
     assert proc.returncode == EXIT_RUN_FAILED, proc.stderr
-    assert "1 ok, 1 failed" in proc.stdout
+    # fsmc's 1 s from off-slot starts does not settle: it failed its verdict.
+    assert "0 of 2 runs ok, 2 failed (1 crashed, 1 failed its verdict)" in proc.stdout
     assert _last_line(proc.stderr) == (
-        f"error: 1 of 2 runs failed (their errors are in {out / 'results.csv'}; "
+        f"error: 2 of 2 runs failed (listed in {out / 'results.csv'}; exit status 3; "
         "--allow-failures exits 0)"
     )
     table = out / "results.csv"
@@ -421,7 +425,7 @@ def test_a_run_that_does_not_settle_says_so(tmp_path: Path, capsys) -> None:
 
     out = tmp_path / "run"
     # Without allocation the robots start metres from their slots: 1 s cannot settle.
-    assert run.main([*SHORT, "--duration", "1", "--out", str(out)]) == EXIT_RUN_FAILED
+    assert run.main([*UNSETTLED_RUN, "--duration", "1", "--out", str(out)]) == EXIT_RUN_FAILED
     err = capsys.readouterr().err.splitlines()
     assert (
         "warning: tracking did not settle: the robots' mean |e_v| never stayed inside 0.02 "

@@ -85,6 +85,7 @@ def tracking_run(tmp_path_factory, run_verb):
         "2",
         "--set",
         "allocation.enabled=false",
+        "--allow-failures",  # 2 s from off-slot starts cannot settle: a verdict failure
         "--out",
         str(out),
     )

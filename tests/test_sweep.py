@@ -124,7 +124,7 @@ def test_sweep_cli_end_to_end_on_its_own_local_cluster(tmp_path, run_verb):
     assert sorted(r["controller.name"] for r in rows) == ["fsmc", "smc"]
     assert all(r["status"] == "ok" and r["duration"] == 0.3 for r in rows)
     assert "every point: allocation.enabled=false" in proc.stdout
-    assert "controller.name=smc" in proc.stdout and "2 ok, 0 failed" in proc.stdout
+    assert "controller.name=smc" in proc.stdout and "2 of 2 runs ok; table: " in proc.stdout
     assert (out / "summary.txt").read_text().startswith("every point:")
     rerun = run_verb("sweep", *args, "--out", str(out), "--no-progress")
     assert "2 already done" in rerun.stdout and "0 to run" in rerun.stdout

@@ -207,7 +207,7 @@ def test_resume_interrupt_and_held_out_seeds(tmp_path, space, capsys, monkeypatc
 
     argv = ["triangle_line", "--controller", str(out / "best.yaml"), "--seed", "0"]
     argv += ["--duration", "1", "--no-meshcat", "--no-wait", "--out", str(tmp_path / "run")]
-    argv += SETS
+    argv += [*SETS, "--allow-failures"]  # 1 s may not settle: the verdict is not the point
     assert run.main(argv) == 0
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["mean"]["ave_c"] == held["tuned"][0][0]
