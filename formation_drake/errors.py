@@ -37,9 +37,10 @@ EXIT_TERMINATED = 143
 # statuses", docs/extending.md, docs/failures.md and every verb's --help (`help_epilog`).
 EXIT_STATUS_RULE = (
     "Exit status: 0 when every run is ok; 2 for a user error (one line starting with "
-    "error:); 3 when a run crashed, diverged or failed its verdict (in tune: a held-out "
-    "run, or no trial completed), after every result is written, unless --allow-failures "
-    "is given; 130 on Ctrl-C, 143 on SIGTERM and 141 when stdout is closed early."
+    "error:); 3 when a run diverged or failed its verdict, or a study's run crashed (in "
+    "tune: a held-out run, or no trial completed), once every result is written, and "
+    "--allow-failures makes a study's failed runs and run's failed verdict 0; 130 on "
+    "Ctrl-C, 143 on SIGTERM and 141 when stdout is closed early."
 )
 
 INTERRUPTED_LINE = "interrupted: results written so far are kept"
