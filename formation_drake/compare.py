@@ -50,12 +50,7 @@ from formation_drake.study_overrides import (
     item_overrides,
     parse_sets,
 )
-from formation_drake.verdict import (
-    failed_rows,
-    failure_summary,
-    limits_text,
-    scenario_torque_limits,
-)
+from formation_drake.verdict import failed_rows, failure_summary, limits_text, torque_limits
 
 EPILOG = """\
 pairing:
@@ -293,6 +288,23 @@ def check_numbers(
         raise UserError(f"--workers: must be >= 0 (0 = serial), got {workers}")
     if workers == 0 and scheduler:
         raise UserError("--workers: 0 runs serially in this process; it excludes --scheduler")
+
+
+def scenario_torque_limits(s: object) -> list[tuple[str, float]]:
+    """`torque_limits` of a scenario before its diagram is built (for settings lines).
+
+    The plant's own limit is read from the plant block's config (its defaults updated by
+    ``plant.params``), e.g. the multibody plant's ``motor_torque_limit`` of 10 N m.
+    """
+    from types import SimpleNamespace
+
+    from formation_drake.registry import block_config, resolve
+
+    try:
+        params = block_config(resolve("plant", s.plant.name), s.plant.params, "plant.params")
+    except UserError:  # a bad plant is refused before any run (check_blocks), named there
+        params = None
+    return torque_limits(s, SimpleNamespace(params=params, robot=s.robot))
 
 
 def settings_lines(

@@ -78,7 +78,8 @@ def add_study_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--allow-failures",
         action="store_true",
-        help="exit 0 even when runs failed (by default any failed run gives exit status 3)",
+        help="exit 0 even when runs failed: crashed, diverged or failed their verdict "
+        "(by default exit status 3, after every result is written; docs/failures.md)",
     )
 
 

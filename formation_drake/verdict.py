@@ -54,7 +54,7 @@ def torque_limits(s: object, plant_system: object) -> list[tuple[str, float]]:
     Args:
         s: the scenario (its ``environment.torque_limit``).
         plant_system: the plant, or anything with its ``params`` (``motor_torque_limit``)
-            and ``robot`` (``motor_gain``), e.g. `scenario_torque_limits`' view of a config.
+            and ``robot`` (``motor_gain``), e.g. a config's view (compare's settings line).
     """
     limits = []
     env = float(getattr(s.environment, "torque_limit", 0.0) or 0.0)
@@ -68,25 +68,6 @@ def torque_limits(s: object, plant_system: object) -> list[tuple[str, float]]:
             (f"plant's motor limit {motor:g} N m (plant.params.motor_torque_limit)", motor / gain)
         )
     return limits
-
-
-def scenario_torque_limits(s: object) -> list[tuple[str, float]]:
-    """`torque_limits` of a scenario before its diagram is built (for settings lines).
-
-    The plant's own limit is read from the plant block's config (its defaults updated by
-    ``plant.params``), e.g. the multibody plant's ``motor_torque_limit`` of 10 N m.
-    """
-    from types import SimpleNamespace
-
-    from formation_drake.registry import block_config, resolve
-
-    params = None
-    try:
-        entry = resolve("plant", s.plant.name)
-        params = block_config(entry, s.plant.params, "plant.params")
-    except Exception:  # noqa: BLE001 - a bad plant fails where it is built, named there
-        params = None
-    return torque_limits(s, SimpleNamespace(params=params, robot=s.robot))
 
 
 def limits_text(limits: list[tuple[str, float]]) -> str:

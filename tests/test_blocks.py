@@ -303,6 +303,7 @@ def test_diagram_and_sweep_take_a_file_block(tmp_path: Path, capsys) -> None:
     args = ["triangle_curve", "--controller", path, "--grid", "controller.params.kp_v=20,40"]
     # No allocation phase, so that 0.2 s reach tracking (sweep refuses runs that do not).
     args += ["--grid", "allocation.enabled=false", "--grid", "initial.poses=[]"]
+    args += ["--allow-failures"]  # 0.2 s cannot settle: a verdict failure, not the point
     rc = sweep_main([*args, "--duration", "0.2", "--workers", "0", "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
     rows = (out / "results.csv").read_text().splitlines()

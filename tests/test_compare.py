@@ -71,7 +71,7 @@ def test_rows_grouped_by_controller_in_seed_order_failed_left_out():
     assert [r["per_robot"]["ave_x"] for r in results["A"]] == A_X
     assert [r["mean"]["ave_x"] for r in results["B"]] == pytest.approx([0.006, 0.008, 0.0115])
     assert failures(hand_rows()) == [
-        "A seed 7: DivergenceError: simulation diverged at t = 1.0000 s, robot 0"
+        "A seed 7: diverged: DivergenceError: simulation diverged at t = 1.0000 s, robot 0"
     ]
 
 
@@ -140,7 +140,9 @@ def test_paired_table_against_hand_values_and_markdown():
     assert row.startswith(
         f"| Ave_x | 10^-3 m | B | {d.mean() * 1e3:.2f} [{(d.mean() - half) * 1e3:.3f}, "
     )
-    assert "- A seed 7: DivergenceError: simulation diverged at t = 1.0000 s, robot 0" in lines
+    assert (
+        "- A seed 7: diverged: DivergenceError: simulation diverged at t = 1.0000 s, robot 0"
+    ) in lines
     assert "Paired comparison against A" in md and "Holm" in md
 
 

@@ -8,6 +8,7 @@ import shutil
 import urllib.request
 from html.parser import HTMLParser
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -253,7 +254,12 @@ def test_no_wait_option_reaches_execute_run(flag: list[str], keep: bool, monkeyp
     from formation_drake import run
 
     seen = {}
-    monkeypatch.setattr(run, "execute_run", lambda s, **kw: seen.update(kw))
+
+    def execute_run(s, **kw):
+        seen.update(kw)
+        return SimpleNamespace(verdict=[])  # a run that worked
+
+    monkeypatch.setattr(run, "execute_run", execute_run)
     assert run.main(["triangle_line", *flag]) == 0
     assert seen["keep_serving"] is keep and seen["meshcat"] is True
 

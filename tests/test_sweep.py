@@ -192,14 +192,15 @@ def test_sweep_allows_identical_seeds_when_asked_and_says_so(tmp_path, capsys):
             "--duration",
             "0.2",
             "--allow-identical-seeds",
+            "--allow-failures",  # 0.2 s cannot settle: a verdict failure, not the point
             "--out",
             str(tmp_path),
         )
         == 0
     )
-    err = capsys.readouterr().err
-    assert err.startswith("warning: --seeds: the 2 seeds at ")
-    assert err.rstrip().endswith("(--allow-identical-seeds)")
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("warning: --seeds: the 2 seeds at ")
+    assert err[0].endswith("(--allow-identical-seeds)")
     rows = read_table(tmp_path / "results.csv")
     assert rows[0]["mean.ave_x"] == rows[1]["mean.ave_x"]  # the warning was right
 
