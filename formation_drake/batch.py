@@ -19,6 +19,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from formation_drake.blocks import BlockSpec
 from formation_drake.errors import UserError
@@ -49,6 +50,11 @@ from formation_drake.verdict import (
     torque_limits,
     verdict_cells,
 )
+
+if TYPE_CHECKING:
+    from formation_drake.builder import BuiltDiagram
+    from formation_drake.scenario import Scenario
+    from formation_drake.simulate import RunResult
 
 
 def _error_text(exc: BaseException) -> str:
@@ -89,6 +95,9 @@ def controller_name(spec: RunSpec) -> str:
     A file block is named as an ok run names it (``my_block`` for ``/path/my_block.py``),
     not by its path; a block that cannot be resolved (the reason its run failed) keeps
     the name as given.
+
+    Args:
+        spec: the run.
     """
     c = spec.controller
     if spec.label:
@@ -170,8 +179,15 @@ def run_one(spec: RunSpec, log_dir: str | None = None) -> dict:
     return row
 
 
-def result_verdict(s, built, result) -> list[str]:
-    """The verdict's problem lines of a finished study run (as `run` prints them)."""
+def result_verdict(s: Scenario, built: BuiltDiagram, result: RunResult) -> list[str]:
+    """The verdict's problem lines of a finished study run, as `run` prints them
+    (docs/failures.md "A failed run says so").
+
+    Args:
+        s: the run's scenario.
+        built: its diagram (the plant's own torque limit).
+        result: the finished run.
+    """
     limits = torque_limits(s, built.plant)
     torque = applied_torque(result.logs, limits, result.tracking_start)
     return run_verdict(result.metrics, torque, tuple(s.metrics.settle_band))

@@ -294,7 +294,11 @@ def scenario_torque_limits(s: object) -> list[tuple[str, float]]:
     """`torque_limits` of a scenario before its diagram is built (for settings lines).
 
     The plant's own limit is read from the plant block's config (its defaults updated by
-    ``plant.params``), e.g. the multibody plant's ``motor_torque_limit`` of 10 N m.
+    ``plant.params``), e.g. the multibody plant's ``motor_torque_limit`` of 10 N m
+    (docs/failures.md "A failed run says so").
+
+    Args:
+        s: a prepared scenario.
     """
     from types import SimpleNamespace
 

@@ -54,6 +54,9 @@ def help_epilog(epilog: str) -> str:
 
     The parser must print its epilog as written (``RawDescriptionHelpFormatter``):
     argparse's own wrapping would split ``--allow-failures`` at its hyphens.
+
+    Args:
+        epilog: the verb's own epilog (examples, notes).
     """
     import textwrap
 

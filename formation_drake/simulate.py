@@ -268,6 +268,11 @@ def drake_divergence(built: BuiltDiagram, context, error: BaseException) -> Dive
     run"): exit status 3 in `run`, a "diverged" row in a study. The robot named is the
     first with a non-finite torque or state in the last logged samples, else the
     fastest one.
+
+    Args:
+        built: the diagram.
+        context: its root context at the failure.
+        error: what the simulator raised.
     """
     if not isinstance(error, RuntimeError) or not DRAKE_DIVERGENCE.search(str(error)):
         return None

@@ -404,7 +404,13 @@ def main(argv: list[str] | None = None) -> int:
 def held_out_status(held, out: Path, allow_failures: bool) -> int:
     """Exit status of a finished study: 3 if a held-out run (of the selected parameters
     or of the defaults) crashed, diverged or failed its verdict (docs/failures.md "What
-    counts as a failed run"), unless `allow_failures`; the runs are listed first."""
+    counts as a failed run"), unless `allow_failures`; the runs are listed first.
+
+    Args:
+        held: the held-out runs (`tuner.HeldOut`: tuned_rows, default_rows).
+        out: the study's folder (its runs.csv holds them).
+        allow_failures: --allow-failures was given (exit 0, a warning).
+    """
     from formation_drake.verdict import failure_lines, failure_summary
 
     rows = list({r["run_id"]: r for r in [*held.tuned_rows, *held.default_rows]}.values())

@@ -71,7 +71,11 @@ def torque_limits(s: object, plant_system: object) -> list[tuple[str, float]]:
 
 
 def limits_text(limits: list[tuple[str, float]]) -> str:
-    """The torque limits in force as one phrase: "none" or their descriptions."""
+    """The torque limits in force as one phrase: "none" or their descriptions.
+
+    Args:
+        limits: `torque_limits`' (description, limit) pairs.
+    """
     return "; ".join(d for d, _ in limits) or "none"
 
 
@@ -139,7 +143,12 @@ def _finite(x: object) -> bool:
 
 
 def verdict_cells(problems: list[str]) -> dict:
-    """The ``verdict`` and ``error`` cells of a results-table row of a finished run."""
+    """The ``verdict`` and ``error`` cells of a results-table row of a finished run
+    (docs/failures.md "What counts as a failed run").
+
+    Args:
+        problems: `run_verdict`'s lines (empty: the run worked).
+    """
     if not problems:
         return {"verdict": VERDICT_OK, "error": ""}
     return {"verdict": VERDICT_FAILED_CELL, "error": VERDICT_ERROR_PREFIX + "; ".join(problems)}
@@ -151,6 +160,9 @@ def run_failure(row: dict) -> str | None:
     docs/failures.md "What counts as a failed run": crashed (status "failed", any error
     but a divergence), diverged (status "failed" with a DivergenceError), or failed its
     verdict (status "ok", verdict "failed").
+
+    Args:
+        row: a results-table row (`formation_drake.batch.run_one`).
     """
     if row.get("status") != "ok":
         error = str(row.get("error") or "")
@@ -161,7 +173,11 @@ def run_failure(row: dict) -> str | None:
 
 
 def failed_rows(rows: list[dict]) -> list[dict]:
-    """The rows of `rows` whose run failed (`run_failure`)."""
+    """The rows of `rows` whose run failed (`run_failure`).
+
+    Args:
+        rows: results-table rows.
+    """
     return [r for r in rows if run_failure(r) is not None]
 
 
@@ -169,7 +185,10 @@ def failure_summary(rows: list[dict]) -> str:
     """How many runs of a study failed and how, in one phrase.
 
     ``"4 of 4 runs ok"`` or ``"1 of 4 runs ok, 3 failed (1 diverged, 2 failed their
-    verdict)"``.
+    verdict)"`` (docs/failures.md "What counts as a failed run").
+
+    Args:
+        rows: results-table rows.
     """
     kinds = [run_failure(r) for r in rows]
     failed = [k for k in kinds if k is not None]
@@ -185,7 +204,11 @@ def failure_summary(rows: list[dict]) -> str:
 
 
 def failure_reason(row: dict) -> str | None:
-    """``<kind>: <why>`` of a failed run's row (None if it did not fail)."""
+    """``<kind>: <why>`` of a failed run's row (None if it did not fail).
+
+    Args:
+        row: a results-table row.
+    """
     kind = run_failure(row)
     if kind is None:
         return None
@@ -196,7 +219,11 @@ def failure_reason(row: dict) -> str | None:
 
 
 def failure_lines(rows: list[dict]) -> list[str]:
-    """One line per failed run: ``<label> seed <k>: <kind>: <why>``."""
+    """One line per failed run: ``<label> seed <k>: <kind>: <why>`` (`failure_reason`).
+
+    Args:
+        rows: results-table rows.
+    """
     return [
         f"{r.get('controller')} seed {r.get('seed')}: {failure_reason(r)}"
         for r in rows
