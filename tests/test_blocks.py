@@ -319,6 +319,7 @@ def test_compare_file_block_on_a_local_cluster(tmp_path: Path, capsys) -> None:
     rc = main(
         ["triangle_curve", "--controllers", "fsmc", str(path), "--seeds", "1"]
         + ["--duration", "5.6", "--workers", "2", "--no-progress", "--out", str(tmp_path)]
+        + ["--allow-failures"]  # 0.3 s of tracking cannot settle: not the point here
     )
     out = capsys.readouterr()
     assert rc == 0, out.err

@@ -22,6 +22,7 @@ def test_tune_budget_tunes_every_controller_alike_then_compares_on_held_out_seed
     argv = ["triangle_line", "--controllers", "fsmc", "smc", "--tune-budget", "2"]
     argv += ["--tune-seeds", "1", "--seeds", "2", "--duration", "1", "--workers", "0"]
     argv += ["--no-progress", "--out", str(out), *TUNE_SETS]
+    argv += ["--allow-failures"]  # 1 s runs cannot settle: verdict failures, not the point
     assert compare_main(argv) == 0
     info = json.loads((out / "compare.json").read_text())
     assert set(info["tuned"]) == {"fsmc", "smc"}

@@ -241,7 +241,7 @@ def test_paper_literal_mode_reports_the_violation(tmp_path, run_verb) -> None:
     out = tmp_path / "run"
     proc = run_verb(
         "run", str(path), "--set", "allocation.detour=paper", "--duration", "2.5", "--no-meshcat",
-        "--out", str(out),
+        "--allow-failures", "--out", str(out),
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     # Safety warnings (a 2.5 s run also gets the verdict that it did not settle).

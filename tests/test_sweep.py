@@ -118,13 +118,15 @@ def test_sweep_cli_end_to_end_on_its_own_local_cluster(tmp_path, run_verb):
     out = tmp_path / "sweep"
     args = ["triangle_line", *[a for k, v in BASE for a in ("--grid", f"{k}={v}")]]
     args += ["--grid", "controller.name=fsmc,smc", "--duration", "0.3", "--workers", "2"]
+    args += ["--allow-failures"]  # 0.3 s cannot settle: verdict failures, not the point
     proc = run_verb("sweep", *args, "--out", str(out), "--no-progress")
     assert proc.returncode == 0, proc.stderr
     rows = read_table(out / "results.csv")
     assert sorted(r["controller.name"] for r in rows) == ["fsmc", "smc"]
     assert all(r["status"] == "ok" and r["duration"] == 0.3 for r in rows)
     assert "every point: allocation.enabled=false" in proc.stdout
-    assert "controller.name=smc" in proc.stdout and "2 of 2 runs ok; table: " in proc.stdout
+    assert "controller.name=smc" in proc.stdout
+    assert "0 of 2 runs ok, 2 failed (2 failed their verdict); table: " in proc.stdout
     assert (out / "summary.txt").read_text().startswith("every point:")
     rerun = run_verb("sweep", *args, "--out", str(out), "--no-progress")
     assert "2 already done" in rerun.stdout and "0 to run" in rerun.stdout

@@ -50,6 +50,7 @@ def _argv(out, space, *extra, trials="2"):
         "--workers",
         "0",
         "--no-progress",
+        "--allow-failures",  # 1 s runs cannot settle: verdict failures, not the point here
         "--out",
         str(out),
         *SETS,
