@@ -74,10 +74,20 @@ def failed_runs_line(failed: int, total: int, where: str, allow_failures: bool) 
         allow_failures: --allow-failures was given (exit 0, a warning).
     """
     kind = "warning" if allow_failures else "error"
-    status = "--allow-failures: exit status 0" if allow_failures else "exit status 3; "
-    if not allow_failures:
-        status += "--allow-failures exits 0"
-    return f"{kind}: {failed} of {total} runs failed (listed in {where}; {status})"
+    return (
+        f"{kind}: {failed} of {total} runs failed (listed in {where}; {exit_note(allow_failures)})"
+    )
+
+
+def exit_note(allow_failures: bool) -> str:
+    """What a failed run's last line says about the exit status (`EXIT_STATUS_RULE`).
+
+    Args:
+        allow_failures: --allow-failures was given.
+    """
+    if allow_failures:
+        return "--allow-failures: exit status 0"
+    return "exit status 3; --allow-failures exits 0"
 
 
 class UserError(Exception):

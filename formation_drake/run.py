@@ -23,6 +23,7 @@ from formation_drake.errors import (
     EXIT_RUN_FAILED,
     UserError,
     cli_entry,
+    exit_note,
     exit_process,
     help_epilog,
     say,
@@ -243,14 +244,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     if result.verdict:  # docs/failures.md "What counts as a failed run"
         kind = "warning" if args.allow_failures else "error"
-        status = (
-            "--allow-failures: exit status 0"
-            if args.allow_failures
-            else ("exit status 3; --allow-failures exits 0")
-        )
+        problems = f"{len(result.verdict)} problem{'s' if len(result.verdict) > 1 else ''}"
         print(
-            f"{kind}: the run failed its verdict ({len(result.verdict)} problem"
-            f"{'s' if len(result.verdict) > 1 else ''} above; every file is written; {status})",
+            f"{kind}: the run failed its verdict ({problems} above; every file is written; "
+            f"{exit_note(args.allow_failures)})",
             file=sys.stderr,
         )
         return 0 if args.allow_failures else EXIT_RUN_FAILED
