@@ -303,6 +303,7 @@ def test_diagram_and_sweep_take_a_file_block(tmp_path: Path, capsys) -> None:
     args = ["triangle_curve", "--controller", path, "--grid", "controller.params.kp_v=20,40"]
     # No allocation phase, so that 0.2 s reach tracking (sweep refuses runs that do not).
     args += ["--grid", "allocation.enabled=false", "--grid", "initial.poses=[]"]
+    args += ["--allow-failures"]  # 0.2 s cannot settle: a verdict failure, not the point
     rc = sweep_main([*args, "--duration", "0.2", "--workers", "0", "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
     rows = (out / "results.csv").read_text().splitlines()
@@ -318,6 +319,7 @@ def test_compare_file_block_on_a_local_cluster(tmp_path: Path, capsys) -> None:
     rc = main(
         ["triangle_curve", "--controllers", "fsmc", str(path), "--seeds", "1"]
         + ["--duration", "5.6", "--workers", "2", "--no-progress", "--out", str(tmp_path)]
+        + ["--allow-failures"]  # 0.3 s of tracking cannot settle: not the point here
     )
     out = capsys.readouterr()
     assert rc == 0, out.err
