@@ -12,10 +12,11 @@ pytestmark = pytest.mark.slow
 
 VERBS = {
     "run": ["triangle_line", "--no-meshcat", "--duration", "0.3"],
+    # 0.3 s of tracking cannot settle: verdict failures, not the point here.
     "compare": ["triangle_line", "--controllers", "fsmc", "smc", "--seeds", "1",
-                "--set", "allocation.enabled=false",
+                "--set", "allocation.enabled=false", "--allow-failures",
                 "--duration", "0.3", "--workers", "0", "--no-progress"],
-    "sweep": ["triangle_line", "--grid", "allocation.enabled=false",
+    "sweep": ["triangle_line", "--grid", "allocation.enabled=false", "--allow-failures",
               "--duration", "0.3", "--workers", "0", "--no-progress"],
     "diagram": ["triangle_line"],
     "fuzzy": [],
