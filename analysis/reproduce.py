@@ -790,7 +790,7 @@ def trajectory_figures(experiments: list[Experiment], out: Path) -> list[str]:
         plot_trajectory(
             logs,
             allocation,
-            s.allocation.obstacles,
+            s.world.obstacles,
             out / name,
             title=f"{x.scenario}: fsmc, seed {spec.seed} (paper Fig. 7)",
         )

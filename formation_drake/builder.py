@@ -245,11 +245,11 @@ def _add_reference(
     w: _Wiring, s: Scenario, state: OutputPort, slots: np.ndarray, targets: np.ndarray
 ) -> tuple[TargetAllocator, VirtualLeader]:
     """Allocation and virtual leader (docs/allocation.md; docs/equations.md "Virtual
-    leader and formation"), from ``allocation`` and ``leader``."""
+    leader and formation"), from ``allocation``, ``world`` and ``leader``."""
     b = w.builder
     allocator = b.AddNamedSystem(
         "target_allocator",
-        TargetAllocator(w.n, targets, s.allocation, s.robot.footprint_radius),
+        TargetAllocator(w.n, targets, s.allocation, s.robot.footprint_radius, s.world.obstacles),
     )
     b.Connect(state, allocator.GetInputPort("initial_robot_state"))
     sl = s.leader

@@ -156,8 +156,8 @@ def _planned_extent(s: Scenario, built: BuiltDiagram) -> np.ndarray:
         leader + reach,
         leader - reach,
     ]
-    if s.allocation.obstacles:
-        pts.append(np.asarray(s.allocation.obstacles, dtype=float)[:, :2])
+    if s.world.obstacles:
+        pts.append(np.asarray(s.world.obstacles, dtype=float)[:, :2])
     return np.vstack(pts)
 
 
@@ -217,7 +217,7 @@ def start_run(
     built = build_diagram(s, meshcat=mc)
     viz = built.systems.get("meshcat_visualizer")
     if viz is not None:
-        viz.draw_obstacles(s.allocation.obstacles, obstacle_ring_margin(s))
+        viz.draw_obstacles(s.world.obstacles, obstacle_ring_margin(s))
         viz.draw_state(built.initial_state)
         viz.frame(_planned_extent(s, built), min_slot_spacing(built.slots))
     tuner = None

@@ -59,7 +59,7 @@ def _inside_obstacle(points: np.ndarray, obstacles: np.ndarray, footprint: float
 def _obstacle_text(k: int, obstacles: np.ndarray, distance: float, footprint: float) -> str:
     r = obstacles[k, 2]
     return (
-        f"{distance:.4g} m from the centre of allocation.obstacles[{k}], inside its influence "
+        f"{distance:.4g} m from the centre of world.obstacles[{k}], inside its influence "
         f"radius {r:g} m + robot.footprint_radius {footprint:g} m"
     )
 
@@ -109,7 +109,7 @@ def check_scenario(s) -> None:
     f = s.formation
     n = f.num_robots if f.shape != "explicit" else len(f.slots)
     a = s.allocation
-    obs = np.asarray(a.obstacles, dtype=float).reshape(-1, 3)
+    obs = np.asarray(s.world.obstacles, dtype=float).reshape(-1, 3)
     fp = float(s.robot.footprint_radius)
     D = float(a.safety_distance)
 
@@ -126,7 +126,7 @@ def check_scenario(s) -> None:
                 f"allocation.extra_targets[{e}]: target point {_pt(used[j])} is {where}"
             )
         raise UserError(
-            f"allocation.obstacles[{k}]: target point {j} at {_pt(used[j])} (slot {j} of the "
+            f"world.obstacles[{k}]: target point {j} at {_pt(used[j])} (slot {j} of the "
             f"formation at leader.start, where tracking starts) is {where}"
         )
     pair = _close_pair(slots[:n], D)

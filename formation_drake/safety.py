@@ -46,7 +46,7 @@ SAFETY_KEYS = (
     "min_obstacle_clearance_initialization",  # the same over t < tracking start [m]
     "min_obstacle_clearance_tracking",  # the same over t >= tracking start [m]
     "obstacle_worst_robot",  # index of the robot at the minimum (f = index + 1)
-    "obstacle_worst_obstacle",  # index into allocation.obstacles
+    "obstacle_worst_obstacle",  # index into world.obstacles
     "obstacle_worst_time",  # [s]
     "obstacle_worst_x",  # robot position at the minimum [m]
     "obstacle_worst_y",
@@ -299,7 +299,7 @@ def violation_lines(safety: dict, tracking_start: float) -> list[str]:
     """One line per kind of violation in a "safety" group, naming who, where and when.
 
     Robots are named f1..fN as in the metrics tables (f = index + 1), obstacles by their
-    scenario field ``allocation.obstacles[k]``. Empty when the run was safe.
+    scenario field ``world.obstacles[k]``. Empty when the run was safe.
     """
     out = []
     if safety.get("obstacle_violating_robots", 0):
@@ -308,7 +308,7 @@ def violation_lines(safety: dict, tracking_start: float) -> list[str]:
         t = float(safety["obstacle_worst_time"])
         out.append(
             f"obstacle clearance violated: robot f{i + 1} (footprint radius "
-            f"{safety['footprint_radius']:g} m) overlapped allocation.obstacles[{k}] by "
+            f"{safety['footprint_radius']:g} m) overlapped world.obstacles[{k}] by "
             f"{_num(safety['obstacle_violation_depth'])} m at t = {t:.2f} s, during "
             f"{_phase(t, tracking_start)}; {safety['obstacle_violating_robots']} robot(s) "
             f"inside an obstacle for {safety['obstacle_violation_time']:.2f} s in all"
@@ -337,7 +337,7 @@ def safety_text(safety: dict) -> str:
         robot = int(safety["obstacle_worst_robot"]) + 1
         parts.append(
             f"min obstacle clearance, whole run: {_num(c)} m (robot f{robot}"
-            f", allocation.obstacles[{int(safety['obstacle_worst_obstacle'])}], t = "
+            f", world.obstacles[{int(safety['obstacle_worst_obstacle'])}], t = "
             f"{safety['obstacle_worst_time']:.2f} s; footprint radius "
             f"{safety['footprint_radius']:g} m)"
         )

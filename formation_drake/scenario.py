@@ -79,8 +79,7 @@ class AllocationConfig:
     speed: float = 2.0
     # Two robots closer than this at the same time collide [m].
     safety_distance: float = 0.3
-    # Obstacles [x, y, influence_radius] [m] (paper: influence radius 0.04 m).
-    obstacles: list[list[float]] = field(default_factory=list)
+    # (The obstacles are the world's: world.obstacles.)
     # Eq. (2) detours: padded (around influence radius + robot.footprint_radius +
     # obstacle_margin; a deviation, docs/allocation.md) | paper (Eq. (2) literally: around
     # the influence radius, so the robot's centre grazes the obstacle's edge).
@@ -90,6 +89,19 @@ class AllocationConfig:
     obstacle_margin: float = 0.3
     # Target points beyond the formation's slots [x, y] [m] (M >= N targets in all).
     extra_targets: list[list[float]] = field(default_factory=list)
+
+
+@dataclass
+class WorldConfig:
+    """What the robots move among: the obstacles every part of a run sees (docs/safety.md).
+
+    Allocation plans its Eq. (2) detours around them, the safety metrics measure the
+    clearance to them, a safety filter keeps the robots out of them, and the figures and
+    the replay draw them.
+    """
+
+    # Obstacles [x, y, influence_radius] [m] (paper: influence radius 0.04 m).
+    obstacles: list[list[float]] = field(default_factory=list)
 
 
 @dataclass
@@ -221,6 +233,7 @@ class Scenario:
     name: str = "unnamed"
     description: str = ""
     robot: RobotParams = field(default_factory=RobotParams)
+    world: WorldConfig = field(default_factory=WorldConfig)
     leader: LeaderConfig = field(default_factory=LeaderConfig)
     formation: FormationConfig = field(default_factory=FormationConfig)
     initial: InitialConfig = field(default_factory=InitialConfig)
@@ -247,10 +260,13 @@ MOVED_FIELDS = {
     "controller.command_filter_hz": "controller.params.command_filter_hz",
     "controller.fuzzy": "controller.params.fuzzy",
     "controller.fagntsmc": "controller.params.fagntsmc",
+    # The obstacles belong to the whole run, not to the allocation alone.
+    "allocation.obstacles": "world.obstacles",
 }
 _MOVED_WHY = {
     "randomization": "applied to seeded runs; docs/comparison.md",
     "controller": "a setting of the block controller.name; docs/extending.md",
+    "world": "allocation, safety metrics, safety filter and figures all see them; docs/safety.md",
 }
 
 
@@ -361,14 +377,14 @@ def validate_scenario(s: Scenario) -> None:
     )
     _require(a.speed > 0, f"allocation.speed: must be positive, got {a.speed}")
     _require(a.safety_distance >= 0, "allocation.safety_distance: must be >= 0")
-    for i, ob in enumerate(a.obstacles):
+    for i, ob in enumerate(s.world.obstacles):
         _require(
             len(ob) == 3,
-            f"allocation.obstacles[{i}]: expected [x, y, influence_radius], got {len(ob)} values",
+            f"world.obstacles[{i}]: expected [x, y, influence_radius], got {len(ob)} values",
         )
         _require(
             ob[2] > 0,
-            f"allocation.obstacles[{i}]: influence radius must be positive, got {ob[2]:g}",
+            f"world.obstacles[{i}]: influence radius must be positive, got {ob[2]:g}",
         )
     _require(
         a.detour in DETOURS,

@@ -224,9 +224,9 @@ def simulate(
     )
     result.metrics = compute_run_metrics(built, result)
     result.metrics["safety"] = safety_metrics(s, logs, result.tracking_start)
-    if s.allocation.obstacles:
+    if s.world.obstacles:
         result.metrics["safety_by_obstacle"] = clearance_by_obstacle(
-            logs["state"][..., :2], np.asarray(s.allocation.obstacles), s.robot.footprint_radius
+            logs["state"][..., :2], np.asarray(s.world.obstacles), s.robot.footprint_radius
         )
     return result
 
@@ -240,7 +240,7 @@ def safety_metrics(s: Scenario, logs: dict[str, np.ndarray], tracking_start: flo
     return safety_summary(
         logs["t"],
         logs["state"][..., :2],
-        np.asarray(s.allocation.obstacles, dtype=float).reshape(-1, 3),
+        np.asarray(s.world.obstacles, dtype=float).reshape(-1, 3),
         s.robot.footprint_radius,
         s.allocation.safety_distance,
         tracking_start,

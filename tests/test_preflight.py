@@ -35,10 +35,10 @@ def run_refused(capsys, *sets: str, scenario: str = "triangle_curve", extra=()) 
     ("sets", "message"),
     [
         (
-            ["allocation.obstacles=[[0.0, 0.0, 0.5]]"],
-            "allocation.obstacles[0]: target point 0 at (0.5774, 0) (slot 0 of the formation "
+            ["world.obstacles=[[0.0, 0.0, 0.5]]"],
+            "world.obstacles[0]: target point 0 at (0.5774, 0) (slot 0 of the formation "
             "at leader.start, where tracking starts) is 0.5774 m from the centre of "
-            "allocation.obstacles[0], inside its influence radius 0.5 m + "
+            "world.obstacles[0], inside its influence radius 0.5 m + "
             "robot.footprint_radius 0.225 m",
         ),
         (
@@ -53,22 +53,22 @@ def run_refused(capsys, *sets: str, scenario: str = "triangle_curve", extra=()) 
         (
             ["initial.poses=[[-9, 4, 0], [-3.7, -4.3, 0], [-7, -8, 0]]"],
             "initial.poses[1]: robot f2 starts at (-3.7, -4.3), 0.1 m from the centre of "
-            "allocation.obstacles[1], inside its influence radius 0.04 m + "
+            "world.obstacles[1], inside its influence radius 0.04 m + "
             "robot.footprint_radius 0.225 m",
         ),
         (
-            ["allocation.obstacles=[[0, 0]]"],
-            "allocation.obstacles[0]: expected [x, y, influence_radius], got 2 values",
+            ["world.obstacles=[[0, 0]]"],
+            "world.obstacles[0]: expected [x, y, influence_radius], got 2 values",
         ),
         (
-            ["allocation.obstacles=[[0, 0, 0]]"],
-            "allocation.obstacles[0]: influence radius must be positive, got 0",
+            ["world.obstacles=[[0, 0, 0]]"],
+            "world.obstacles[0]: influence radius must be positive, got 0",
         ),
-        (["allocation.obstacles=[[0, 0, .nan]]"], "allocation.obstacles[0][2]: must be a finite"),
+        (["world.obstacles=[[0, 0, .nan]]"], "world.obstacles[0][2]: must be a finite"),
         (
             ["allocation.extra_targets=[[-4.6, 2.3]]"],
             "allocation.extra_targets[0]: target point (-4.6, 2.3) is 0.1 m from the centre of "
-            "allocation.obstacles[0], inside its influence radius 0.04 m + "
+            "world.obstacles[0], inside its influence radius 0.04 m + "
             "robot.footprint_radius 0.225 m",
         ),
         (
@@ -89,7 +89,7 @@ def test_derived_starts_name_what_produced_them(capsys) -> None:
 
     x, y = scenario_slots(load_scenario("wedge_30"))[1][0] + [-3.0, 0.0]
     text = run_refused(
-        capsys, f"allocation.obstacles=[[{x}, {y}, 0.1]]", "randomization.start_jitter=[0, 0, 0]",
+        capsys, f"world.obstacles=[[{x}, {y}, 0.1]]", "randomization.start_jitter=[0, 0, 0]",
         scenario="wedge_30",
     )  # fmt: skip
     assert text.startswith(
@@ -157,10 +157,10 @@ def test_compare_and_sweep_check_before_a_cluster_starts(capsys, tmp_path) -> No
     text = refused(
         compare,
         ["triangle_curve", "--controllers", "fsmc", "smc", "--seeds", "2", "--out", str(out),
-         "--set", "allocation.obstacles=[[0.0, 0.0, 0.5]]"],
+         "--set", "world.obstacles=[[0.0, 0.0, 0.5]]"],
         capsys,
     )  # fmt: skip
-    assert text.startswith("allocation.obstacles[0]: target point 0 at (0.5774, 0)")
+    assert text.startswith("world.obstacles[0]: target point 0 at (0.5774, 0)")
     # A jitter of 0.3 m on the 0.8 m wedge puts two robots of some seed closer than the
     # safety distance: named with its seed.
     text = refused(

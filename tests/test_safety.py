@@ -101,7 +101,7 @@ def test_a_safe_run_and_one_without_obstacles_or_neighbours() -> None:
 def test_violation_lines_name_robot_obstacle_pair_time_and_depth() -> None:
     assert violation_lines(summary(), tracking_start=0.15) == [
         "obstacle clearance violated: robot f1 (footprint radius 0.1 m) overlapped "
-        "allocation.obstacles[0] by 0.100 m at t = 0.10 s, during initialization; "
+        "world.obstacles[0] by 0.100 m at t = 0.10 s, during initialization; "
         "1 robot(s) inside an obstacle for 0.10 s in all",
         "safety distance violated: robots f1 and f2 came within 0.200 m, 0.100 m inside "
         "allocation.safety_distance 0.3 m, at t = 0.00 s, during initialization; "
@@ -209,6 +209,7 @@ allocation:
   enabled: true
   speed: 2.0
   safety_distance: 0.3
+world:
   obstacles: [[-1.737, -1.809, 0.4]]
 simulation: {duration: 4.0}
 """
@@ -249,7 +250,7 @@ def test_paper_literal_mode_reports_the_violation(tmp_path, run_verb) -> None:
     assert len(warnings) == 1, proc.stderr
     assert warnings[0].startswith(
         "warning: obstacle clearance violated: robot f5 (footprint radius 0.225 m) "
-        "overlapped allocation.obstacles[0] by 0.4"
+        "overlapped world.obstacles[0] by 0.4"
     )
     assert "during initialization" in warnings[0]
     assert "min obstacle clearance, whole run: -0.4" in proc.stdout
@@ -286,7 +287,7 @@ def test_paper_mode_allocates_exactly_as_eq_2() -> None:
     a = built.allocator.compute(built.initial_state)
     starts = built.initial_state.reshape(-1, 5)[:, :2]
     b = allocate(
-        starts, built.targets, speed=2.0, safety_distance=0.3, obstacles=s.allocation.obstacles
+        starts, built.targets, speed=2.0, safety_distance=0.3, obstacles=s.world.obstacles
     )
     assert np.array_equal(a.path_lengths, b.path_lengths)
     assert np.array_equal(a.assignment, b.assignment) and a.init_time == b.init_time
@@ -337,9 +338,12 @@ def test_a_padded_detour_that_does_not_fit_names_the_padding() -> None:
     # Start (0, 0), target (1, 0), obstacle r = 0.1 at (0.5, 0.3): Eq. (2) passes it by,
     # but the padded circle (0.1 + 0.225 + 0.3, shrunk to the start's 0.583 m) needs a
     # chord of 1.17 m on a 1 m segment.
-    config = AllocationConfig(enabled=True, obstacles=[[0.5, 0.3, 0.1]], safety_distance=0.0)
+    config = AllocationConfig(enabled=True, safety_distance=0.0)
+    obstacles = [[0.5, 0.3, 0.1]]
     state = np.zeros(5)
     paper = AllocationConfig(**{**vars(config), "detour": "paper"})
-    assert TargetAllocator(1, [[1.0, 0.0]], paper, 0.225).compute(state).detours == ((),)
+    assert TargetAllocator(1, [[1.0, 0.0]], paper, 0.225, obstacles).compute(state).detours == (
+        (),
+    )
     with pytest.raises(UserError, match=r"do not fit on it \(with padded detours: .*0\.3 m"):
-        TargetAllocator(1, [[1.0, 0.0]], config, 0.225).compute(state)
+        TargetAllocator(1, [[1.0, 0.0]], config, 0.225, obstacles).compute(state)

@@ -61,6 +61,11 @@ def test_scenario_by_path(tmp_path):
             "block controller.name; docs/extending.md)",
         ),
         (
+            "allocation: {obstacles: [[1, 2, 0.3]]}",
+            "allocation.obstacles: moved to world.obstacles (allocation, safety metrics, "
+            "safety filter and figures all see them; docs/safety.md)",
+        ),
+        (
             "controller: {params: {loop_gains: [10, x, 10]}}",
             "controller.params.loop_gains[1]: expected a number, got 'x'",
         ),
@@ -79,8 +84,8 @@ def test_scenario_by_path(tmp_path):
             "controller.params.position.law: unknown 'pid' (known: smc, kanayama)",
         ),
         (
-            "allocation: {obstacles: [[0, 0, -1]]}",
-            "allocation.obstacles[0]: influence radius must be positive",
+            "world: {obstacles: [[0, 0, -1]]}",
+            "world.obstacles[0]: influence radius must be positive",
         ),
         ("initial: {poses: [[0, 0]]}", "initial.poses[0]: expected 3 values, got 2"),
         (

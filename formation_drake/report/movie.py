@@ -269,6 +269,6 @@ def _scenario_obstacles(name: object) -> list[list[float]]:
     from formation_drake.scenario import load_scenario
 
     try:
-        return [list(map(float, o)) for o in load_scenario(name).allocation.obstacles]
+        return [list(map(float, o)) for o in load_scenario(name).world.obstacles]
     except (UserError, OSError, ValueError):
         return []

@@ -49,8 +49,8 @@ def _logged_extent(s: Scenario, logs: dict[str, np.ndarray]) -> np.ndarray:
         logs["reference"][..., :2].reshape(-1, 2),
         logs["leader"][:, :2],
     ]
-    if s.allocation.obstacles:
-        pts.append(np.asarray(s.allocation.obstacles, dtype=float)[:, :2])
+    if s.world.obstacles:
+        pts.append(np.asarray(s.world.obstacles, dtype=float)[:, :2])
     return np.vstack(pts)
 
 
@@ -178,7 +178,7 @@ def _trajectory_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[st
     _figure("plot_trajectory")(
         result.logs,
         result.allocation,
-        s.allocation.obstacles,
+        s.world.obstacles,
         out_dir / "trajectory.png",
         title=f"{s.name}: formation trajectories ({result.controller}, {result.plant} plant)",
         obstacle_margin=obstacle_ring_margin(s),

@@ -18,15 +18,18 @@ initial:
     - [-9.0, 4.0, 0.0]
     - [-8.5, -3.5, 0.0]
     - [-7.0, -8.0, 0.0]
+# The obstacles belong to the world: allocation plans its detours around them, the
+# safety metrics and a safety filter see them, the figures draw them.
+world:
+  obstacles:
+    - [-4.6, 2.2, 0.04]
+    - [-3.6, -4.3, 0.04]
 allocation:
   enabled: true
   method: ranked
   timing: constant_speed
   speed: 2.0
   safety_distance: 0.3
-  obstacles:
-    - [-4.6, 2.2, 0.04]
-    - [-3.6, -4.3, 0.04]
 controller:
   name: fsmc
   rate_hz: 1000.0

@@ -36,8 +36,9 @@ class TargetAllocator(LeafSystem):
     Args:
         num_robots: N.
         targets: (M, 2) target points (formation slots at the leader's start, then extras).
-        config: method, timing, speed, safety distance, obstacles, detour, margin.
+        config: method, timing, speed, safety distance, detour, margin.
         footprint_radius: the robots' footprint radius (`RobotParams.footprint_radius`) [m].
+        obstacles: the world's obstacles, rows [x, y, influence radius] (``world.obstacles``).
     """
 
     def __init__(
@@ -46,12 +47,14 @@ class TargetAllocator(LeafSystem):
         targets: np.ndarray,
         config: AllocationConfig,
         footprint_radius: float,
+        obstacles: list[list[float]] = (),
     ) -> None:
         super().__init__()
         self.num_robots = num_robots
         self.targets = np.asarray(targets, dtype=float)
         self.config = config
         self.footprint_radius = float(footprint_radius)
+        self.obstacles = [list(map(float, o)) for o in obstacles]
         self._state_port = self.DeclareVectorInputPort("initial_robot_state", 5 * num_robots)
         starts = np.zeros((num_robots, 2))
         placeholder = identity_allocation(starts, self.targets[:num_robots], config.speed)
@@ -66,7 +69,7 @@ class TargetAllocator(LeafSystem):
         if not c.enabled:
             return identity_allocation(starts, self.targets[: self.num_robots], c.speed)
         padding = self.footprint_radius + c.obstacle_margin if c.detour == "padded" else 0.0
-        circles = detour_circles(c.obstacles, padding, np.vstack([starts, self.targets]))
+        circles = detour_circles(self.obstacles, padding, np.vstack([starts, self.targets]))
         try:
             return allocate(
                 starts,
@@ -79,7 +82,7 @@ class TargetAllocator(LeafSystem):
                 collision_model="paths" if c.detour == "padded" else "straight",
             )
         except UserError as e:
-            if padding == 0.0 or not c.obstacles:
+            if padding == 0.0 or not self.obstacles:
                 raise
             raise UserError(
                 f"{e} (with padded detours: obstacle radii + robot.footprint_radius "
