@@ -1,7 +1,7 @@
 """The block contract: what a swappable layer of Fig. 4/6 is, and how the builder checks it.
 
 A *block* is a Drake System (a LeafSystem or a Diagram, or a few named systems wired
-together) whose ports follow one of four contracts. N is the number of robots; every
+together) whose ports follow one of five contracts. N is the number of robots; every
 per-robot vector is robot-major (robot 0's entries first), exactly as the built-ins'.
 
 ``controller``: the whole controller.
@@ -19,6 +19,10 @@ per-robot vector is robot-major (robot 0's entries first), exactly as the built-
 ``gain_scheduler``: the switching-gain scheduler of Fig. 6.
     inputs  optional ``linear_sliding_variable`` 2N, ``angular_sliding_variable`` 2N;
     outputs ``linear_switching_gain`` N (q_v), ``angular_switching_gain`` N (q_w).
+``safety_filter``: between whatever makes the wheel torques and the plant (docs/safety.md).
+    inputs  ``wheel_torque`` 2N (the nominal torques u_nom), ``robot_state`` 5N;
+    output  ``wheel_torque`` 2N (the filtered torques u); further outputs listed in
+            `Block.signals` are logged (the built-in ``cbf`` logs its diagnostics).
 ``plant``: the robots.
     inputs  ``wheel_torque`` 2N, optional ``disturbance`` 2N ([d_R, d_L] per robot);
     outputs ``state`` 5N; optional ``geometry_query`` (a SceneGraph QueryObject: the
@@ -68,7 +72,7 @@ from pydrake.systems.framework import Context, System
 
 from formation_drake.errors import UserError
 
-KINDS = ("controller", "speed_loops", "gain_scheduler", "plant")
+KINDS = ("controller", "speed_loops", "gain_scheduler", "plant", "safety_filter")
 
 
 @dataclass(frozen=True)
@@ -119,6 +123,10 @@ CONTRACT: dict[str, tuple[tuple[PortSpec, ...], tuple[PortSpec, ...]]] = {
             PortSpec("angular_switching_gain", 1, required=True),
         ),
     ),
+    "safety_filter": (
+        (PortSpec("wheel_torque", 2, required=True), PortSpec("robot_state", 5)),
+        (PortSpec("wheel_torque", 2, required=True),),
+    ),
     "plant": (
         (PortSpec("wheel_torque", 2, required=True), PortSpec("disturbance", 2)),
         (PortSpec("state", 5, required=True), PortSpec("geometry_query", None)),
@@ -145,7 +153,8 @@ class BlockContext:
         period: the control period 1/controller.rate_hz [s]; discrete blocks sample at it.
         params: the block's parameters as a plain mapping (nested mappings for nested
             configs): its declared defaults updated by the scenario's
-            ``controller.params`` (``plant.params`` for a plant).
+            ``controller.params`` (``plant.params`` for a plant, ``safety_filter.params``
+            for a safety filter).
         field: where the parameters come from in the scenario (``controller.params``).
         config: the same parameters as an instance of the block's config dataclass.
     """
@@ -218,11 +227,15 @@ class BlockSpec:
             the block's config dataclass when applied.
         label: the name of its rows, folders, figures and legends (default: the
             block's name, made unique within a study).
+        safety_filter: a controller's safety filter in a study item
+            (``{name: fsmc, safety_filter: cbf}``): the filter's name, or a `BlockSpec` of
+            it with its params; ``"none"`` removes the scenario's; None keeps it.
     """
 
     name: str
     params: dict = field(default_factory=dict, hash=False)
     label: str | None = None
+    safety_filter: BlockSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -331,7 +344,8 @@ def block(
     """Mark `factory(ctx) -> Block` as a block factory of `kind`.
 
     Args:
-        kind: one of KINDS ("controller", "speed_loops", "gain_scheduler", "plant").
+        kind: one of KINDS ("controller", "speed_loops", "gain_scheduler", "plant",
+            "safety_filter").
         name: the block's name in tables and folders (default: the file's or function's).
         params: the short form: numeric parameters and their defaults (a config
             dataclass of float fields is made for them); not with `config`.

@@ -7,9 +7,11 @@ sliding-mode structure):
 
     target_allocator -> virtual_leader -> position_loop -> speed loops (u_S, u_D)
     gain scheduler <-> speed loops (s -> q(t))
-    u_S, u_D -> wheel_torque_mix -> plant <- disturbance_source
+    u_S, u_D -> wheel_torque_mix -> [safety filter] -> [delay, torque limit] -> plant
+    plant <- disturbance_source
 
-The controller, the gain scheduler and the plant are blocks (`formation_drake.blocks`)
+The controller, the gain scheduler, the safety filter and the plant are blocks
+(`formation_drake.blocks`)
 found by name in `formation_drake.registry`; this module wires them by their contract
 ports and knows no block by name. A ``controller`` block replaces the position loop and
 the speed loops; a ``speed_loops`` block sits behind the paper's position loop.
@@ -100,6 +102,10 @@ class BuiltDiagram:
     plant_config: object = None
     # The placed controller block (its kind, systems and contract outputs).
     controller_block: object = None
+    # The placed safety filter block (None without one), its name and config.
+    safety_filter_block: object = None
+    safety_filter_name: str | None = None
+    safety_filter_config: object = None
 
 
 def scenario_slots(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -155,6 +161,7 @@ def initial_state(
 RESERVED_LOG_KEYS = frozenset(
     {"t", "state", "reference", "leader", "v_c", "w_c", "t_control", "torque", "errors"}
     | {"q_v", "q_w", "s_v", "s_w", "s_v_dot", "s_w_dot"}
+    | {"nominal_torque", "filtered_torque"}
 )
 
 
@@ -202,7 +209,7 @@ class _Controller:
 
 def _resolved_blocks(
     s: Scenario, controller: str | None, plant: str | None
-) -> tuple[Scenario, Entry, Entry]:
+) -> tuple[Scenario, Entry, Entry, Entry | None]:
     """The scenario with the chosen blocks, and their registry entries.
 
     Another block than the scenario's starts from its own defaults (its params belong to
@@ -223,7 +230,10 @@ def _resolved_blocks(
         "--controller" if controller else "controller.name", "controller", ctrl_spec
     )
     plant_entry = resolve_option("--plant" if plant else "plant.name", "plant", plant_spec)
-    return s, ctrl_entry, plant_entry
+    filter_entry = None
+    if s.safety_filter.name:
+        filter_entry = resolve_option("safety_filter.name", "safety_filter", s.safety_filter.name)
+    return s, ctrl_entry, plant_entry, filter_entry
 
 
 def _add_plant(w: _Wiring, s: Scenario, entry: Entry) -> tuple[Block, PlacedBlock]:
@@ -355,11 +365,8 @@ def _add_controller(
     return _Controller(block, config, placed, commands, gains, sched_name, sched_config)
 
 
-def _add_actuation(
-    w: _Wiring, ctrl: PlacedBlock, robots: PlacedBlock, environment: object
-) -> OutputPort:
-    """The wheel torques into the plant: the torque mix, then the actuation delay and
-    the torque limit of ``environment``; returns the applied torque."""
+def _controller_torque(w: _Wiring, ctrl: PlacedBlock) -> OutputPort:
+    """The controller's wheel torques: its ``wheel_torque``, or u_S, u_D mixed."""
     b, n = w.builder, w.n
     if "wheel_torque" in ctrl.outputs:
         torque = ctrl.outputs["wheel_torque"]
@@ -376,6 +383,41 @@ def _add_actuation(
         b.Connect(ctrl.outputs["torque_sum"], mix.GetInputPort("torque_sum"))
         b.Connect(ctrl.outputs["torque_difference"], mix.GetInputPort("torque_difference"))
         torque = mix.GetOutputPort("wheel_torque")
+    return torque
+
+
+@dataclass
+class _SafetyFilter:
+    """The safety filter stage: its placed block, config and the torques around it."""
+
+    placed: PlacedBlock
+    config: object
+    nominal: OutputPort  # u_nom, the controller's torques
+    filtered: OutputPort  # u, the filter's output
+
+
+def _add_safety_filter(
+    w: _Wiring, s: Scenario, entry: Entry, nominal: OutputPort, measured: OutputPort
+) -> _SafetyFilter:
+    """The safety filter block (docs/safety.md "Safety filter"), from ``safety_filter``:
+    between the controller's torques and the actuation delay and torque limit."""
+    sf = s.safety_filter
+    block, kind = make_block(entry, s, w.n, w.period, sf.params, "safety_filter.params")
+    placed = place_block(w.builder, entry, block, kind, w.n)
+    _connect(w.builder, nominal, placed, "wheel_torque")
+    _connect(w.builder, measured, placed, "robot_state")
+    w.systems.update(placed.systems)
+    w.tunables.update(block.tunables)
+    config = block_config(entry, sf.params, "safety_filter.params")
+    return _SafetyFilter(placed, config, nominal, placed.outputs["wheel_torque"])
+
+
+def _add_actuation(
+    w: _Wiring, torque: OutputPort, robots: PlacedBlock, environment: object
+) -> OutputPort:
+    """The wheel torques into the plant: the actuation delay and the torque limit of
+    ``environment`` after the controller (and safety filter); returns the applied torque."""
+    b, n = w.builder, w.n
     if environment.actuation_delay:
         delay = b.AddNamedSystem("actuation_delay", DiscreteTimeDelay(w.period, 1, 2 * n))
         b.Connect(torque, delay.get_input_port())
@@ -392,10 +434,15 @@ def _add_actuation(
 
 
 def _control_signals(
-    torque: OutputPort, ctrl: _Controller, robots: PlacedBlock
+    torque: OutputPort,
+    ctrl: _Controller,
+    robots: PlacedBlock,
+    safety: _SafetyFilter | None = None,
 ) -> list[tuple[str, OutputPort]]:
     """The control-rate log's columns: the applied torque, then whichever of q_v, q_w,
-    s_v, s_w the blocks provide, then the blocks' own signals under their port names."""
+    s_v, s_w the blocks provide, then, with a safety filter, its input and output
+    (nominal_torque, filtered_torque), then the blocks' own signals under their port
+    names."""
     placed = ctrl.placed
     ports: list[tuple[str, OutputPort]] = [("torque", torque)]
     for port, key in LOG_KEYS.items():
@@ -403,7 +450,11 @@ def _control_signals(
             ports.append((key, ctrl.gains[port]))
         elif port in placed.outputs and port in SLIDING_VARIABLES:
             ports.append((key, placed.outputs[port]))
-    for block in (placed, robots):
+    blocks = [placed, robots]
+    if safety is not None:
+        ports += [("nominal_torque", safety.nominal), ("filtered_torque", safety.filtered)]
+        blocks.append(safety.placed)
+    for block in blocks:
         for sig in block.block.signals:
             if sig in RESERVED_LOG_KEYS or any(k == sig for k, _ in ports):
                 raise UserError(
@@ -473,7 +524,7 @@ def build_diagram(
 
     One stage per part of the loop, each reading its own section of the scenario, in
     the order that fixes the systems' order and the seeded draws: plant, disturbance,
-    reference, sensing, controller, actuation, logging, visualization.
+    reference, sensing, controller, safety filter, actuation, logging, visualization.
 
     Args:
         scenario: a validated scenario.
@@ -485,7 +536,7 @@ def build_diagram(
             diagram is drawn without them so that it reads like Fig. 4 and 6.
         plant: overrides scenario.plant.name.
     """
-    s, ctrl_entry, plant_entry = _resolved_blocks(scenario, controller, plant)
+    s, ctrl_entry, plant_entry, filter_entry = _resolved_blocks(scenario, controller, plant)
     rng = np.random.default_rng(s.simulation.seed)
     slots, targets = scenario_slots(s)
     n = s.formation.num_robots if s.formation.shape != "explicit" else len(s.formation.slots)
@@ -502,8 +553,13 @@ def build_diagram(
     reference = leader.GetOutputPort("reference")
     measured = _add_sensing(w, state, s.environment.sensor_noise)
     ctrl = _add_controller(w, s, ctrl_entry, reference, measured)
-    torque = _add_actuation(w, ctrl.placed, robots, s.environment)
-    control_ports = _control_signals(torque, ctrl, robots)
+    torque = _controller_torque(w, ctrl.placed)
+    safety = None
+    if filter_entry is not None:
+        safety = _add_safety_filter(w, s, filter_entry, torque, measured)
+        torque = safety.filtered
+    torque = _add_actuation(w, torque, robots, s.environment)
+    control_ports = _control_signals(torque, ctrl, robots, safety)
     loggers: dict[str, VectorLogSink] = {}
     if with_loggers:
         signals = {
@@ -540,10 +596,15 @@ def build_diagram(
         control_layout=tuple((key, port.size()) for key, port in control_ports),
         plant_block=robots,
         tunables={**w.tunables, **ctrl.block.tunables, **plant_block.tunables},
-        user_blocks=tuple(e.name for e in (ctrl_entry, plant_entry) if not e.builtin),
+        user_blocks=tuple(
+            e.name for e in (ctrl_entry, plant_entry, filter_entry) if e and not e.builtin
+        ),
         controller_config=ctrl.config,
         plant_config=block_config(plant_entry, s.plant.params, "plant.params"),
         controller_block=ctrl.placed,
+        safety_filter_block=safety.placed if safety else None,
+        safety_filter_name=filter_entry.name if filter_entry else None,
+        safety_filter_config=safety.config if safety else None,
     )
 
 

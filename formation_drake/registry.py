@@ -3,11 +3,11 @@
 A block is named (``--controller``, ``controller.name``, ``plant.name``) by any of:
 
 * a registered name: the built-ins (``fsmc``, ``smc``, ``smc_sat``, ``fagntsmc``; the
-  plant ``wheeled``; the gain schedulers ``fuzzy``, ``constant``) and whatever `register`
-  was given in this process;
+  plant ``wheeled``; the gain schedulers ``fuzzy``, ``constant``; the safety filter
+  ``cbf``) and whatever `register` was given in this process;
 * the name of an installed package's entry point in the group ``formation_drake.controllers``
-  (``formation_drake.plants``, ``formation_drake.gain_schedulers``), whose value is
-  ``package.module:factory``;
+  (``formation_drake.plants``, ``formation_drake.gain_schedulers``,
+  ``formation_drake.safety_filters``), whose value is ``package.module:factory``;
 * ``package.module:factory``;
 * ``path/to/file.py:factory``;
 * ``path/to/file.py`` alone, when the file defines exactly one factory marked `block`.
@@ -56,11 +56,13 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "controller": ("controller", "speed_loops"),
     "plant": ("plant",),
     "gain_scheduler": ("gain_scheduler",),
+    "safety_filter": ("safety_filter",),
 }
 ENTRY_POINT_GROUPS = {
     "controller": "formation_drake.controllers",
     "plant": "formation_drake.plants",
     "gain_scheduler": "formation_drake.gain_schedulers",
+    "safety_filter": "formation_drake.safety_filters",
 }
 # The built-in blocks: group -> name -> "module:factory", imported on first use.
 BUILTINS: dict[str, dict[str, str]] = {
@@ -78,6 +80,17 @@ BUILTINS: dict[str, dict[str, str]] = {
         "fuzzy": "formation_drake.gain_schedulers.fuzzy:fuzzy",
         "constant": "formation_drake.gain_schedulers.constant:constant",
     },
+    "safety_filter": {
+        "cbf": "formation_drake.safety_filters.cbf:cbf",
+    },
+}
+# How each group's blocks are given on the command line (for a block named in the wrong
+# place: "cbf" given as a controller).
+GROUP_OPTIONS = {
+    "controller": "--controller",
+    "plant": "--plant",
+    "gain_scheduler": "a speed_loops block's gain_scheduler",
+    "safety_filter": "--safety-filter",
 }
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
@@ -88,7 +101,7 @@ class Entry:
 
     Args:
         name: the block's name in tables, folders and figures.
-        group: "controller", "plant" or "gain_scheduler".
+        group: "controller", "plant", "gain_scheduler" or "safety_filter".
         factory: ``factory(ctx) -> Block``.
         info: the kind, declared name and parameter defaults from `block` (None if the
             factory was not marked; the Block then says its kind).
@@ -222,7 +235,7 @@ def resolve(group: str, spec: str) -> Entry:
     """The block `spec` names in `group`; UserError (one line, naming it) if none.
 
     Args:
-        group: "controller", "plant" or "gain_scheduler".
+        group: "controller", "plant", "gain_scheduler" or "safety_filter".
         spec: a registered name, an entry point name, ``package.module:factory``,
             ``path/to/file.py:factory`` or ``path/to/file.py``.
     """
@@ -244,6 +257,12 @@ def resolve(group: str, spec: str) -> Entry:
     else:
         eps = _entry_points(group)
         if spec not in eps:
+            for other in GROUPS:
+                if other != group and spec in _registry[other]:
+                    raise UserError(
+                        f"{label} block {spec!r}: is a {_group_label(other)}, not a {label} "
+                        f"(give it with {GROUP_OPTIONS[other]})"
+                    )
             known = list(_registry[group]) + sorted(eps)
             close = difflib.get_close_matches(spec, known, n=3)
             hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
@@ -379,15 +398,59 @@ PLANT_HELP = (
 )
 
 
+SAFETY_FILTER_HELP = (
+    "safety filter block between the controller and the plant (docs/safety.md): a "
+    "built-in ({names}), an entry point name, package.module:factory, "
+    "path/to/file.py[:factory], a YAML flow mapping '{{name: FILTER, params: {{...}}}}', "
+    "or none (default: the scenario's safety_filter, usually none)"
+)
+
+
 def add_block_arguments(parser: argparse.ArgumentParser) -> None:
-    """The verbs' `--controller BLOCK` and `--plant BLOCK` options (docs/extending.md);
-    their help lists the built-in blocks (`builtin_names`)."""
+    """The verbs' `--controller BLOCK`, `--plant BLOCK` and `--safety-filter FILTER`
+    options (docs/extending.md); their help lists the built-in blocks (`builtin_names`)."""
     controllers = ", ".join(builtin_names("controller"))
     plants = ", ".join(builtin_names("plant"))
     parser.add_argument(
         "--controller", metavar="BLOCK", help=CONTROLLER_HELP.format(names=controllers)
     )
     parser.add_argument("--plant", metavar="BLOCK", help=PLANT_HELP.format(names=plants))
+    add_safety_filter_argument(parser)
+
+
+def add_safety_filter_argument(parser: argparse.ArgumentParser) -> None:
+    """The verbs' `--safety-filter FILTER` option (docs/safety.md "Safety filter")."""
+    names = ", ".join(builtin_names("safety_filter"))
+    parser.add_argument(
+        "--safety-filter", metavar="FILTER", help=SAFETY_FILTER_HELP.format(names=names)
+    )
+
+
+def safety_filter_overrides(text: str | None, option: str = "--safety-filter") -> tuple:
+    """The (dotted field, value) overrides that make `text` every run's safety filter.
+
+    Args:
+        text: a filter name, path, YAML flow mapping {name, params}, or ``none``; None
+            (the option not given): no overrides.
+        option: the option that gave it, named by errors.
+
+    Returns:
+        ``(("safety_filter.name", spec), ("safety_filter.params.<key>", value), ...)``,
+        the name as every process resolves it (a file by its absolute path).
+    """
+    if text is None:
+        return ()
+    spec = parse_block_spec(text, option)
+    if spec.label is not None or spec.safety_filter is not None:
+        raise UserError(f"{option}: {text!r}: a safety filter takes only name and params")
+    if spec.name == NO_SAFETY_FILTER:
+        return (("safety_filter.name", NO_SAFETY_FILTER),)
+    name = resolve_option(option, "safety_filter", spec.name).spec
+    out = [("safety_filter.name", name)]
+    for key, value in spec.params.items():
+        dumped = yaml.safe_dump(value, default_flow_style=True, width=10**6).strip()
+        out.append((f"safety_filter.params.{key}", dumped.removesuffix("\n...").strip()))
+    return tuple(out)
 
 
 def resolve_option(option: str, group: str, spec: str) -> Entry:
@@ -424,7 +487,9 @@ def block_config(entry: Entry, params: dict | None, field: str) -> Any:
     return build_config(entry.config, params or {}, field, owner=entry.name)
 
 
-SPEC_KEYS = ("name", "params", "label")
+SPEC_KEYS = ("name", "params", "label", "safety_filter")
+# A safety_filter value that removes the scenario's filter.
+NO_SAFETY_FILTER = "none"
 _LABEL = re.compile(r"^[A-Za-z0-9_.+-]+$")
 
 
@@ -483,7 +548,26 @@ def parse_block_spec(text: str, option: str) -> BlockSpec:
                 f"{option}: {text!r}: label must be letters, digits and _ . + - "
                 f"(it names folders), got {label!r}"
             )
-    return BlockSpec(name.strip(), params, label)
+    return BlockSpec(name.strip(), params, label, _filter_spec(raw, text, option))
+
+
+def _filter_spec(raw: dict, text: str, option: str) -> BlockSpec | None:
+    """The ``safety_filter`` of a study item: a name, or {name: FILTER, params: {...}}."""
+    if "safety_filter" not in raw:
+        return None
+    value = raw["safety_filter"]
+    if value is None:
+        return BlockSpec(NO_SAFETY_FILTER)
+    if isinstance(value, str) and value.strip():
+        return BlockSpec(value.strip())
+    if isinstance(value, dict) and set(value) <= {"name", "params"}:
+        name, params = value.get("name"), value.get("params") or {}
+        if isinstance(name, str) and name.strip() and isinstance(params, dict):
+            return BlockSpec(name.strip(), params)
+    raise UserError(
+        f"{option}: {text!r}: safety_filter must be a filter name or {{name: FILTER, "
+        f"params: {{...}}}}, got {value!r}"
+    )
 
 
 def _spec_file_text(path: str, option: str) -> str:
@@ -503,13 +587,16 @@ def _spec_file_text(path: str, option: str) -> str:
 
 def spec_text(spec: BlockSpec) -> str:
     """`spec` as text `parse_block_spec` reads back (a name alone when it has no more)."""
-    if not spec.params and spec.label is None:
+    if not spec.params and spec.label is None and spec.safety_filter is None:
         return spec.name
     raw: dict = {"name": spec.name}
     if spec.params:
         raw["params"] = spec.params
     if spec.label is not None:
         raw["label"] = spec.label
+    f = spec.safety_filter
+    if f is not None:
+        raw["safety_filter"] = {"name": f.name, "params": f.params} if f.params else f.name
     return yaml.safe_dump(raw, default_flow_style=True, sort_keys=False, width=10**6).strip()
 
 

@@ -36,7 +36,8 @@ class RunSpec:
         controller: the controller block: a name (sets ``controller.name``) or a
             `formation_drake.blocks.BlockSpec` (name, params, label;
             `formation_drake.scenario.apply_block_spec`), applied before the overrides;
-            None keeps the scenario's.
+            None keeps the scenario's. A BlockSpec's ``safety_filter`` sets the
+            scenario's ``safety_filter`` with it.
         duration: sets ``simulation.duration`` [s]; None keeps the scenario's.
         plant: the plant block, as `controller` (None keeps the scenario's).
         block_files: (absolute path, text) of the block files the run names
@@ -63,7 +64,12 @@ class RunSpec:
         files = tuple((str(p), str(t)) for p, t in self.block_files)
         object.__setattr__(self, "block_files", files)
         c = self.controller
-        if isinstance(c, BlockSpec) and not c.params and c.label is None:
+        if (
+            isinstance(c, BlockSpec)
+            and not c.params
+            and c.label is None
+            and c.safety_filter is None
+        ):
             object.__setattr__(self, "controller", c.name)  # the same run id as the name
 
     @property
@@ -82,7 +88,10 @@ class RunSpec:
         """
         c = self.controller
         if isinstance(c, BlockSpec):
+            f = c.safety_filter
             c = {"name": c.name, "params": c.params, "label": c.label}
+            if f is not None:  # only when given: the ids of the studies stay
+                c["safety_filter"] = {"name": f.name, "params": f.params}
         fields: dict = {
             "scenario": self.scenario,
             "overrides": [list(p) for p in self.overrides],
@@ -163,6 +172,8 @@ def prepare_scenario(
             if options and group in options:
                 raise UserError(f"{options[group]}: {e}") from None
             raise
+        if isinstance(c, BlockSpec) and c.safety_filter is not None:
+            apply_block_spec(s, "safety_filter", c.safety_filter)
     for key, value in spec.overrides:
         apply_override(s, key, value)
     if spec.duration is not None:

@@ -24,6 +24,10 @@ from formation_drake.laws.position_loop import POSITION_LAWS, PositionLoopConfig
 __all__ = ["POSITION_LAWS", "PositionLoopConfig"]  # re-exported: the position loop's config
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
+# The scenario sections that name a block and hold its params as YAML gives them.
+BLOCK_SECTIONS = ("controller", "plant", "safety_filter")
+# A safety_filter name that means no filter (as an empty name or null does).
+NO_SAFETY_FILTER = "none"
 DETOURS = ("padded", "paper")
 
 
@@ -129,6 +133,21 @@ class PlantConfig:
     # plant block name (entry point, package.module:factory, path/to/file.py[:factory]).
     name: str = "wheeled"
     # The plant block's parameters, checked against its config dataclass.
+    params: dict = field(default_factory=dict)
+
+
+@dataclass
+class SafetyFilterConfig:
+    """The safety filter block between the controller and the plant (docs/safety.md).
+
+    Absent, null or an empty name: no filter, the controller's torques go to the plant.
+    """
+
+    # The filter block (formation_drake.registry): the built-in cbf (barrier
+    # certificates, docs/safety.md "Safety filter"); or an entry point name,
+    # package.module:factory, path/to/file.py[:factory]. "" (or none): no filter.
+    name: str = ""
+    # The filter's parameters, checked against its config dataclass.
     params: dict = field(default_factory=dict)
 
 
@@ -240,6 +259,7 @@ class Scenario:
     allocation: AllocationConfig = field(default_factory=AllocationConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
+    safety_filter: SafetyFilterConfig = field(default_factory=SafetyFilterConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
@@ -320,11 +340,14 @@ def load_scenario_text(text: str, source: str = "<string>") -> Scenario:
         raw = {}
     if not isinstance(raw, dict):
         raise UserError(f"{source}: a scenario must be a YAML mapping of fields")
+    if "safety_filter" in raw and raw["safety_filter"] is None:
+        del raw["safety_filter"]  # null: no filter
+        text = yaml.safe_dump(raw, sort_keys=False)
     _check_mapping(raw, Scenario, "")
     # A block's params are checked against the block's own config type (validate_scenario),
     # not the scenario's schema: they are kept as YAML gives them.
     params = {}
-    for group in ("controller", "plant"):
+    for group in BLOCK_SECTIONS:
         section = raw.get(group)
         if isinstance(section, dict) and "params" in section:
             section = dict(section)
@@ -398,6 +421,10 @@ def validate_scenario(s: Scenario) -> None:
     # type; its ports are checked by the builder, which calls its factory.
     block_settings(s, "controller")
     block_settings(s, "plant")
+    if s.safety_filter.name:
+        block_settings(s, "safety_filter")
+    else:
+        _require(not s.safety_filter.params, "safety_filter.params: given without a name")
     _require(c.rate_hz > 0, f"controller.rate_hz: must be positive, got {c.rate_hz}")
     _require(s.disturbance.scale >= 0, "disturbance.scale: must be >= 0")
     e = s.environment
@@ -437,7 +464,7 @@ def block_settings(s: Scenario, group: str) -> object:
 
     Args:
         s: the scenario.
-        group: "controller" or "plant".
+        group: "controller", "plant" or "safety_filter".
 
     Raises:
         UserError: naming ``controller.name`` or ``controller.params.<field>``.
@@ -477,6 +504,9 @@ def apply_block_spec(scenario: Scenario, group: str, spec: BlockSpec) -> None:
         UserError: naming ``controller.name`` or ``controller.params.<field>``.
     """
     section = getattr(scenario, group)
+    if group == "safety_filter" and spec.name == NO_SAFETY_FILTER:
+        section.name, section.params = "", {}
+        return
     base = section.params if same_block(group, section.name, spec.name) else {}
     section.name = spec.name
     section.params = merge(copy.deepcopy(base), copy.deepcopy(dict(spec.params)))
@@ -496,19 +526,22 @@ def apply_override(s: Scenario, dotted: str, value: str) -> None:
         raise UserError(moved)
     parts = dotted.split(".")
     obj: object = s
-    if dotted in ("controller.name", "plant.name"):
+    if dotted in tuple(f"{g}.name" for g in BLOCK_SECTIONS):
         # Another block starts from its own defaults: the params belong to the old one.
         section = getattr(s, parts[0])
         try:
             name = yaml.safe_load(value)
         except yaml.YAMLError:
             raise UserError(f"{dotted}: cannot parse value {value!r}") from None
+        if parts[0] == "safety_filter" and name in (None, NO_SAFETY_FILTER):
+            section.name, section.params = "", {}
+            return
         _check_value(name, str, dotted)
-        if not same_block(parts[0], section.name, name):
+        if not section.name or not same_block(parts[0], section.name, name):
             section.params = {}
         section.name = name
         return
-    if len(parts) >= 3 and parts[0] in ("controller", "plant") and parts[1] == "params":
+    if len(parts) >= 3 and parts[0] in BLOCK_SECTIONS and parts[1] == "params":
         # A block's parameters are kept as YAML gives them, at any depth
         # (controller.params.fuzzy.linear.q_max); validate_scenario checks them against
         # the block's config type.
