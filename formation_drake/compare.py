@@ -36,7 +36,14 @@ from formation_drake.blocks import BlockSpec
 from formation_drake.configs import describe_params
 from formation_drake.errors import EXIT_RUN_FAILED, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
-from formation_drake.registry import file_texts, parse_block_spec, resolve_option
+from formation_drake.registry import (
+    NO_SAFETY_FILTER,
+    add_safety_filter_argument,
+    file_texts,
+    parse_block_spec,
+    resolve_option,
+    safety_filter_overrides,
+)
 from formation_drake.scenario import load_scenario
 from formation_drake.stats import TESTS
 from formation_drake.study_overrides import (
@@ -109,13 +116,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="BLOCK",
         help="two or more controller blocks: fsmc, smc, smc_sat, fagntsmc, an entry point "
         "name, package.module:factory or path/to/file.py[:factory], or a YAML flow mapping "
-        "'{name: BLOCK, params: {...}, label: TEXT}'; the first is the reference of the tests",
+        "'{name: BLOCK, params: {...}, label: TEXT, safety_filter: FILTER}' (the same "
+        "controller with and without a filter: '{name: fsmc, safety_filter: cbf}'); the "
+        "first is the reference of the tests",
     )
     p.add_argument(
         "--plant",
         metavar="BLOCK",
         help="plant block of every run (default: the scenario's, the paper's wheeled robots)",
     )
+    add_safety_filter_argument(p)
     p.add_argument(
         "--seeds", type=int, default=5, metavar="K", help="seeds 0..K-1 per controller (default 5)"
     )
@@ -227,12 +237,18 @@ def study_items(texts: Sequence[str], option: str = "--controllers") -> list[Stu
     for text in texts:
         spec = parse_block_spec(text, option)
         entry = resolve_option(option, "controller", spec.name)
+        sf, sf_name = spec.safety_filter, None
         try:
             probe = Scenario()
             apply_block_spec(probe, "controller", BlockSpec(entry.spec, spec.params))
+            if sf is not None and sf.name != NO_SAFETY_FILTER:
+                sf_entry = resolve_option("safety_filter", "safety_filter", sf.name)
+                sf, sf_name = BlockSpec(sf_entry.spec, dict(sf.params)), sf_entry.name
+                apply_block_spec(probe, "safety_filter", sf)
         except UserError as e:
             raise UserError(f"{option}: {text}: {e}") from None
-        key = json.dumps([entry.spec, spec.params], sort_keys=True)
+        filter_key = None if sf is None else [sf.name, sf.params]
+        key = json.dumps([entry.spec, spec.params, filter_key], sort_keys=True)
         if key in seen_spec and spec.label is None:
             if seen_spec[key] == text:
                 raise UserError(f"{option}: {text!r} given twice")
@@ -246,12 +262,14 @@ def study_items(texts: Sequence[str], option: str = "--controllers") -> list[Stu
                 raise UserError(f"{option}: two items have the label {spec.label!r}")
             label = spec.label
         else:
-            label, k = entry.name, 2
+            stem = entry.name + (f"+{sf_name}" if sf_name else "")
+            label, k = stem, 2
             while label in taken or label in explicit:
-                label, k = f"{entry.name}_{k}", k + 1
+                label, k = f"{stem}_{k}", k + 1
         taken.add(label)
         run_label = None if label == entry.name else label
-        items.append(StudyItem(BlockSpec(entry.spec, dict(spec.params), run_label), label, text))
+        block = BlockSpec(entry.spec, dict(spec.params), run_label, sf)
+        items.append(StudyItem(block, label, text))
     if len(items) < 2:
         raise UserError(f"{option}: need at least two to compare, got {len(items)}")
     return items
@@ -513,6 +531,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.plant:
         plant = resolve_option("--plant", "plant", args.plant).spec
         overrides = (("plant.name", plant),) + overrides
+    overrides = safety_filter_overrides(args.safety_filter) + overrides
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     from formation_drake.builder import check_blocks
 
@@ -532,6 +551,13 @@ def main(argv: list[str] | None = None) -> int:
     files = file_texts("controller", [b.name for b in blocks])
     if args.plant:
         files += file_texts("plant", [args.plant])
+    filters = [v for k, v in overrides if k == "safety_filter.name" and v != NO_SAFETY_FILTER]
+    filters += [
+        b.safety_filter.name
+        for b in blocks
+        if b.safety_filter is not None and b.safety_filter.name != NO_SAFETY_FILTER
+    ]
+    files += file_texts("safety_filter", filters)
     specs = comparison_specs(args.scenario, blocks, seeds, args.duration, overrides, files)
     setups = None
     if args.tune_budget is not None:

@@ -93,7 +93,11 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
     the order the studies do, so that ``run --seed k`` is seed k of compare and sweep.
     """
     from formation_drake.preflight import check_scenario
-    from formation_drake.registry import parse_block_spec, resolve_option
+    from formation_drake.registry import (
+        parse_block_spec,
+        resolve_option,
+        safety_filter_overrides,
+    )
 
     blocks = {}
     for option, group, text in (
@@ -104,7 +108,7 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
             spec = parse_block_spec(text, option)
             resolve_option(option, group, spec.name)
             blocks[group] = spec
-    overrides = []
+    overrides = list(safety_filter_overrides(args.safety_filter))
     for item in args.set:
         if "=" not in item:
             raise UserError(f"--set: expected KEY=VALUE, got {item!r}")

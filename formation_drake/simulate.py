@@ -48,6 +48,7 @@ class RunResult:
     gain_scheduler_config: object = None  # its config dataclass instance
     controller_config: object = None  # the controller block's config (params over defaults)
     plant_config: object = None  # the plant block's config
+    safety_filter: str | None = None  # the safety filter block's name, if any
 
     @property
     def realtime_factor(self) -> float:
@@ -104,6 +105,8 @@ def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
     log = built.loggers["control"].FindLog(context)
     torque = log.data()[: 2 * n].T
     bad = ~np.isfinite(torque).all(axis=1)
+    if built.safety_filter_block is not None and bad.any():
+        _blame_safety_filter(built, log, error)
     placed = built.controller_block
     if bad.any() and log.sample_times()[np.argmax(bad)] <= error.time + 1e-12:
         k = int(np.argmax(bad))
@@ -121,6 +124,78 @@ def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
         raise NonFiniteOutputError(
             built.controller_name, port, float(log.sample_times()[k]), robot
         ) from None
+
+
+def _control_columns(built: BuiltDiagram, data: np.ndarray, key: str) -> np.ndarray:
+    """(samples, width) of the control log's signal `key` (`BuiltDiagram.control_layout`)."""
+    start = 0
+    for name, width in built.control_layout:
+        if name == key:
+            return data[start : start + width].T
+        start += width
+    raise KeyError(key)
+
+
+def _blame_safety_filter(built: BuiltDiagram, log: object, error: DivergenceError) -> None:
+    """Raise NonFiniteOutputError naming the safety filter when its output went non-finite
+    while its input, the controller's torque, was finite."""
+    data, times = log.data(), log.sample_times()
+    nominal = _control_columns(built, data, "nominal_torque")
+    filtered = _control_columns(built, data, "filtered_torque")
+    bad = ~np.isfinite(filtered).all(axis=1)
+    k = int(np.argmax(bad))
+    if bad[k] and times[k] <= error.time + 1e-12 and np.isfinite(nominal[: k + 1]).all():
+        robot = int(np.argwhere(~np.isfinite(filtered[k]))[0][0] // 2)
+        name = built.safety_filter_name or "safety_filter"
+        raise NonFiniteOutputError(name, "wheel_torque", float(times[k]), robot) from None
+
+
+def safety_filter_metrics(built: BuiltDiagram, logs: dict[str, np.ndarray]) -> dict:
+    """The "safety_filter" group of metrics.json (docs/safety.md "What a run says").
+
+    Over the logged control samples (``simulation.control_log_period``; every tick at
+    the default 1 ms), with u_nom the filter's input and u its output per robot:
+    intervened_share, the share of samples in which it changed any robot's torque
+    (its ``safety_intervened`` signal where it logs one, else u != u_nom);
+    intervened_robot_share, the same per robot and sample; mean_correction and
+    max_correction, |u - u_nom| (Euclidean over the two wheels) over robots and samples
+    [N m]; min_barrier, the smallest barrier value of its ``safety_min_barrier`` signal
+    (NaN for a filter without one); infeasible_samples, samples with any robot's QP
+    infeasible (``safety_infeasible``; NaN without); time_per_tick_us, the mean wall time
+    of one call of a filter that measures it (the built-in does; NaN otherwise).
+    """
+    n = built.num_robots
+    u_nom = np.asarray(logs["nominal_torque"], dtype=float).reshape(-1, n, 2)
+    u = np.asarray(logs["filtered_torque"], dtype=float).reshape(-1, n, 2)
+    correction = np.linalg.norm(u - u_nom, axis=2)
+    if "safety_intervened" in logs:
+        acted = np.asarray(logs["safety_intervened"]) > 0.5
+    else:
+        acted = np.any(u != u_nom, axis=2)
+    nan = float("nan")
+    samples = len(correction)
+    out = {
+        "name": built.safety_filter_name,
+        "samples": samples,
+        "intervened_share": float(acted.any(axis=1).mean()) if samples else nan,
+        "intervened_robot_share": float(acted.mean()) if samples else nan,
+        "mean_correction": float(correction.mean()) if samples else nan,
+        "max_correction": float(correction.max()) if samples else nan,
+        "min_barrier": nan,
+        "infeasible_samples": nan,
+        "time_per_tick_us": nan,
+    }
+    if "safety_min_barrier" in logs and samples:
+        out["min_barrier"] = float(np.min(logs["safety_min_barrier"]))
+    if "safety_infeasible" in logs:
+        out["infeasible_samples"] = int(
+            (np.asarray(logs["safety_infeasible"]) > 0.5).any(axis=1).sum()
+        )
+    for system in built.safety_filter_block.systems.values():
+        per_tick = getattr(system, "time_per_tick", None)
+        if callable(per_tick):
+            out["time_per_tick_us"] = float(per_tick()) * 1e6
+    return out
 
 
 def simulate(
@@ -221,9 +296,12 @@ def simulate(
         gain_scheduler_config=built.gain_scheduler_config,
         controller_config=built.controller_config,
         plant_config=built.plant_config,
+        safety_filter=built.safety_filter_name,
     )
     result.metrics = compute_run_metrics(built, result)
     result.metrics["safety"] = safety_metrics(s, logs, result.tracking_start)
+    if built.safety_filter_block is not None:
+        result.metrics["safety_filter"] = safety_filter_metrics(built, logs)
     if s.world.obstacles:
         result.metrics["safety_by_obstacle"] = clearance_by_obstacle(
             logs["state"][..., :2], np.asarray(s.world.obstacles), s.robot.footprint_radius

@@ -34,6 +34,7 @@ from formation_drake.registry import (
     file_texts,
     parse_block_spec,
     resolve_option,
+    safety_filter_overrides,
 )
 from formation_drake.run_spec import RunSpec, prepare_scenario, scenario_field_paths
 from formation_drake.safety import safety_counts
@@ -161,7 +162,7 @@ def _check_key(key: str, args: argparse.Namespace) -> None:
     fields = scenario_field_paths()
     if moved_field_message(key):
         raise UserError(f"--grid: {moved_field_message(key)}")
-    if key.startswith(("controller.params.", "plant.params.")):
+    if key.startswith(("controller.params.", "plant.params.", "safety_filter.params.")):
         return  # a block's own parameter, at any depth: checked against its config type
     if key not in fields:
         close = difflib.get_close_matches(key, fields, n=1)
@@ -175,6 +176,8 @@ def _check_key(key: str, args: argparse.Namespace) -> None:
         raise UserError("--grid: controller.name: conflicts with --controller")
     if key == "plant.name" and args.plant is not None:
         raise UserError("--grid: plant.name: conflicts with --plant")
+    if key.startswith("safety_filter.") and args.safety_filter is not None:
+        raise UserError(f"--grid: {key}: conflicts with --safety-filter")
     if key == "randomization.enabled":
         raise UserError(
             "--grid: randomization.enabled: every seed of a sweep applies the "
@@ -210,11 +213,13 @@ def make_specs(args: argparse.Namespace) -> tuple[list[tuple[tuple[str, str], ..
     extra = ()
     if args.plant:
         extra = (("plant.name", resolve_option("--plant", "plant", args.plant).spec),)
+    extra += safety_filter_overrides(args.safety_filter)
     files = file_texts("controller", [controller.name] if controller else [])
     files += file_texts("plant", [args.plant] if args.plant else [])
+    files += file_texts("safety_filter", [v for k, v in extra if k == "safety_filter.name"])
     for key, vals in grid:
-        if key in ("controller.name", "plant.name"):
-            files += file_texts(key.partition(".")[0], vals)
+        if key in ("controller.name", "plant.name", "safety_filter.name"):
+            files += file_texts(key.partition(".")[0], [v for v in vals if v != "none"])
     base = load_scenario(args.scenario)
     points = [
         tuple(zip([k for k, _ in grid], combo, strict=True))
@@ -246,11 +251,21 @@ def make_specs(args: argparse.Namespace) -> tuple[list[tuple[tuple[str, str], ..
 
 
 def shippable_values(key: str, values: list[str]) -> list[str]:
-    """--grid values of controller.name / plant.name as names a Dask worker resolves too."""
-    group = {"controller.name": "controller", "plant.name": "plant"}.get(key)
+    """--grid values of controller.name / plant.name / safety_filter.name as names a Dask
+    worker resolves too (``none``: no safety filter)."""
+    group = {
+        "controller.name": "controller",
+        "plant.name": "plant",
+        "safety_filter.name": "safety_filter",
+    }.get(key)
     if group is None:
         return values
-    return [resolve_option(f"--grid {key}", group, v).spec for v in values]
+    return [
+        v
+        if group == "safety_filter" and v == "none"
+        else resolve_option(f"--grid {key}", group, v).spec
+        for v in values
+    ]
 
 
 def _label(point: tuple[tuple[str, str], ...]) -> str:

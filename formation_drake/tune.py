@@ -33,6 +33,7 @@ from formation_drake.errors import (
     cli_entry,
     exit_process,
 )
+from formation_drake.registry import add_safety_filter_argument
 from formation_drake.tuner import (
     HeldOut,
     TuneSetup,
@@ -103,6 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
         "name, package.module:factory, path/to/file.py[:factory], or a block spec",
     )
     p.add_argument("--plant", metavar="BLOCK", help="plant block of every run")
+    add_safety_filter_argument(p)
     p.add_argument("--trials", type=int, default=20, metavar="T", help="trials (default 20)")
     p.add_argument("--seeds", type=int, default=3, metavar="K", help="training seeds (default 3)")
     p.add_argument(
@@ -212,7 +214,7 @@ def prepare(args: argparse.Namespace, command: str = "") -> TuneSetup:
     from formation_drake.builder import check_blocks
     from formation_drake.configs import to_raw
     from formation_drake.preflight import check_scenario
-    from formation_drake.registry import file_texts, resolve_option
+    from formation_drake.registry import file_texts, resolve_option, safety_filter_overrides
     from formation_drake.scenario import load_scenario
     from formation_drake.study_overrides import comparison_overrides, item_overrides, parse_sets
 
@@ -244,6 +246,11 @@ def prepare(args: argparse.Namespace, command: str = "") -> TuneSetup:
         plant = resolve_option("--plant", "plant", args.plant).spec
         overrides = (("plant.name", plant), *overrides)
         files += file_texts("plant", [args.plant])
+    filters = safety_filter_overrides(args.safety_filter)
+    overrides = (*filters, *overrides)
+    files += file_texts(
+        "safety_filter", [v for k, v in filters if k == "safety_filter.name" and v != "none"]
+    )
     setup = TuneSetup(
         scenario=args.scenario,
         block=tuned.spec,
@@ -337,6 +344,8 @@ def setups_for_compare(
         argv_common.append("--actual-environment")
     if args.plant:
         argv_common += ["--plant", args.plant]
+    if args.safety_filter:
+        argv_common += ["--safety-filter", args.safety_filter]
     setups = []
     for c in controllers:
         argv = [args.scenario, "--controller", c, *argv_common]

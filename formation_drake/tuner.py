@@ -620,6 +620,8 @@ def run_command(setup: TuneSetup, seed: int, spec: str = "best.yaml") -> str:
     for key, value in setup.overrides:
         if key == "plant.name":
             parts += ["--plant", shlex.quote(value)]
+        elif key == "safety_filter.name":
+            parts += ["--safety-filter", shlex.quote(value)]
         else:
             parts += ["--set", shlex.quote(f"{key}={value}")]
     return " ".join(parts)

@@ -99,7 +99,39 @@ def run_verdict(metrics: dict, torque: dict, settle_band: tuple[float, float]) -
             f"phase ({'; '.join(torque.get('limits', []))}): the limit, not the controller, "
             "set the torque"
         )
+    lines += safety_filter_verdict(metrics)
     return lines
+
+
+def safety_filter_verdict(metrics: dict) -> list[str]:
+    """A collision with a safety filter on is the filter's failure (docs/safety.md).
+
+    Without a filter a collision is a warning of the safety metrics; with one, the
+    filter promised to prevent it, so the run failed. Empty when no filter ran or the
+    run was safe.
+    """
+    sf = metrics.get("safety_filter") or {}
+    safety = metrics.get("safety") or {}
+    if not sf or not safety.get("violation"):
+        return []
+    what = []
+    depth = safety.get("obstacle_violation_depth")
+    if _finite(depth) and depth > 0:
+        what.append(f"a robot overlapped an obstacle by {depth:.3g} m")
+    distance, allowed = safety.get("min_robot_distance"), safety.get("safety_distance")
+    if _finite(distance) and _finite(allowed) and distance < allowed:
+        what.append(f"two robots came within {distance:.3g} m (safety distance {allowed:g} m)")
+    infeasible = sf.get("infeasible_samples")
+    note = (
+        f"; its QP was infeasible in {int(infeasible)} control samples"
+        if _finite(infeasible) and infeasible > 0
+        else ""
+    )
+    return [
+        f"safety filter {sf.get('name')!r} failed: "
+        + (" and ".join(what) or "a collision")
+        + f" with the filter on{note}"
+    ]
 
 
 def _finite(x: object) -> bool:
