@@ -54,6 +54,7 @@ BLOCK_LABELS = {
     "constant_angular_switching_gain": ("Constant gain q_ω", "smc / smc_sat"),
     "torque_sum_difference": ("mux", "[u_S; u_D]"),
     "wheel_torque_mix": ("Wheel torque mix", "u_R,L = (u_S ± u_D) / 2"),
+    "cbf_safety_filter": ("Safety filter", "cbf: barrier certificates, QP per robot"),
     "actuation_delay": ("Actuation delay", "one control period"),
     "torque_limit": ("Torque limit", "saturation"),
     "wheeled_robot_plant": ("Wheeled robot plant", "Eq. (7)-(9)"),
@@ -79,12 +80,14 @@ PORT_SYMBOLS = {
     "state": "x, y, θ, v, ω",
     "robot_state": "x, y, θ, v, ω",
 }
-# Fill and frame colours of the four clusters, and of the feedback edges.
+# Fill and frame colours of the clusters (4: a safety filter's, "plant": the plant's
+# side, the last stage), and of the feedback edges.
 CLUSTER_COLORS = {
     1: ("#f3f6fb", "#8da4c4"),
     2: ("#f4faf3", "#8fb58a"),
     3: ("#fbf6ee", "#c9a46a"),
-    4: ("#f7f3f8", "#a48bb0"),
+    4: ("#fdf1f0", "#c98a84"),
+    "plant": ("#f7f3f8", "#a48bb0"),
 }
 FEEDBACK_COLOR = "#b03a2e"
 
@@ -151,7 +154,7 @@ def paper_dot(diagram: Diagram, num_robots: int | None = None) -> str:
         members = flow.blocks_in(k)
         if not members:
             continue
-        fill, frame = CLUSTER_COLORS[k]
+        fill, frame = CLUSTER_COLORS["plant" if k == flow.plant_stage else k]
         out.append(f"  subgraph cluster_{k} {{")
         heading = _h(title[:1].upper() + title[1:])
         out.append(
@@ -172,7 +175,7 @@ def paper_dot(diagram: Diagram, num_robots: int | None = None) -> str:
     top_down = _column_order(flow)
 
     def row_key(b: str) -> int:
-        under = flow.stage[b] == 4 and flow.role[b] in ("environment", "sensing")
+        under = flow.stage[b] == flow.plant_stage and flow.role[b] in ("environment", "sensing")
         return 2 * flow.stage[b] + under
 
     rows = [

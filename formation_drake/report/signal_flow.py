@@ -9,6 +9,11 @@ of four stages, left to right:
     3 speed       the middle/inner speed loops and their gain scheduler (Fig. 6)
     4 plant       torque mix, actuator effects, the plant, disturbance and sensing
 
+With a safety filter (a block with a ``wheel_torque`` input and a ``wheel_torque``
+output on the way back from the plant's torque input, docs/safety.md) the filter is
+stage 4 of its own and the plant's side stage 5, so the filter's cluster sits between
+the controller and the plant.
+
 The stages come from each block's place in the signal flow, not from its name, so the
 picture is right for a user's block (a LeafSystem or a nested Diagram with any name):
 
@@ -93,6 +98,7 @@ class SignalFlow:
     hidden: list[str] = field(default_factory=list)  # log sinks, visualizers
     num_robots: int | None = None
     titles: dict[int, str] = field(default_factory=lambda: dict(STAGES))  # cluster titles
+    plant_stage: int = 4  # the plant's side, the last stage (5 behind a safety filter)
 
     def blocks_in(self, stage: int) -> list[str]:
         """The visible blocks of `stage`, left to right."""
@@ -207,6 +213,7 @@ ROLES = {
     "controller": (2, "whole controller"),
     "speed_loop": (3, "speed loop"),
     "gain_scheduler": (3, "switching-gain scheduler"),
+    "safety_filter": (4, "safety filter"),
     "actuation": (4, "torque mix / actuation"),
     "plant": (4, "plant"),
     "sensing": (4, "measured state"),
@@ -265,9 +272,20 @@ def classify(
     if not torque_in:
         torque_in = [g for g in signals if g.dst == plant and g.src not in exogenous]
     todo = [g.src for g in torque_in]
+    filters = {
+        g.dst
+        for g in signals
+        if g.dst_port == TORQUE_INPUT
+        and g.dst != plant
+        and any(h.src == g.dst and h.src_port == TORQUE_INPUT for h in signals)
+    }
     while todo:
         b = todo.pop()
         if b in role:
+            continue
+        if b in filters:
+            role[b] = "safety_filter"
+            todo.extend(g.src for g in signals if g.dst == b and g.dst_port == TORQUE_INPUT)
             continue
         if reads_state(b):
             role[b] = "speed_loop"
@@ -317,7 +335,8 @@ def classify(
     feedback = {
         g
         for g in signals
-        if (g.src, g.src_port) in measured_src and ROLES[role.get(g.dst, "plant")][0] < 4
+        if (g.src, g.src_port) in measured_src
+        and (ROLES[role.get(g.dst, "plant")][0] < 4 or role.get(g.dst) == "safety_filter")
     }
     return role, feedback
 
@@ -382,6 +401,25 @@ def signal_flow(diagram: Diagram, num_robots: int | None = None) -> SignalFlow:
                 role[b] = "controller"
                 titles[ROLES["controller"][0]] = ROLES["controller"][1]
     stage = {b: ROLES[r][0] for b, r in role.items()}
+    plant_stage = 4
+    if "safety_filter" in role.values():
+        # The filter's cluster holds it and the torque mixing ahead of it; the plant's
+        # side moves to stage 5.
+        plant_stage = 5
+        succ: dict[str, set[str]] = defaultdict(set)
+        for g in shown:
+            succ[g.src].add(g.dst)
+        ahead = {
+            b
+            for b, r in role.items()
+            if r == "actuation"
+            and any(role[x] == "safety_filter" for x in _reach(succ[b], succ, {plant}))
+        }
+        stage = {
+            b: 5 if k == 4 and role[b] != "safety_filter" and b not in ahead else k
+            for b, k in stage.items()
+        }
+        titles[4], titles[5] = "torque mix and safety filter", STAGES[4]
     if num_robots is None and plant is not None:
         sizes = [g.size for g in shown if g.src == plant and g.src_port in state_ports]
         if sizes and sizes[0] and sizes[0] % 5 == 0:
@@ -400,4 +438,5 @@ def signal_flow(diagram: Diagram, num_robots: int | None = None) -> SignalFlow:
         hidden=sorted(hidden),
         titles=titles,
         num_robots=num_robots,
+        plant_stage=plant_stage,
     )

@@ -50,7 +50,7 @@ class CbfSafetyFilter(LeafSystem):
         kernel: object,
     ) -> None:
         super().__init__()
-        self.set_name("safety_filter")
+        self.set_name("cbf_safety_filter")
         n = self.num_robots = int(num_robots)
         self.period = float(period)
         self.obstacles = np.ascontiguousarray(obstacles, dtype=float).reshape(-1, 3)
