@@ -24,6 +24,8 @@ from formation_drake.metrics import DISPLAY, F_OF_MEAN_ERROR, F_ROBOT_MEAN, OF_M
 PAGE_NAME = "index.html"
 # A run's figures, the one that answers "did it work" first (the page opens with it).
 RUN_FIGURES = ("trajectory.png", "velocity_errors.png", "fuzzy_gain.png")
+# The figure of a run with a safety filter (docs/safety.md "What a run says").
+SAFETY_FILTER_FIGURE = "safety_filter.png"
 # The other files of a run folder, linked from its page.
 RUN_DATA_FILES = (
     "metrics.json",
@@ -54,6 +56,11 @@ FIGURE_CAPTIONS = {
     "variables s_v, s_w per robot (robot colours; above 8 robots a shaded 5-95 % band "
     "over robots with its median), dashed grey lines at q_min and q_max, and how often "
     "each rule fired (Eq. (16), Fig. 6).",
+    SAFETY_FILTER_FIGURE: "What the safety filter did: the smallest barrier value h over "
+    "the robots (top; h < 0 means a barrier was violated, the dashed red line is h = 0), "
+    "and below the share of robots whose torques it changed (shaded) with the largest "
+    "change |u - u_nom| over the robots (black line); dotted grey: tracking starts "
+    "(docs/safety.md).",
 }
 
 _STYLE = """
@@ -596,6 +603,9 @@ def write_run_page(
     ]
     if torque:
         facts.append(("Wheel torque", torque_text(torque)))
+    sf = r.metrics.get("safety_filter")
+    if sf:
+        facts.append(("Safety filter", safety_filter_text(sf, s.safety_filter.params)))
     overview = facts_html(facts)
     # Figures first: the trajectory answers "did it work", then the verdict, then tables.
     first, rest = list(figures[:1]), list(figures[1:])
@@ -622,6 +632,25 @@ def write_run_page(
     ]
     subtitle = s.description or ""
     return write_page(out_dir, title, sections, subtitle=subtitle)
+
+
+def safety_filter_text(sf: dict, params: dict | None = None) -> str:
+    """One line of what the run's safety filter did (metrics.json's safety_filter group)."""
+    given = describe_params(params or {})
+
+    def num(key: str, fmt: str) -> str:
+        x = sf.get(key)
+        return format(x, fmt) if isinstance(x, int | float) and x == x else "n/a"
+
+    return (
+        f"{sf.get('name')}"
+        + (f" (params {given})" if given else "")
+        + f": acted in {num('intervened_share', '.1%')} of the control samples; "
+        f"|u - u_nom| mean {num('mean_correction', '.3g')}, largest "
+        f"{num('max_correction', '.3g')} N m; smallest barrier value "
+        f"{num('min_barrier', '.3g')}; infeasible in {num('infeasible_samples', 'g')} "
+        f"samples; {num('time_per_tick_us', '.1f')} us per tick"
+    )
 
 
 def write_comparison_page(

@@ -8,6 +8,7 @@ the rest. Files of a run folder, each written atomically, index.html last:
     trajectory.png       paper Fig. 7
     velocity_errors.png  paper Fig. 8/9
     fuzzy_gain.png       q_v(t), q_w(t) and the sliding variables (fsmc only)
+    safety_filter.png    the filter's smallest barrier value and action (with a filter)
     diagram.dot/.svg     the closed loop in the layout of Fig. 4/6 (SVG with Graphviz)
     replay.html          the recorded Meshcat animation (unless meshcat is off)
     index.html           the page that shows all of the above (report/page.py)
@@ -27,14 +28,20 @@ from formation_drake.errors import UserError, raise_if_terminated, say
 from formation_drake.pipeline import Run, allocation_text, min_slot_spacing, obstacle_ring_margin
 from formation_drake.report.diagram_render import write_diagram
 from formation_drake.report.figure_workers import run_concurrently
-from formation_drake.report.page import PAGE_NAME, RUN_DATA_FILES, RUN_FIGURES, write_run_page
+from formation_drake.report.page import (
+    PAGE_NAME,
+    RUN_DATA_FILES,
+    RUN_FIGURES,
+    SAFETY_FILTER_FIGURE,
+    write_run_page,
+)
 from formation_drake.report.tables import metrics_table
 from formation_drake.safety import safety_text, worst_cases
 from formation_drake.scenario import Scenario
 from formation_drake.simulate import RunResult
 
 # Every file a run writes (what `run --force` replaces in an earlier run's folder).
-RUN_FILES = (*RUN_DATA_FILES, *RUN_FIGURES, PAGE_NAME)
+RUN_FILES = (*RUN_DATA_FILES, *RUN_FIGURES, SAFETY_FILTER_FIGURE, PAGE_NAME)
 # The figure functions, imported at the figure stage (matplotlib is heavy, and a run
 # that fails before its figures, or a verb that only reads RUN_FILES, never needs it).
 _FIGURE_NAMES = ("plot_trajectory", "plot_velocity_errors", "robot_colors")
@@ -96,6 +103,11 @@ def summary_text(run: Run) -> str:
         )
     )
     lines.append(safety_text(result.metrics.get("safety", {})))
+    if result.metrics.get("safety_filter"):
+        from formation_drake.report.page import safety_filter_text
+
+        sf = result.metrics["safety_filter"]
+        lines.append("safety filter " + safety_filter_text(sf, s.safety_filter.params))
     return "\n".join(lines)
 
 
@@ -216,11 +228,37 @@ def _velocity_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[str]
     return ["velocity_errors.png: " + msg]
 
 
+def _safety_filter_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[str]:
+    """safety_filter.png (docs/safety.md "What a run says"); returns its notes (none)."""
+    from formation_drake.report.safety_filter_figures import plot_safety_filter
+
+    lg = result.logs
+    plot_safety_filter(
+        lg["t_control"],
+        lg["nominal_torque"],
+        lg["filtered_torque"],
+        out_dir / SAFETY_FILTER_FIGURE,
+        min_barrier=lg.get("safety_min_barrier"),
+        intervened=lg.get("safety_intervened"),
+        title=f"{s.name}: safety filter {result.safety_filter} on {result.controller}",
+        tracking_start=result.tracking_start,
+    )
+    return []
+
+
 def _write_replay(s: Scenario, built, result: RunResult, out_dir: Path, mc, tuner) -> None:
     """replay.html: the recorded Meshcat animation, framed on what was logged."""
     viz = built.systems["meshcat_visualizer"]
     viz.frame(_logged_extent(s, result.logs), min_slot_spacing(built.slots))
     viz.record_map()
+    if result.safety_filter:
+        lg = result.logs
+        n = result.num_robots
+        acted = lg.get("safety_intervened")
+        if acted is None:
+            u_nom = lg["nominal_torque"].reshape(-1, n, 2)
+            acted = np.any(lg["filtered_torque"].reshape(-1, n, 2) != u_nom, axis=2)
+        viz.mark_filter_activity(lg["t_control"], np.asarray(acted) > 0.5)
     for k, (x, y, _) in enumerate(worst_cases(result.metrics.get("safety", {}))):
         viz.mark_violation(k, x, y)
     mc.StopRecording()
@@ -333,6 +371,16 @@ def render_outputs(run: Run, movie: bool = False) -> list[str]:
                     "velocity_errors.png", lambda: _velocity_figure(s, result, out_dir)
                 ),
                 "fuzzy_gain.png": figure("fuzzy_gain.png", gain_figure),
+                **(
+                    {
+                        SAFETY_FILTER_FIGURE: figure(
+                            SAFETY_FILTER_FIGURE,
+                            lambda: _safety_filter_figure(s, result, out_dir),
+                        )
+                    }
+                    if result.safety_filter
+                    else {}
+                ),
             },
             parent_work=write_the_rest,
         )
@@ -361,7 +409,7 @@ def render_outputs(run: Run, movie: bool = False) -> list[str]:
             s,
             result,
             allocation_text(s, result),
-            RUN_FIGURES,
+            (*RUN_FIGURES, SAFETY_FILTER_FIGURE) if result.safety_filter else RUN_FIGURES,
             notes,
             verdict=verdict,
             missing=missing,

@@ -51,6 +51,9 @@ OUTLINE_COLOR = Rgba(*colours.OUTLINE, 0.7)
 OBSTACLE_COLOR = Rgba(*colours.OBSTACLE, 0.9)
 OBSTACLE_RING_COLOR = Rgba(*colours.OBSTACLE, 1.0)
 WORST_CASE_COLOR = Rgba(*colours.WORST_CASE, 0.6)
+# A robot while the safety filter changes its torques: a translucent amber disc around it.
+SAFETY_FILTER_RGB = (0.95, 0.45, 0.0)
+SAFETY_FILTER_COLOR = Rgba(*SAFETY_FILTER_RGB, 0.45)
 # Heights of the layers (the camera looks down the z axis; higher draws on top) [m].
 Z_TRAIL, Z_OUTLINE, Z_SLOT = 0.01, 0.015, 0.2
 
@@ -227,6 +230,7 @@ class FormationVisualizer(LeafSystem):
         self._box = (-6.0, 6.0, -6.0, 6.0)
         self.has_obstacles = False
         self.has_violation = False
+        self.has_filter_marks = False
         self._setup_scene()
 
     def _setup_scene(self) -> None:
@@ -361,6 +365,40 @@ class FormationVisualizer(LeafSystem):
         self.has_violation = True
         self._meshcat.SetObject(path, Cylinder(0.25, 0.03), WORST_CASE_COLOR)
         self._meshcat.SetTransform(path, RigidTransform([float(x), float(y), 0.2]))
+
+    def mark_filter_activity(self, times: np.ndarray, acted: np.ndarray) -> None:
+        """Mark each robot while the safety filter changed its torques (call after the
+        run, while still recording; docs/safety.md "What a run says").
+
+        An amber disc around robot i (``<prefix>/robot_i/safety_filter``, so it moves
+        with it) is visible in the published frames in whose interval the filter acted
+        on it at any control sample.
+
+        Args:
+            times: (T,) control-log times [s].
+            acted: (T, N) true where the filter changed robot i's torque.
+        """
+        frames = np.asarray(self._times, dtype=float)
+        acted = np.asarray(acted, dtype=bool)
+        if not frames.size or not acted.size or not acted.any():
+            return
+        m, p = self._meshcat, self._prefix
+        # Frame f shows the samples in (frames[f-1], frames[f]].
+        cuts = np.searchsorted(np.asarray(times, dtype=float), frames, side="right")
+        starts = np.concatenate([[0], cuts[:-1]])
+        cum = np.vstack([np.zeros((1, acted.shape[1]), int), np.cumsum(acted, axis=0)])
+        shown = (cum[cuts] - cum[starts]) > 0  # (frames, N)
+        radius = 0.3 * max(ROBOT_BODY[0], ROBOT_BODY[1]) + 0.2
+        self.has_filter_marks = True
+        for i in np.flatnonzero(shown.any(axis=0)):
+            path = f"{p}/robot_{i}/safety_filter"
+            m.SetObject(path, Cylinder(radius, 0.004), SAFETY_FILTER_COLOR)
+            m.SetTransform(path, RigidTransform([0.0, 0.0, -ROBOT_BODY[2] / 2 - 0.004]))
+            previous = None
+            for f, on in enumerate(shown[:, i]):
+                if on != previous:
+                    m.SetProperty(path, "visible", bool(on), float(frames[f]))
+                    previous = on
 
     def draw_state(self, state: np.ndarray) -> None:
         """Show the robots at the stacked (5N,) `state` now (before the first publish).
@@ -521,6 +559,12 @@ class FormationVisualizer(LeafSystem):
             rows.append(
                 swatch(f"border:2px dashed {grey};border-radius:50%;box-sizing:border-box")
                 + f" margin (+{self._margin:g} m)"
+            )
+        if self.has_filter_marks:
+            amber = colours.hex_colour(SAFETY_FILTER_RGB)
+            rows.append(
+                swatch(f"background:{amber};border-radius:50%;opacity:0.45")
+                + " safety filter acting"
             )
         if self.has_violation:
             mag = colours.hex_colour(colours.WORST_CASE)
