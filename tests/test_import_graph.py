@@ -16,8 +16,8 @@ The layers, lowest first; a module may import its own layer and the layers below
 2. systems: systems/ (one Drake LeafSystem per component) and the package's top level
    (it re-exports the plant system).
 3. blocks/registry: registry.py and the block families it registers (controllers/,
-   plants/, gain_schedulers/), with scenario.py and randomization.py: a scenario names
-   its blocks, and resolving their typed configs needs the registry.
+   plants/, gain_schedulers/, safety_filters/), with scenario.py and randomization.py: a
+   scenario names its blocks, and resolving their typed configs needs the registry.
 4. builder: builder.py (scenario -> Diagram) and block_placement.py (one block in).
 5. pipeline: pipeline.py (prepare -> build -> simulate -> save), run_spec.py,
    simulate.py, preflight.py, live_tuning.py, the study executor (batch.py,
@@ -63,7 +63,15 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("systems", ("systems", "")),
     (
         "blocks/registry",
-        ("registry", "controllers", "plants", "gain_schedulers", "scenario", "randomization"),
+        (
+            "registry",
+            "controllers",
+            "plants",
+            "gain_schedulers",
+            "safety_filters",
+            "scenario",
+            "randomization",
+        ),
     ),
     ("builder", ("builder", "block_placement")),
     (
