@@ -330,7 +330,9 @@ def save_results(run: Run) -> None:
     s, result, built = run.s, run.result, run.built
     limits = torque_limits(s, built.plant)
     run.torque = applied_torque(result.logs, limits, result.tracking_start)
-    run.verdict = run_verdict(result.metrics, run.torque, tuple(s.metrics.settle_band))
+    run.verdict = run_verdict(
+        result.metrics, run.torque, tuple(s.metrics.settle_band), result.safety_filter
+    )
     extra: dict = {}
     viz = built.systems.get("meshcat_visualizer")
     if run.mc is not None and viz is not None and viz.reduction_note():

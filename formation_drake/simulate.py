@@ -153,7 +153,8 @@ def _blame_safety_filter(built: BuiltDiagram, log: object, error: DivergenceErro
 def safety_filter_metrics(built: BuiltDiagram, logs: dict[str, np.ndarray]) -> dict:
     """The "safety_filter" group of metrics.json (docs/safety.md "What a run says").
 
-    Over the logged control samples (``simulation.control_log_period``; every tick at
+    Numbers only (the filter's name is `RunResult.safety_filter`). Over the logged
+    control samples (``simulation.control_log_period``; every tick at
     the default 1 ms), with u_nom the filter's input and u its output per robot:
     intervened_share, the share of samples in which it changed any robot's torque
     (its ``safety_intervened`` signal where it logs one, else u != u_nom);
@@ -175,7 +176,6 @@ def safety_filter_metrics(built: BuiltDiagram, logs: dict[str, np.ndarray]) -> d
     nan = float("nan")
     samples = len(correction)
     out = {
-        "name": built.safety_filter_name,
         "samples": samples,
         "intervened_share": float(acted.any(axis=1).mean()) if samples else nan,
         "intervened_robot_share": float(acted.mean()) if samples else nan,

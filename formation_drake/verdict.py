@@ -70,8 +70,16 @@ def applied_torque(
     }
 
 
-def run_verdict(metrics: dict, torque: dict, settle_band: tuple[float, float]) -> list[str]:
-    """One line per reason the run failed (empty: it worked, or nothing was tracked)."""
+def run_verdict(
+    metrics: dict,
+    torque: dict,
+    settle_band: tuple[float, float],
+    safety_filter: str | None = None,
+) -> list[str]:
+    """One line per reason the run failed (empty: it worked, or nothing was tracked).
+
+    `safety_filter` names the run's safety filter block, if any (`safety_filter_verdict`).
+    """
     mean = metrics.get("mean") or {}
     if not metrics.get("per_robot"):
         return []
@@ -99,11 +107,11 @@ def run_verdict(metrics: dict, torque: dict, settle_band: tuple[float, float]) -
             f"phase ({'; '.join(torque.get('limits', []))}): the limit, not the controller, "
             "set the torque"
         )
-    lines += safety_filter_verdict(metrics)
+    lines += safety_filter_verdict(metrics, safety_filter)
     return lines
 
 
-def safety_filter_verdict(metrics: dict) -> list[str]:
+def safety_filter_verdict(metrics: dict, name: str | None = None) -> list[str]:
     """A collision with a safety filter on is the filter's failure (docs/safety.md).
 
     Without a filter a collision is a warning of the safety metrics; with one, the
@@ -128,7 +136,7 @@ def safety_filter_verdict(metrics: dict) -> list[str]:
         else ""
     )
     return [
-        f"safety filter {sf.get('name')!r} failed: "
+        f"safety filter {name!r} failed: "
         + (" and ".join(what) or "a collision")
         + f" with the filter on{note}"
     ]

@@ -291,7 +291,6 @@ def test_the_metrics_of_a_filter_that_acts_on_one_robot(tmp_path: Path) -> None:
     sf = r.metrics["safety_filter"]
     u_nom = r.logs["nominal_torque"]
     acts = np.any(u_nom[:, :2] != 0.0, axis=1)
-    assert sf["name"] == "stop_f1"
     assert sf["intervened_share"] == pytest.approx(acts.mean(), abs=1e-15)
     assert sf["intervened_robot_share"] == pytest.approx(acts.mean() / 3, abs=1e-15)
     norm = np.hypot(u_nom[:, 0], u_nom[:, 1])
@@ -358,7 +357,9 @@ def test_run_with_a_filter_writes_its_numbers_and_figure(tmp_path: Path, capsys)
     )  # fmt: skip
     assert rc == 0, err
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["safety_filter"]["name"] == "stop_f1"
+    assert metrics["safety_filter"]["intervened_share"] > 0
+    # Numbers only, so that a study's table holds the group (the name is the run's).
+    assert all(isinstance(v, int | float) for v in metrics["safety_filter"].values())
     assert (out / "safety_filter.png").stat().st_size > 0
     assert "safety_filter.png" in (out / "index.html").read_text()
     with np.load(out / "log.npz") as log:
@@ -454,8 +455,8 @@ def test_a_collision_with_the_filter_on_is_its_failure() -> None:
         "min_robot_distance": 0.8,
         "safety_distance": 0.3,
     }
-    sf = {"name": "cbf", "infeasible_samples": 4}
-    assert safety_filter_verdict({"safety": safety, "safety_filter": sf}) == [
+    sf = {"infeasible_samples": 4}
+    assert safety_filter_verdict({"safety": safety, "safety_filter": sf}, "cbf") == [
         "safety filter 'cbf' failed: a robot overlapped an obstacle by 0.12 m with the filter "
         "on; its QP was infeasible in 4 control samples"
     ]

@@ -605,7 +605,9 @@ def write_run_page(
         facts.append(("Wheel torque", torque_text(torque)))
     sf = r.metrics.get("safety_filter")
     if sf:
-        facts.append(("Safety filter", safety_filter_text(sf, s.safety_filter.params)))
+        facts.append(
+            ("Safety filter", safety_filter_text(sf, r.safety_filter, s.safety_filter.params))
+        )
     overview = facts_html(facts)
     # Figures first: the trajectory answers "did it work", then the verdict, then tables.
     first, rest = list(figures[:1]), list(figures[1:])
@@ -634,7 +636,7 @@ def write_run_page(
     return write_page(out_dir, title, sections, subtitle=subtitle)
 
 
-def safety_filter_text(sf: dict, params: dict | None = None) -> str:
+def safety_filter_text(sf: dict, name: str | None, params: dict | None = None) -> str:
     """One line of what the run's safety filter did (metrics.json's safety_filter group)."""
     given = describe_params(params or {})
 
@@ -643,7 +645,7 @@ def safety_filter_text(sf: dict, params: dict | None = None) -> str:
         return format(x, fmt) if isinstance(x, int | float) and x == x else "n/a"
 
     return (
-        f"{sf.get('name')}"
+        f"{name}"
         + (f" (params {given})" if given else "")
         + f": acted in {num('intervened_share', '.1%')} of the control samples; "
         f"|u - u_nom| mean {num('mean_correction', '.3g')}, largest "

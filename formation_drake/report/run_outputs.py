@@ -107,7 +107,8 @@ def summary_text(run: Run) -> str:
         from formation_drake.report.page import safety_filter_text
 
         sf = result.metrics["safety_filter"]
-        lines.append("safety filter " + safety_filter_text(sf, s.safety_filter.params))
+        text = safety_filter_text(sf, result.safety_filter, s.safety_filter.params)
+        lines.append("safety filter " + text)
     return "\n".join(lines)
 
 
