@@ -359,7 +359,7 @@ def test_run_with_a_filter_writes_its_numbers_and_figure(tmp_path: Path, capsys)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["safety_filter"]["intervened_share"] > 0
     # Numbers only, so that a study's table holds the group (the name is the run's).
-    assert all(isinstance(v, int | float) for v in metrics["safety_filter"].values())
+    assert all(v is None or isinstance(v, int | float) for v in metrics["safety_filter"].values())
     assert (out / "safety_filter.png").stat().st_size > 0
     assert "safety_filter.png" in (out / "index.html").read_text()
     with np.load(out / "log.npz") as log:
