@@ -115,6 +115,7 @@ from formation_drake.kernels import (  # noqa: E402
     fuzzy,
     plant,
     position_loop,
+    safety_filter,
     speed_loops,
     virtual_leader,
 )
@@ -132,6 +133,7 @@ __all__ = [
     "fuzzy",
     "plant",
     "position_loop",
+    "safety_filter",
     "speed_loops",
     "virtual_leader",
 ]
