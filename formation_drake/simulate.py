@@ -185,8 +185,9 @@ def safety_filter_metrics(built: BuiltDiagram, logs: dict[str, np.ndarray]) -> d
         "infeasible_samples": nan,
         "time_per_tick_us": nan,
     }
-    if "safety_min_barrier" in logs and samples:
-        out["min_barrier"] = float(np.min(logs["safety_min_barrier"]))
+    barrier = np.asarray(logs.get("safety_min_barrier", []), dtype=float)
+    if np.isfinite(barrier).any():  # inf: a robot with no barrier row (nothing near)
+        out["min_barrier"] = float(np.min(barrier[np.isfinite(barrier)]))
     if "safety_infeasible" in logs:
         out["infeasible_samples"] = int(
             (np.asarray(logs["safety_infeasible"]) > 0.5).any(axis=1).sum()

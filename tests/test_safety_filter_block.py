@@ -75,11 +75,10 @@ def run_main(capsys, *argv: str) -> tuple[int, str]:
 def standin_kernel(monkeypatch):
     """A stand-in for the compiled kernel: copies u_nom, barrier value 1 everywhere."""
     import formation_drake.kernels
+    from formation_drake.kernels import safety_filter as compiled
 
     module = types.ModuleType("formation_drake.kernels.safety_filter")
-    module.PARAMS = ("a_v", "f_v", "a_w", "f_w", "lookahead", "footprint_radius")
-    module.PARAMS += ("obstacle_margin", "robot_distance", "k0", "k1", "sensing_radius")
-    module.PARAMS += ("torque_limit", "delta_v_max", "delta_w_max")
+    module.PARAMS = compiled.PARAMS
     module.DIAGNOSTICS = ("intervened", "correction", "min_barrier", "infeasible")
     module.calls = []
 
@@ -227,7 +226,7 @@ def test_cbf_gets_the_plant_model_robot_and_limits(standin_kernel) -> None:
     assert values["a_v"] == k.a_v and values["f_w"] == k.f_w
     assert values["footprint_radius"] == 0.225
     assert values["torque_limit"] == 3.5
-    assert (values["k1"], values["k0"]) == (6.0, 9.0)  # 2 lam, lam^2
+    assert values["lam"] == 3.0 and values["com_offset"] == s.robot.com_offset
     # |d_R + d_L| <= 2 scale, |d_R - d_L| <= 2 scale: delta = 2 scale g.
     assert values["delta_v_max"] == pytest.approx(2 * 0.5 * k.g_v, rel=1e-15)
     assert values["delta_w_max"] == pytest.approx(2 * 0.5 * k.g_w, rel=1e-15)

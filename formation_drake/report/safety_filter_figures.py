@@ -50,7 +50,10 @@ def plot_safety_filter(
     fig = Figure(figsize=(9, 5.5), dpi=110)
     top, bottom = fig.subplots(2, 1, sharex=True)
     if min_barrier is not None and len(t):
-        h = np.min(np.asarray(min_barrier, dtype=float), axis=1)
+        # inf (a robot with nothing near) is no point; a sample with none at all a gap.
+        h = np.asarray(min_barrier, dtype=float)
+        h = np.where(np.isfinite(h), h, np.inf).min(axis=1)
+        h[~np.isfinite(h)] = np.nan
         top.plot(t, h, color="#1f4e79", lw=1.2, label="smallest barrier value h over robots")
         top.axhline(0.0, color="#b03a2e", lw=1.0, ls="--", label="h = 0 (boundary)")
         top.legend(fontsize=8, loc="upper right")

@@ -34,10 +34,13 @@ class CbfConfig:
     # robot.footprint_radius and allocation.safety_distance [m].
     robot_margin: float = field(default=0.05, metadata=searchable(0.0, 0.5))
     # lam: rate of the exponential barrier h'' + 2 lam h' + lam^2 h >= 0 [1/s]; larger
-    # lets robots come closer faster before the filter acts.
-    barrier_rate: float = field(default=4.0, metadata=searchable(0.5, 40.0, log=True))
-    # Neighbours (robots) farther than this are not in a robot's QP [m].
-    sensing_radius: float = field(default=3.0, metadata=searchable(0.5, 10.0))
+    # lets robots come closer faster before the filter acts (and leaves the chattering
+    # sliding-mode torques alone where nothing is near; docs/safety.md "Parameters").
+    barrier_rate: float = field(default=10.0, metadata=searchable(1.0, 40.0, log=True))
+    # Robots (look-ahead points) and obstacle edges farther than this are not in a
+    # robot's QP [m]; keep it >= v/lam + sqrt((v/lam)^2 + D^2) for a closing speed v
+    # and kept distance D (docs/safety.md "Parameters").
+    sensing_radius: float = field(default=1.5, metadata=searchable(0.5, 5.0))
     # Subtract the worst wheel-disturbance term from every barrier condition (bounds
     # from the disturbance section); false: the nominal model only.
     robust: bool = True
@@ -96,14 +99,13 @@ def kernel_values(s: object, config: CbfConfig) -> dict[str, float]:
         "f_v": k.f_v,
         "a_w": k.a_w,
         "f_w": k.f_w,
+        "com_offset": float(s.robot.com_offset),
         "lookahead": float(config.lookahead),
         "footprint_radius": rho,
         "obstacle_margin": float(config.obstacle_margin),
         "robot_distance": max(2.0 * rho, float(s.allocation.safety_distance))
         + float(config.robot_margin),
         "lam": lam,
-        "k1": 2.0 * lam,
-        "k0": lam * lam,
         "sensing_radius": float(config.sensing_radius),
         "torque_limit": limit if math.isfinite(limit) else 0.0,
         "delta_v_max": dv,
@@ -128,6 +130,12 @@ def cbf(ctx: BlockContext) -> Block:
     from formation_drake.systems.safety_filter import CbfSafetyFilter
 
     s = ctx.scenario
+    if not ctx.config.lookahead > s.robot.com_offset:
+        raise ctx.error(
+            f"must exceed robot.com_offset {s.robot.com_offset:g} m (the point ahead of "
+            f"the axle must lie ahead of the centre of mass), got {ctx.config.lookahead:g}",
+            "lookahead",
+        )
     params = kernel_params(tuple(kernel.PARAMS), kernel_values(s, ctx.config))
     obstacles = np.asarray(s.world.obstacles, dtype=float).reshape(-1, 3)
     system = CbfSafetyFilter(ctx.num_robots, ctx.period, obstacles, params, kernel)
