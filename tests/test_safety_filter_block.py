@@ -220,8 +220,7 @@ def test_cbf_gets_the_plant_model_robot_and_limits(standin_kernel) -> None:
     s.disturbance.scale = 0.5
     apply_block_spec(s, "safety_filter", BlockSpec("cbf", {"barrier_rate": 3.0}))
     system = build_diagram(s).systems["cbf_safety_filter"]
-    params = system.CreateDefaultContext().get_numeric_parameter(0).get_value()
-    values = dict(zip(standin_kernel.PARAMS, params, strict=True))
+    values = dict(zip(standin_kernel.PARAMS, system.params, strict=True))
     k = plant_coefficients(s.robot)
     assert values["a_v"] == k.a_v and values["f_w"] == k.f_w
     assert values["footprint_radius"] == 0.225
@@ -476,3 +475,39 @@ def test_the_replay_marks_robots_while_the_filter_acts() -> None:
     assert mc.HasPath("formation/robot_1/safety_filter")
     assert not mc.HasPath("formation/robot_0/safety_filter")
     assert "safety filter acting" in viz.legend_html()
+
+
+# ------------------------------------------------------- the shipped obstacle scenarios
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["wedge5_obstacles", "crossing4"])
+def test_the_shipped_scenarios_collide_without_the_filter_and_not_with_it(name: str) -> None:
+    from formation_drake.builder import build_diagram
+    from formation_drake.preflight import check_scenario
+    from formation_drake.simulate import simulate
+
+    s = load_scenario(name)
+    check_scenario(s)  # a safe start: what goes wrong happens while tracking
+    plain = simulate(build_diagram(s)).metrics
+    apply_block_spec(s, "safety_filter", BlockSpec("cbf"))
+    run = simulate(build_diagram(s))
+    filtered = run.metrics
+    before, after = plain["safety"], filtered["safety"]
+    assert before["violation"] == 1
+    if name == "wedge5_obstacles":  # fsmc drives three robots into the obstacles
+        assert before["obstacle_violating_robots"] == 3
+        assert before["obstacle_violation_depth"] > 0.3
+    else:  # the crossing robots touch
+        assert before["min_robot_distance"] < 0.05
+    assert after["violation"] == 0
+    assert after["min_obstacle_clearance"] != after["min_obstacle_clearance"] or (
+        after["min_obstacle_clearance"] >= 0.05  # cbf's obstacle_margin
+    )
+    assert after["min_robot_distance"] >= s.allocation.safety_distance
+    assert filtered["safety_filter"]["infeasible_samples"] == 0
+    assert 0 < filtered["safety_filter"]["intervened_share"] < 1
+    assert filtered["safety_filter"]["min_barrier"] >= 0.0
+    # The formation still forms: every robot ends within 5 cm of its slot.
+    end = run.logs["state"][-1, :, :2] - run.logs["reference"][-1, :, :2]
+    assert np.abs(end).max() < 0.05

@@ -37,7 +37,7 @@ class CbfSafetyFilter(LeafSystem):
         num_robots: N.
         period: the control period [s].
         obstacles: (M, 3) rows x, y, influence radius [m].
-        params: the kernel's params vector (names: ``kernel.PARAMS``).
+        params: the kernel's params vector (names: ``kernel.PARAMS``), fixed for the run.
         kernel: the module with ``filter_torques``, ``PARAMS`` and ``DIAGNOSTICS``.
     """
 
@@ -61,7 +61,7 @@ class CbfSafetyFilter(LeafSystem):
         self._nominal = self.DeclareVectorInputPort("wheel_torque", 2 * n)
         self._state = self.DeclareVectorInputPort("robot_state", 5 * n)
         self._held = self.DeclareDiscreteState(5 * n)
-        self._param = self.DeclareNumericParameter(BasicVector(np.asarray(params, float)))
+        self.params = np.ascontiguousarray(params, dtype=float)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._sample)
         self.DeclareInitializationDiscreteUpdateEvent(self._sample)
         # The kernel's result [u (2N), diagnostics (N x D)], once per tick.
@@ -71,11 +71,7 @@ class CbfSafetyFilter(LeafSystem):
                 allocate=lambda: AbstractValue.Make(np.zeros(2 * n + n * d)),
                 calc=self._filter,
             ),
-            {
-                self.xd_ticket(),
-                self.input_port_ticket(self._nominal.get_index()),
-                self.all_parameters_ticket(),
-            },
+            {self.xd_ticket(), self.input_port_ticket(self._nominal.get_index())},
         )
         prerequisites = {self._result.ticket()}
         self.DeclareVectorOutputPort("wheel_torque", 2 * n, self._output_torque, prerequisites)
@@ -85,9 +81,9 @@ class CbfSafetyFilter(LeafSystem):
             )
         self.ticks = 0  # kernel calls, and their wall time [s] (metrics.json)
         self.seconds = 0.0
-        # (u_nom, state, params, result) of the last kernel call: Drake evaluates the
-        # cache entry up to three times per tick (its discrete update marks every
-        # discrete state changed), and the same inputs give the same result.
+        # (time, u_nom, state, result) of the last kernel call: with a continuous plant
+        # Drake evaluates the cache entry up to three times per tick (a discrete update
+        # marks every discrete state changed), and the same inputs give the same result.
         self._memo: tuple | None = None
 
     def _sample(self, context: Context, discrete_state: object) -> None:
@@ -96,25 +92,26 @@ class CbfSafetyFilter(LeafSystem):
     def _filter(self, context: Context, value: AbstractValue) -> None:
         n = self.num_robots
         out = value.get_mutable_value()
-        u_nom = np.ascontiguousarray(self._nominal.Eval(context), dtype=float)
-        state = np.ascontiguousarray(context.get_discrete_state(self._held).get_value())
-        params = np.ascontiguousarray(context.get_numeric_parameter(0).get_value())
+        # Views of Drake's vectors (no copies); the kernel only reads them.
+        u_nom = self._nominal.EvalBasicVector(context).get_value()
+        state = context.get_discrete_state(self._held).get_value()
+        now = context.get_time()
         memo = self._memo
         if (
             memo is not None
-            and np.array_equal(memo[0], u_nom)
-            and np.array_equal(memo[1], state)
-            and np.array_equal(memo[2], params)
+            and memo[0] == now
+            and np.array_equal(memo[1], u_nom)
+            and np.array_equal(memo[2], state)
         ):
             out[:] = memo[3]  # the same inputs as the last call: Drake re-asked
             return
         u_out = out[: 2 * n]
         diag = out[2 * n :].reshape(n, len(self.diagnostics))
         start = time.perf_counter()
-        self.kernel.filter_torques(u_nom, state, self.obstacles, params, u_out, diag)
+        self.kernel.filter_torques(u_nom, state, self.obstacles, self.params, u_out, diag)
         self.seconds += time.perf_counter() - start
         self.ticks += 1
-        self._memo = (u_nom.copy(), state.copy(), params.copy(), out.copy())
+        self._memo = (now, u_nom.copy(), state.copy(), out.copy())
 
     def _output_torque(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._result.Eval(context)[: 2 * self.num_robots])
