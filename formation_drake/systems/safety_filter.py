@@ -81,9 +81,10 @@ class CbfSafetyFilter(LeafSystem):
             )
         self.ticks = 0  # kernel calls, and their wall time [s] (metrics.json)
         self.seconds = 0.0
-        # (time, u_nom, state, result) of the last kernel call: with a continuous plant
-        # Drake evaluates the cache entry up to three times per tick (a discrete update
-        # marks every discrete state changed), and the same inputs give the same result.
+        # (u_nom, state, result) of the last kernel call: with a continuous plant Drake
+        # evaluates the cache entry up to three times per tick (a discrete update marks
+        # every discrete state changed; a log sink asks before the update), and the same
+        # inputs give the same result.
         self._memo: tuple | None = None
 
     def _sample(self, context: Context, discrete_state: object) -> None:
@@ -95,15 +96,9 @@ class CbfSafetyFilter(LeafSystem):
         # Views of Drake's vectors (no copies); the kernel only reads them.
         u_nom = self._nominal.EvalBasicVector(context).get_value()
         state = context.get_discrete_state(self._held).get_value()
-        now = context.get_time()
         memo = self._memo
-        if (
-            memo is not None
-            and memo[0] == now
-            and np.array_equal(memo[1], u_nom)
-            and np.array_equal(memo[2], state)
-        ):
-            out[:] = memo[3]  # the same inputs as the last call: Drake re-asked
+        if memo is not None and np.array_equal(memo[0], u_nom) and np.array_equal(memo[1], state):
+            out[:] = memo[2]  # the same inputs as the last call: Drake re-asked
             return
         u_out = out[: 2 * n]
         diag = out[2 * n :].reshape(n, len(self.diagnostics))
@@ -111,7 +106,7 @@ class CbfSafetyFilter(LeafSystem):
         self.kernel.filter_torques(u_nom, state, self.obstacles, self.params, u_out, diag)
         self.seconds += time.perf_counter() - start
         self.ticks += 1
-        self._memo = (now, u_nom.copy(), state.copy(), out.copy())
+        self._memo = (u_nom.copy(), state.copy(), out.copy())
 
     def _output_torque(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._result.Eval(context)[: 2 * self.num_robots])
