@@ -3,8 +3,9 @@
     python -m analysis.bench_safety_filter_sim [--sizes 100 300 1000] [--duration 5]
         [--repeats 2] [--out analysis/results/safety_filter_benchmark.json]
 
-For N = 100 (grid_300 with 100 robots), 300 (grid_300) and 1000 (wedge_1000): the same
-scenario simulated without a filter and with ``safety_filter: cbf`` (its defaults),
+For N = 100, 300 and 1000: grid_300 with N robots (a block of robots 1 m apart, 3 m
+behind their slots, on a gentle curve), simulated without a filter and with
+``safety_filter: cbf`` (its defaults),
 fsmc at 1 kHz, each scenario's fused RK2 plant, no Meshcat. The two are alternated
 `repeats` times in this one process (so that the machine's load hits both alike) and
 the median wall time of each is taken (`RunResult.wall_time`: initialization,
@@ -29,7 +30,10 @@ import numpy as np
 from analysis.bench_simulation import add_machine_options, machine_info, wait_for_quiet
 from formation_drake.atomic_io import write_json
 
-SCENARIOS = {100: ("grid_300", 100), 300: ("grid_300", None), 1000: ("wedge_1000", None)}
+# grid_300 at every N: its 1 m spacing leaves the filter's default distances free (the
+# 0.5 m of wedge_1000 is less than the 0.5 m + 2 x 0.1 m the filter keeps between the
+# points ahead of the axles: there it would push the formation apart at every tick).
+SCENARIOS = {100: ("grid_300", 100), 300: ("grid_300", None), 1000: ("grid_300", 1000)}
 TARGETS = {100: 1.3, 300: 1.5, 1000: 2.0}
 DEFAULT_OUT = Path(__file__).parent / "results" / "safety_filter_benchmark.json"
 

@@ -1,0 +1,203 @@
+"""With and without the cbf safety filter: collisions, clearance and what safety costs.
+
+    python -m analysis.safety_filter_study [--seeds 4] [--controllers fsmc smc ...]
+                                           [--work runs/safety-filter] [--report DIR]
+
+For each shipped obstacle scenario (wedge5_obstacles: a five-robot wedge through three
+obstacles; crossing4: four robots whose paths cross) and each controller (the paper's
+fsmc and smc and the user block examples/kanayama.py), one paired comparison
+``compare S --controllers C '{name: C, safety_filter: cbf, label: C+cbf}'`` over the
+same seeds (seed k: the same start jitter, disturbance phases and noise with and
+without the filter; docs/comparison.md). From the runs' table: runs with a collision,
+the deepest obstacle overlap, the smallest clearance and robot distance, the tracking
+cost (Ave_c, position) with and without and its paired difference (mean, 95 % t
+interval, paired t-test), and how much the filter acted. Writes
+analysis/report/safety_filter_study.md and .json and puts the Markdown into REPORT.md
+as its section "Safety filter: with and without". The same command with the same
+--work resumes (compare's own resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy import stats as sps
+
+from formation_drake.atomic_io import write_json, write_text
+
+REPORT_DIR = Path(__file__).parent / "report"
+SCENARIOS = ("wedge5_obstacles", "crossing4")
+CONTROLLERS = ("fsmc", "smc", "examples/kanayama.py")
+SECTION_TITLE = "## Safety filter: with and without"
+
+
+def label(controller: str) -> str:
+    """The controller's name in tables (a file by its stem)."""
+    return Path(controller).stem if controller.endswith(".py") else controller
+
+
+def run_pair(scenario: str, controller: str, seeds: int, work: Path) -> Path:
+    """One paired compare of `controller` without and with cbf; returns its folder."""
+    from formation_drake.compare import main as compare
+
+    name = label(controller)
+    out = work / f"{scenario}-{name}"
+    item = f"{{name: {controller}, safety_filter: cbf, label: {name}+cbf}}"
+    argv = [scenario, "--controllers", controller, item, "--seeds", str(seeds)]
+    argv += ["--workers", "0", "--no-progress", "--allow-failures", "--out", str(out)]
+    compare(argv)
+    return out
+
+
+def _num(row: dict, key: str) -> float:
+    try:
+        return float(row.get(key, "nan") or "nan")
+    except ValueError:
+        return math.nan
+
+
+def summarize(out: Path, controller: str) -> dict:
+    """The study's numbers of one compare folder (its runs.csv)."""
+    name = label(controller)
+    with (out / "runs.csv").open() as f:
+        rows = [r for r in csv.DictReader(f) if r.get("status") == "ok"]
+    by = {name: {}, f"{name}+cbf": {}}
+    for r in rows:
+        if r["controller"] in by:
+            by[r["controller"]][int(r["seed"])] = r
+    seeds = sorted(set(by[name]) & set(by[f"{name}+cbf"]))
+    result: dict = {"controller": name, "seeds": seeds}
+    for key, runs in (("without", by[name]), ("with", by[f"{name}+cbf"])):
+        rs = [runs[s] for s in seeds]
+        result[key] = {
+            "collisions": int(sum(_num(r, "safety.violation") > 0 for r in rs)),
+            "max_obstacle_depth": max(
+                (_num(r, "safety.obstacle_violation_depth") for r in rs), default=math.nan
+            ),  # fmt: skip
+            "min_obstacle_clearance": min(
+                (_num(r, "safety.min_obstacle_clearance") for r in rs), default=math.nan
+            ),
+            "min_robot_distance": min(
+                (_num(r, "safety.min_robot_distance") for r in rs), default=math.nan
+            ),
+            "ave_c_pos": [_num(r, "mean.ave_c_pos") for r in rs],
+            "intervened_share": [_num(r, "safety_filter.intervened_share") for r in rs],
+            "infeasible_samples": [_num(r, "safety_filter.infeasible_samples") for r in rs],
+            "time_per_tick_us": [_num(r, "safety_filter.time_per_tick_us") for r in rs],
+        }
+    diff = np.array(result["with"]["ave_c_pos"]) - np.array(result["without"]["ave_c_pos"])
+    n = len(diff)
+    if n >= 2 and np.all(np.isfinite(diff)):
+        sd = float(np.std(diff, ddof=1))
+        half = float(sps.t.ppf(0.975, n - 1) * sd / math.sqrt(n)) if sd > 0 else 0.0
+        p = float(sps.ttest_rel(result["with"]["ave_c_pos"], result["without"]["ave_c_pos"])[1])
+        result["ave_c_pos_difference"] = {"mean": float(diff.mean()), "ci95": half, "p": p}
+    return result
+
+
+def _fmt(x: float, spec: str = ".3g") -> str:
+    return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+def markdown(results: dict[str, list[dict]], seeds: int) -> str:
+    """The section of REPORT.md."""
+    lines = [
+        SECTION_TITLE,
+        "",
+        '`python -m analysis.safety_filter_study` (docs/safety.md "Safety filter"): each '
+        "controller without and with the built-in `cbf` filter (its defaults) on the two "
+        f"shipped obstacle scenarios, {seeds} seeds each, paired by seed (seed k is the "
+        "same start jitter and disturbance phases with and without the filter). "
+        "Collisions: runs with any safety violation (a body inside an obstacle's influence "
+        "disc, or two centres closer than allocation.safety_distance = 0.3 m) over the "
+        "whole run; clearance and robot distance are the worst over the seeds; Ave_c "
+        "(position) is the paper's comprehensive position index (10^-4 m, mean over "
+        "robots, mean over seeds), and the difference is with minus without, its 95 % t "
+        "interval and the paired t-test's p.",
+        "",
+    ]
+    for scenario, rows in results.items():
+        lines += [
+            f"### {scenario}",
+            "",
+            "| controller | filter | runs with a collision | deepest overlap [m] | min "
+            "clearance [m] | min robot distance [m] | Ave_c position [10^-4 m] | with - "
+            "without [10^-4 m] (95 % CI) | p (paired t) | filter acted in | infeasible "
+            "samples |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        ]
+        for r in rows:
+            n = len(r["seeds"])
+            d = r.get("ave_c_pos_difference")
+            for key in ("without", "with"):
+                g = r[key]
+                ave = np.mean(g["ave_c_pos"]) * 1e4 if g["ave_c_pos"] else math.nan
+                acted = np.nanmean(g["intervened_share"]) if key == "with" else math.nan
+                infeasible = np.nansum(g["infeasible_samples"]) if key == "with" else math.nan
+                diff = (
+                    f"{_fmt(d['mean'] * 1e4)} ({_fmt((d['mean'] - d['ci95']) * 1e4)}, "
+                    f"{_fmt((d['mean'] + d['ci95']) * 1e4)})"
+                    if key == "with" and d
+                    else ""
+                )
+                lines.append(
+                    f"| {r['controller']} | {'cbf' if key == 'with' else 'none'} | "
+                    f"{g['collisions']} of {n} | {_fmt(max(g['max_obstacle_depth'], 0.0))} | "
+                    f"{_fmt(g['min_obstacle_clearance'])} | {_fmt(g['min_robot_distance'])} | "
+                    f"{_fmt(ave)} | {diff} | "
+                    f"{_fmt(d['p'], '.2g') if key == 'with' and d else ''} | "
+                    f"{_fmt(100 * acted, '.1f') + ' %' if key == 'with' else ''} | "
+                    f"{_fmt(infeasible, 'g') if key == 'with' else ''} |"
+                )
+        lines.append("")
+    lines += [
+        "The comparisons' own pages (every index, paired tests with Holm's correction, "
+        "figures) are in the --work folder, one per scenario and controller.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def splice_section(report: Path, section: str) -> None:
+    """Put `section` into REPORT.md: replace its previous version, else before ## Files."""
+    if not report.is_file():
+        return
+    text = report.read_text()
+    start = text.find(SECTION_TITLE)
+    if start >= 0:
+        end = text.find("\n## ", start + len(SECTION_TITLE))
+        text = text[:start] + section + ("\n" + text[end + 1 :] if end >= 0 else "")
+    else:
+        head, sep, files = text.partition("\n## Files")
+        text = head.rstrip("\n") + "\n\n" + section + sep + files
+    write_text(report, text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `python -m analysis.safety_filter_study`."""
+    p = argparse.ArgumentParser(prog="python -m analysis.safety_filter_study", description=__doc__)
+    p.add_argument("--seeds", type=int, default=4)
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS))
+    p.add_argument("--scenarios", nargs="+", default=list(SCENARIOS))
+    p.add_argument("--work", type=Path, default=Path("runs/safety-filter"))
+    p.add_argument("--report", type=Path, default=REPORT_DIR)
+    args = p.parse_args(argv)
+    results: dict[str, list[dict]] = {}
+    for scenario in args.scenarios:
+        for controller in args.controllers:
+            out = run_pair(scenario, controller, args.seeds, args.work)
+            results.setdefault(scenario, []).append(summarize(out, controller))
+    text = markdown(results, args.seeds)
+    write_json(args.report / "safety_filter_study.json", results)
+    write_text(args.report / "safety_filter_study.md", text)
+    splice_section(args.report / "REPORT.md", text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
