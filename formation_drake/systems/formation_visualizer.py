@@ -51,9 +51,10 @@ OUTLINE_COLOR = Rgba(*colours.OUTLINE, 0.7)
 OBSTACLE_COLOR = Rgba(*colours.OBSTACLE, 0.9)
 OBSTACLE_RING_COLOR = Rgba(*colours.OBSTACLE, 1.0)
 WORST_CASE_COLOR = Rgba(*colours.WORST_CASE, 0.6)
-# A robot while the safety filter changes its torques: a translucent amber disc around it.
-SAFETY_FILTER_RGB = (0.95, 0.45, 0.0)
-SAFETY_FILTER_COLOR = Rgba(*SAFETY_FILTER_RGB, 0.45)
+# A robot while the safety filter changes its torques: a dark translucent disc around it
+# (a shadow: no robot's hue, and not the worst case's magenta).
+SAFETY_FILTER_RGB = (0.1, 0.1, 0.1)
+SAFETY_FILTER_COLOR = Rgba(*SAFETY_FILTER_RGB, 0.3)
 # Heights of the layers (the camera looks down the z axis; higher draws on top) [m].
 Z_TRAIL, Z_OUTLINE, Z_SLOT = 0.01, 0.015, 0.2
 
@@ -370,7 +371,7 @@ class FormationVisualizer(LeafSystem):
         """Mark each robot while the safety filter changed its torques (call after the
         run, while still recording; docs/safety.md "What a run says").
 
-        An amber disc around robot i (``<prefix>/robot_i/safety_filter``, so it moves
+        A dark translucent disc around robot i (``<prefix>/robot_i/safety_filter``, so it moves
         with it) is visible in the published frames in whose interval the filter acted
         on it at any control sample.
 
@@ -561,9 +562,9 @@ class FormationVisualizer(LeafSystem):
                 + f" margin (+{self._margin:g} m)"
             )
         if self.has_filter_marks:
-            amber = colours.hex_colour(SAFETY_FILTER_RGB)
+            shade = colours.hex_colour(SAFETY_FILTER_RGB)
             rows.append(
-                swatch(f"background:{amber};border-radius:50%;opacity:0.45")
+                swatch(f"background:{shade};border-radius:50%;opacity:0.3")
                 + " safety filter acting"
             )
         if self.has_violation:
