@@ -511,3 +511,26 @@ def test_the_shipped_scenarios_collide_without_the_filter_and_not_with_it(name: 
     # The formation still forms: every robot ends within 5 cm of its slot.
     end = run.logs["state"][-1, :, :2] - run.logs["reference"][-1, :, :2]
     assert np.abs(end).max() < 0.05
+
+
+def test_sweep_and_tune_carry_the_filter() -> None:
+    import argparse
+
+    from formation_drake import sweep, tuner
+
+    args = argparse.Namespace(duration=None, controller=None, plant=None, safety_filter=None)
+    sweep._check_key("safety_filter.name", args)  # a field a grid may vary
+    sweep._check_key("safety_filter.params.barrier_rate", args)
+    assert sweep.shippable_values("safety_filter.name", ["none", "cbf"]) == ["none", "cbf"]
+    with pytest.raises(UserError, match="conflicts with --safety-filter"):
+        sweep._check_key(
+            "safety_filter.name", argparse.Namespace(**{**vars(args), "safety_filter": "cbf"})
+        )
+    setup = tuner.TuneSetup(
+        "triangle_line", "fsmc", "fsmc", {}, [], [], [], [0], [1], None,
+        (("safety_filter.name", "cbf"), ("safety_filter.params.lookahead", "0.2")),
+    )  # fmt: skip
+    assert tuner.run_command(setup, 3) == (
+        "python -m formation_drake.run triangle_line --controller best.yaml --seed 3 "
+        "--safety-filter cbf --set safety_filter.params.lookahead=0.2"
+    )
