@@ -590,3 +590,28 @@ def test_infeasible_instances_fall_back_to_the_least_violation_inside_the_limits
     u, diag = run_filter(np.full(6, 2.0), state, np.empty((0, 3)), make_params())
     assert diag[1, COL["infeasible"]] == 1 and np.all(np.isfinite(u))
     assert diag[1, COL["violation"]] > 0
+
+
+def test_obstacles_outside_the_robots_box_are_found_and_bad_ones_ignored() -> None:
+    # robots in a row along y = 0; obstacles beside the row (outside the robots' bounding
+    # box, where the grid of cells ends), one beyond the sensing radius, one huge, one NaN
+    params = make_params()
+    P = dict(zip(sf.PARAMS, params, strict=True))
+    n = 6
+    state = np.zeros((n, 5))
+    state[:, 0] = np.arange(n) * 2.0
+    obstacles = np.array([
+        [4.0, 1.2, 0.3],  # edge 0.9 m from robot 2's p: in range
+        [-1.0, -0.8, 0.2],  # beside robot 0, below the box
+        [10.0, 3.0, 0.3],  # 2.7 m from the row: out of range
+        [5.0, -40.0, 39.0],  # huge: its edge is 1 m below the row, in range of all
+        [np.nan, 0.0, 0.3],  # not an obstacle: ignored
+    ])  # fmt: skip
+    _, diag = run_filter(np.zeros(2 * n), state.reshape(-1), obstacles, params)
+    p = state[:, :2] + [P["lookahead"], 0.0]
+    near = np.linalg.norm(p[:, None, :] - obstacles[None, :4, :2], axis=2) <= (
+        obstacles[:4, 2] + P["sensing_radius"]
+    )
+    assert near[:, 0].sum() >= 1 and near[:, 1].sum() >= 1 and not near[:, 2].any()
+    assert near[:, 3].all()
+    assert diag[:, COL["constraints"]].tolist() == near.sum(axis=1).tolist()

@@ -100,7 +100,7 @@ DIAGNOSTICS = (
 # plant coefficients, com_offset, footprint_radius and torque_limit come from the robot
 # and the environment.
 DEFAULTS = {
-    "lookahead": 0.1,
+    "lookahead": 0.05,
     "obstacle_margin": 0.05,
     "robot_distance": 0.3,
     "lam": 3.0,
@@ -342,8 +342,8 @@ def cell_list(
 
     docs/safety.md, "Neighbours". Any two points within radius lie in the same or
     adjacent cells. The grid spans the points' bounding box; where it would have more
-    than 2 N + 16 cells (robots far apart) the cell size is doubled until it has not,
-    which keeps the memory O(N) and the neighbour tests exact.
+    than 16 N + 4096 cells (robots far apart) the cell size is doubled until it has
+    not, which keeps the memory O(N) and the neighbour tests exact.
 
     Returns:
         (x0, y0, cell, nx, ny, start, order, ix, iy): the grid's corner, cell size and
@@ -365,7 +365,7 @@ def cell_list(
     fx = (x1 - x0) / cell
     fy = (y1 - y0) / cell
     if math.isfinite(fx) and math.isfinite(fy):
-        most = 2.0 * n + 16.0
+        most = 16.0 * n + 4096.0
         while (math.floor(fx) + 1.0) * (math.floor(fy) + 1.0) > most:
             cell *= 2.0
             fx *= 0.5
@@ -409,6 +409,61 @@ def _grow(rows: np.ndarray) -> np.ndarray:
     return bigger
 
 
+@register_jitable
+def obstacle_cells(
+    obstacles: np.ndarray,
+    reach: float,
+    x0: float,
+    y0: float,
+    cell: float,
+    nx: int,
+    ny: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell of `cell_list`'s grid, the obstacles that a point in it may be near.
+
+    Obstacle o is listed in every cell that meets the square of half-side r_o + reach
+    around its centre, so a robot needs to test only the obstacles of its own cell
+    (the exact distance test follows). Obstacles with a non-finite entry are left out.
+
+    Returns:
+        (start, index): the obstacles of cell c are index[start[c]:start[c + 1]].
+    """
+    m = obstacles.shape[0]
+    inv = 1.0 / cell
+    span = np.empty((m, 4), np.int64)
+    start = np.zeros(nx * ny + 1, np.int64)
+    for o in range(m):
+        ox, oy, r = obstacles[o, 0], obstacles[o, 1], obstacles[o, 2]
+        span[o, 0] = 1
+        span[o, 1] = 0  # empty unless it meets the grid
+        if not (math.isfinite(ox) and math.isfinite(oy) and math.isfinite(r)):
+            continue
+        half = r + reach
+        fx0 = math.floor((ox - half - x0) * inv)
+        fx1 = math.floor((ox + half - x0) * inv)
+        fy0 = math.floor((oy - half - y0) * inv)
+        fy1 = math.floor((oy + half - y0) * inv)
+        if fx1 < 0.0 or fy1 < 0.0 or fx0 > nx - 1.0 or fy0 > ny - 1.0:
+            continue
+        cx0, cx1 = int(max(fx0, 0.0)), int(min(fx1, nx - 1.0))
+        cy0, cy1 = int(max(fy0, 0.0)), int(min(fy1, ny - 1.0))
+        span[o, 0], span[o, 1], span[o, 2], span[o, 3] = cx0, cx1, cy0, cy1
+        for cy in range(cy0, cy1 + 1):
+            for cx in range(cx0, cx1 + 1):
+                start[cx + nx * cy + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    index = np.empty(start[nx * ny], np.int64)
+    for o in range(m):
+        for cy in range(span[o, 2], span[o, 3] + 1):
+            for cx in range(span[o, 0], span[o, 1] + 1):
+                c = cx + nx * cy
+                index[fill[c]] = o
+                fill[c] += 1
+    return start, index
+
+
 @njit(VOID(RO, RO, RO2, RO, RW, RW2), cache=True, nogil=True)
 def filter_torques(u_nom, state, obstacles, params, u_out, diag_out):
     """u_out = the `cbf` filter's torques of all robots for this tick (docs/safety.md).
@@ -417,7 +472,9 @@ def filter_torques(u_nom, state, obstacles, params, u_out, diag_out):
     p' = R(theta) [v, (l - d) w] and the input-free part of p''; the rows of
     `barrier_row` for every other robot whose p is within sensing_radius (share 1/2,
     D = robot_distance + 2 l) and every obstacle whose edge is within sensing_radius
-    of p (share 1, D = r_o + rho + l + obstacle_margin); then `solve_torque_qp`, or
+    of p (share 1, D = r_o + rho + l + obstacle_margin). While the rows are made, each
+    is checked at the nominal torque clipped to the limits; if none is violated that is
+    the answer (O(K), the common case), else `solve_torque_qp` on the unit rows, or
     `least_violation_torques` when it finds no feasible torque pair. The module
     docstring gives the arrays and their layouts.
 
@@ -461,22 +518,25 @@ def filter_torques(u_nom, state, obstacles, params, u_out, diag_out):
         robots[i, _AY] = fwd * s + side * c
         robots[i, _COS] = c
         robots[i, _SIN] = s
-        finite = True
+        finite = math.isfinite(u_nom[2 * i]) and math.isfinite(u_nom[2 * i + 1])
         for q in range(8):
-            if not math.isfinite(robots[i, q]):
-                finite = False
-        ok[i] = (
-            finite and math.isfinite(u_nom[2 * i]) and math.isfinite(u_nom[2 * i + 1])
-        )  # fmt: skip
-    _, _, _, nx, ny, start, order, ix, iy = cell_list(robots[:, _PX], robots[:, _PY], ok, sensing)
+            finite = finite and math.isfinite(robots[i, q])
+        ok[i] = finite
+    x0, y0, cell, nx, ny, start, order, ix, iy = cell_list(
+        robots[:, _PX], robots[:, _PY], ok, sensing
+    )
+    o_start, o_index = obstacle_cells(obstacles, sensing, x0, y0, cell, nx, ny)
 
-    m = obstacles.shape[0]
-    rows = np.empty((16 + m, ROW_WIDTH))
+    # the robots' rows in the order of their cells, so that the robots of the three
+    # cells of a grid row are one contiguous run of `grid`
+    n_ok = order.shape[0]
+    grid = np.empty((n_ok, 8))
+    for t in range(n_ok):
+        grid[t] = robots[order[t]]
     for i in range(n):
-        un_r, un_l = u_nom[2 * i], u_nom[2 * i + 1]
         if not ok[i]:
-            u_out[2 * i] = un_r
-            u_out[2 * i + 1] = un_l
+            u_out[2 * i] = u_nom[2 * i]
+            u_out[2 * i + 1] = u_nom[2 * i + 1]
             diag_out[i, 0] = 0.0
             diag_out[i, 1] = 0.0
             diag_out[i, 2] = math.nan
@@ -484,31 +544,56 @@ def filter_torques(u_nom, state, obstacles, params, u_out, diag_out):
             diag_out[i, 4] = 0.0
             diag_out[i, 5] = 0.0
             diag_out[i, 6] = 0.0
-            continue
-        pxi, pyi = robots[i, _PX], robots[i, _PY]
-        vxi, vyi = robots[i, _VX], robots[i, _VY]
-        c, s = robots[i, _COS], robots[i, _SIN]
-        axi, ayi = robots[i, _AX], robots[i, _AY]
+
+    rows = np.empty((16 + obstacles.shape[0], ROW_WIDTH))
+    for si in range(n_ok):
+        i = order[si]
+        un_r, un_l = u_nom[2 * i], u_nom[2 * i + 1]
+        scale = 1.0 + abs(un_r) + abs(un_l) + limit
+        satisfied_tol = SATISFIED_TOL * scale
+        active_tol = ACTIVE_TOL * scale
+        if limit > 0.0:
+            xr = min(max(un_r, -limit), limit)
+            xl = min(max(un_l, -limit), limit)
+        else:
+            xr, xl = un_r, un_l
+        pxi, pyi = grid[si, _PX], grid[si, _PY]
+        vxi, vyi = grid[si, _VX], grid[si, _VY]
+        c, s = grid[si, _COS], grid[si, _SIN]
+        axi, ayi = grid[si, _AX], grid[si, _AY]
         k = 0
-        for cy in range(max(iy[i] - 1, 0), min(iy[i] + 2, ny)):
-            for cx in range(max(ix[i] - 1, 0), min(ix[i] + 2, nx)):
-                cc = cx + nx * cy
-                for idx in range(start[cc], start[cc + 1]):
-                    j = order[idx]
-                    if j == i:
-                        continue
-                    rx = pxi - robots[j, _PX]
-                    ry = pyi - robots[j, _PY]
-                    if rx * rx + ry * ry > sensing2:
-                        continue
-                    if k == rows.shape[0]:
-                        rows = _grow(rows)
-                    rows[k, 0], rows[k, 1], rows[k, 2], rows[k, 3] = barrier_row(
-                        rx, ry, vxi - robots[j, _VX], vyi - robots[j, _VY], pair_d, 0.5,
-                        c, s, axi, ayi, a_v, a_w, arm, k1, k0, dv, dw,
-                    )  # fmt: skip
-                    k += 1
-        for o in range(m):
+        tight = 0
+        violated = False
+        h_min = math.inf
+        cxi, cyi = ix[i], iy[i]
+        for cy in range(max(cyi - 1, 0), min(cyi + 2, ny)):
+            first = start[max(cxi - 1, 0) + nx * cy]
+            last = start[min(cxi + 1, nx - 1) + nx * cy + 1]
+            for t in range(first, last):
+                rx = pxi - grid[t, _PX]
+                ry = pyi - grid[t, _PY]
+                if rx * rx + ry * ry > sensing2 or t == si:
+                    continue
+                if k == rows.shape[0]:
+                    rows = _grow(rows)
+                ar, al, b, h = barrier_row(
+                    rx, ry, vxi - grid[t, _VX], vyi - grid[t, _VY], pair_d, 0.5,
+                    c, s, axi, ayi, a_v, a_w, arm, k1, k0, dv, dw,
+                )  # fmt: skip
+                rows[k, 0], rows[k, 1], rows[k, 2], rows[k, 3] = ar, al, b, h
+                k += 1
+                h_min = min(h_min, h)
+                # the row at the clipped nominal, on the scale of a unit row
+                # (|a|_1 >= |a|_2: at most sqrt(2) looser than solve_torque_qp's test)
+                res = ar * xr + al * xl - b
+                size = abs(ar) + abs(al)
+                if res < -satisfied_tol * size:
+                    violated = True
+                elif res <= active_tol * size:
+                    tight += 1
+        cc = cxi + nx * cyi
+        for idx in range(o_start[cc], o_start[cc + 1]):
+            o = o_index[idx]
             rx = pxi - obstacles[o, 0]
             ry = pyi - obstacles[o, 1]
             reach = obstacles[o, 2] + sensing
@@ -516,31 +601,46 @@ def filter_torques(u_nom, state, obstacles, params, u_out, diag_out):
                 continue
             if k == rows.shape[0]:
                 rows = _grow(rows)
-            rows[k, 0], rows[k, 1], rows[k, 2], rows[k, 3] = barrier_row(
+            ar, al, b, h = barrier_row(
                 rx, ry, vxi, vyi, obstacles[o, 2] + obstacle_d, 1.0,
                 c, s, axi, ayi, a_v, a_w, arm, k1, k0, dv, dw,
             )  # fmt: skip
+            rows[k, 0], rows[k, 1], rows[k, 2], rows[k, 3] = ar, al, b, h
             k += 1
-        h_min = math.inf
-        for r in range(k):
-            h_min = min(h_min, rows[r, 3])
+            h_min = min(h_min, h)
+            res = ar * xr + al * xl - b
+            size = abs(ar) + abs(al)
+            if res < -satisfied_tol * size:
+                violated = True
+            elif res <= active_tol * size:
+                tight += 1
         constraints = k
-        k, bad = _normalize_rows(rows, k)
-        ur, ul, feasible = solve_torque_qp(rows, k, un_r, un_l, limit, 0.0)
+        bad = False
+        feasible = True
         shift = 0.0
-        if not feasible:
-            ur, ul, shift = least_violation_torques(rows, k, un_r, un_l, limit)
-        if limit > 0.0:  # inside the limits even by rounding
-            ur = min(max(ur, -limit), limit)
-            ul = min(max(ul, -limit), limit)
-        scale = 1.0 + abs(un_r) + abs(un_l) + limit
+        if not violated:  # the clipped nominal satisfies every row: it is the optimum
+            ur, ul = xr, xl
+            active = tight
+            if limit > 0.0:
+                active += (abs(abs(ur) - limit) <= active_tol) + (
+                    abs(abs(ul) - limit) <= active_tol
+                )
+        else:
+            k, bad = _normalize_rows(rows, k)
+            ur, ul, feasible = solve_torque_qp(rows, k, un_r, un_l, limit, 0.0)
+            if not feasible:
+                ur, ul, shift = least_violation_torques(rows, k, un_r, un_l, limit)
+            if limit > 0.0:  # inside the limits even by rounding
+                ur = min(max(ur, -limit), limit)
+                ul = min(max(ul, -limit), limit)
+            active = count_active(rows, k, ur, ul, limit, shift, scale)
         u_out[2 * i] = ur
         u_out[2 * i + 1] = ul
         diag_out[i, 0] = 1.0 if (ur != un_r or ul != un_l) else 0.0
         diag_out[i, 1] = math.sqrt((ur - un_r) ** 2 + (ul - un_l) ** 2)
         diag_out[i, 2] = h_min
         diag_out[i, 3] = 1.0 if (bad or not feasible) else 0.0
-        diag_out[i, 4] = float(count_active(rows, k, ur, ul, limit, shift, scale))
+        diag_out[i, 4] = float(active)
         diag_out[i, 5] = float(constraints)
         diag_out[i, 6] = shift
 
