@@ -15,9 +15,10 @@ robot moving at about 1 m/s, it times (best of 15 repeats, CPU time, in this pro
   (`fused_rk2_state` + `fused_rk2_hold`, `simulation.integrator: fused_rk2`) and the two
   derivative evaluations of Drake's RK2 (`plant_derivatives_step` x 2);
 * with ``--simulate S`` (default 1 s; 0 = off), the whole simulation's marginal CPU per
-  tick (`simulate` of S and 2 S simulated seconds, fused_rk2, the difference over S
-  seconds of ticks: the allocation and the set-up cancel) of grid_300 (N <= 300, the
-  grid cut to N robots) or wedge_1000, to put the kernel against the whole tick.
+  tick (`simulate` of S and 3 S simulated seconds, each the better of two, fused_rk2,
+  the difference over 2 S seconds of ticks: the allocation and the set-up cancel) of
+  grid_300 (N <= 300, the grid cut to N robots) or wedge_1000, to put the kernel
+  against the whole tick.
 
 Prints a Markdown table, writes JSON atomically (default
 analysis/results/safety_filter_benchmark.json) and appends a dated section to
@@ -28,7 +29,6 @@ sim" counts the kernel alone; the filter block's Drake callback adds its own cos
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import os
 import time
 from collections.abc import Callable
@@ -167,19 +167,22 @@ def simulation_us_per_tick(n: int, seconds: float) -> dict:
     name = "wedge_1000" if n == 1000 else "grid_300"
     cpu = {}
     load0 = _load()
-    for duration in (seconds, 2 * seconds):
+    for duration in (seconds, 3 * seconds):
         s = load_scenario(name)
         s.formation.num_robots = n
         s.simulation.duration = duration
         s.simulation.integrator = "fused_rk2"
         built = build_diagram(s)
-        c0 = time.process_time()
-        simulate(built)
-        cpu[duration] = time.process_time() - c0
-    ticks = round(seconds * s.controller.rate_hz)
+        best = float("inf")
+        for _ in range(2):  # the better of two: the set-up's noise is what cancels
+            c0 = time.process_time()
+            simulate(built)
+            best = min(best, time.process_time() - c0)
+        cpu[duration] = best
+    ticks = round(2 * seconds * s.controller.rate_hz)
     return {
         "scenario": name,
-        "us_per_tick": (cpu[2 * seconds] - cpu[seconds]) / ticks * 1e6,
+        "us_per_tick": (cpu[3 * seconds] - cpu[seconds]) / ticks * 1e6,
         "cpu_s": {str(k): v for k, v in cpu.items()},
         "load": [load0, _load()],
     }
@@ -271,7 +274,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"N={n:5d} {shape:5s} rows/robot {r['rows_per_robot']:5.1f}  filter cruise "
                 f"{r['filter_cruise_us']:8.1f} us  pushed {r['filter_pushed_us']:8.1f} us "
                 f"(moved {100 * r['filter_pushed_intervened_share']:3.0f} %)  fused plant "
-                f"{r['plant_fused_rk2_us']:7.1f} us  ratio {r['filter_pushed_over_fused_plant']:5.2f}",
+                f"{r['plant_fused_rk2_us']:7.1f} us  "
+                f"ratio {r['filter_pushed_over_fused_plant']:5.2f}",
                 flush=True,
             )
     if args.simulate > 0:

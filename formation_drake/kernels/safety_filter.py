@@ -532,7 +532,9 @@ def filter_torques(u_nom, state, obstacles, params, u_out, diag_out):
     n_ok = order.shape[0]
     grid = np.empty((n_ok, 8))
     for t in range(n_ok):
-        grid[t] = robots[order[t]]
+        j = order[t]
+        for q in range(8):
+            grid[t, q] = robots[j, q]
     for i in range(n):
         if not ok[i]:
             u_out[2 * i] = u_nom[2 * i]
