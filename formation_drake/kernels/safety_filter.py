@@ -402,11 +402,9 @@ def cell_list(
 
 
 @register_jitable
-def _grow(rows: np.ndarray) -> np.ndarray:
-    """rows with twice the capacity, the old rows copied."""
-    bigger = np.empty((2 * rows.shape[0], ROW_WIDTH))
-    bigger[: rows.shape[0]] = rows
-    return bigger
+def _grow(rows: np.ndarray, need: int) -> np.ndarray:
+    """An empty row table for at least `need` rows (twice that, to grow rarely)."""
+    return np.empty((max(2 * need, 2 * rows.shape[0]), ROW_WIDTH))
 
 
 @register_jitable
@@ -568,16 +566,21 @@ def filter_torques(u_nom, state, obstacles, params, u_out, diag_out):
         violated = False
         h_min = math.inf
         cxi, cyi = ix[i], iy[i]
-        for cy in range(max(cyi - 1, 0), min(cyi + 2, ny)):
-            first = start[max(cxi - 1, 0) + nx * cy]
-            last = start[min(cxi + 1, nx - 1) + nx * cy + 1]
-            for t in range(first, last):
+        cy0, cy1 = max(cyi - 1, 0), min(cyi + 2, ny)
+        cx0, cx1 = max(cxi - 1, 0), min(cxi + 1, nx - 1)
+        cc = cxi + nx * cyi
+        # room for every candidate, made before the scans (no reallocation inside them)
+        need = o_start[cc + 1] - o_start[cc]
+        for cy in range(cy0, cy1):
+            need += start[cx1 + nx * cy + 1] - start[cx0 + nx * cy]
+        if need > rows.shape[0]:
+            rows = _grow(rows, need)
+        for cy in range(cy0, cy1):
+            for t in range(start[cx0 + nx * cy], start[cx1 + nx * cy + 1]):
                 rx = pxi - grid[t, _PX]
                 ry = pyi - grid[t, _PY]
                 if rx * rx + ry * ry > sensing2 or t == si:
                     continue
-                if k == rows.shape[0]:
-                    rows = _grow(rows)
                 ar, al, b, h = barrier_row(
                     rx, ry, vxi - grid[t, _VX], vyi - grid[t, _VY], pair_d, 0.5,
                     c, s, axi, ayi, a_v, a_w, arm, k1, k0, dv, dw,
@@ -593,7 +596,6 @@ def filter_torques(u_nom, state, obstacles, params, u_out, diag_out):
                     violated = True
                 elif res <= active_tol * size:
                     tight += 1
-        cc = cxi + nx * cyi
         for idx in range(o_start[cc], o_start[cc + 1]):
             o = o_index[idx]
             rx = pxi - obstacles[o, 0]
@@ -601,8 +603,6 @@ def filter_torques(u_nom, state, obstacles, params, u_out, diag_out):
             reach = obstacles[o, 2] + sensing
             if rx * rx + ry * ry > reach * reach:
                 continue
-            if k == rows.shape[0]:
-                rows = _grow(rows)
             ar, al, b, h = barrier_row(
                 rx, ry, vxi, vyi, obstacles[o, 2] + obstacle_d, 1.0,
                 c, s, axi, ayi, a_v, a_w, arm, k1, k0, dv, dw,
