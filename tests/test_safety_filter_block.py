@@ -229,8 +229,8 @@ def test_cbf_gets_the_plant_model_robot_and_limits(standin_kernel) -> None:
     # |d_R + d_L| <= 2 scale, |d_R - d_L| <= 2 scale: delta = 2 scale g.
     assert values["delta_v_max"] == pytest.approx(2 * 0.5 * k.g_v, rel=1e-15)
     assert values["delta_w_max"] == pytest.approx(2 * 0.5 * k.g_w, rel=1e-15)
-    # Centres kept 2 x 0.225 + 0.05 apart (larger than the safety distance 0.3).
-    assert values["robot_distance"] == pytest.approx(0.5, rel=1e-15)
+    # Centres kept the safety distance 0.3 m + robot_margin 0.05 m apart.
+    assert values["robot_distance"] == pytest.approx(0.35, rel=1e-15)
 
 
 # -------------------------------------------------------------------- in the closed loop

@@ -27,11 +27,11 @@ class CbfConfig:
 
     # l: distance of the controlled point ahead of the axle [m] (the Robotarium's
     # "projection distance"); the body stays clear when this point keeps l more.
-    lookahead: float = field(default=0.1, metadata=searchable(0.02, 0.5))
+    lookahead: float = field(default=0.05, metadata=searchable(0.02, 0.5))
     # Clearance kept beyond an obstacle's influence radius plus robot.footprint_radius [m].
     obstacle_margin: float = field(default=0.05, metadata=searchable(0.0, 0.5))
-    # Clearance kept between two robots' centres beyond the larger of twice
-    # robot.footprint_radius and allocation.safety_distance [m].
+    # Clearance kept between two robots' centres beyond allocation.safety_distance (the
+    # distance the safety metrics hold them to) [m].
     robot_margin: float = field(default=0.05, metadata=searchable(0.0, 0.5))
     # lam: rate of the exponential barrier h'' + 2 lam h' + lam^2 h >= 0 [1/s]; larger
     # lets robots come closer faster before the filter acts (and leaves the chattering
@@ -103,8 +103,7 @@ def kernel_values(s: object, config: CbfConfig) -> dict[str, float]:
         "lookahead": float(config.lookahead),
         "footprint_radius": rho,
         "obstacle_margin": float(config.obstacle_margin),
-        "robot_distance": max(2.0 * rho, float(s.allocation.safety_distance))
-        + float(config.robot_margin),
+        "robot_distance": float(s.allocation.safety_distance) + float(config.robot_margin),
         "lam": lam,
         "sensing_radius": float(config.sensing_radius),
         "torque_limit": limit if math.isfinite(limit) else 0.0,
