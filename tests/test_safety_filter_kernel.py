@@ -464,7 +464,7 @@ def test_closed_loop_keeps_a_robot_outside_an_obstacle_it_is_driven_at(offset) -
 
 def test_closed_loop_keeps_two_robots_driven_at_each_other_apart() -> None:
     # closing at 2 m/s: the default sensing radius 1.5 m meets docs/safety.md's rule
-    # R >= v/lam + sqrt((v/lam)^2 + D^2) = 1.5 m (lam = 3/s, D = 0.5 m), so each robot
+    # R >= v/lam + sqrt((v/lam)^2 + D^2) = 1.44 m (lam = 3/s, D = 0.4 m), so each robot
     # sees the other while h' + lam h >= 0 still holds
     params = make_params()
     safety = dict(zip(sf.PARAMS, params, strict=True))["robot_distance"]

@@ -10,9 +10,17 @@ satisfies them (the limits against the barriers), the least-violation fallback
 (`least_violation_torques`) is taken and counted. Nothing runs in Python per robot.
 
 The elemental laws (`barrier_row`, `solve_torque_qp`, `least_violation_torques`,
-`cell_list`) are `register_jitable`: compiled into the kernel, plain Python when called
-from `filter_torques.py_func`, the readable reference (tests/test_safety_filter_kernel.py
-holds the two equal to 1e-12).
+`cell_list`, `obstacle_cells`) are `register_jitable`: compiled into the kernel, plain
+Python when called from `filter_torques.py_func`, the readable reference
+(tests/test_safety_filter_kernel.py holds the two equal to 1e-12). `solve_torque_qp_step`
+(one QP on given rows) and `neighbour_lists` (the cell list's neighbour sets) expose the
+same code to the tests. `DEFAULTS` holds suggested values of the filter's own
+parameters (docs/safety.md, "Parameters").
+
+Cost per tick: O(N + cells) for the cell list, O(K) per robot when the clipped nominal
+satisfies its K rows, O(K^2) at worst per robot whose QP moves (docs/safety.md, "The
+solver"); no allocation per robot (one row table, grown only for a robot with more
+candidates than it holds).
 
 Interface (the caller builds `params` by name from `PARAMS` and reads `diag_out` by
 the names of `DIAGNOSTICS`)::
@@ -118,6 +126,8 @@ SATISFIED_TOL = 1e-12
 PARALLEL_TOL = 1e-12
 CROSSING_TOL = 1e-9
 ACTIVE_TOL = 1e-9
+# Width (relative to 1 + s) at which the fallback's bisection on s stops.
+LEAST_VIOLATION_TOL = 1e-9
 
 
 @register_jitable
@@ -283,7 +293,7 @@ def least_violation_torques(
     for which some torque pair inside the box is within distance s of every barrier
     half-plane (unit rows: a.u >= b - s), found by bisection on the feasibility of
     `solve_torque_qp` from s = the largest violation of the clipped nominal (feasible
-    there) down to a relative width of 1e-12; the answer is that QP's solution at the
+    there) down to a width of 1e-9 (1 + s); the answer is that QP's solution at the
     feasible end. Finite for finite rows.
 
     Returns:
@@ -304,7 +314,7 @@ def least_violation_torques(
     if not ok:  # only by rounding: the clipped nominal itself is within s_hi
         return xr, xl, s_hi
     for _ in range(200):
-        if s_hi - s_lo <= 1e-12 * (1.0 + s_hi):
+        if s_hi - s_lo <= LEAST_VIOLATION_TOL * (1.0 + s_hi):
             break
         mid = 0.5 * (s_lo + s_hi)
         ur, ul, ok = solve_torque_qp(rows, k, un_r, un_l, limit, mid)
