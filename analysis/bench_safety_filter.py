@@ -200,17 +200,26 @@ def markdown(results: dict) -> str:
         "`python -m analysis.bench_safety_filter` (`safety_filter_benchmark.json`): CPU "
         "us per tick, best of 15 repeats, all in one process. Formations at the shipped "
         "scenarios' spacing, 12 obstacles, default filter parameters (sensing radius "
-        "1.5 m). cruise: small nominal torques (robots near an obstacle move); pushed: "
-        "every robot driven forward at 16 N m (most QPs move).",
+        "1.5 m, robust term on). cruise: small nominal torques; pushed: every robot "
+        "driven forward at 16 N m (most QPs move). 'moved' is the share of robots whose "
+        "torque the filter changed, 'fallback' the share on the least-violation "
+        "fallback (about 30 QP solves each). The wedge 0.5 m apart sits at its pair "
+        "barrier with the robust term (D = 0.4 m between look-ahead points, h = 0.09 "
+        "m^2): nearly every robot moves even when cruising and a few percent are "
+        "squeezed between two neighbours into the fallback, which is why it costs "
+        "more per robot than the grid with more rows.",
         "",
-        "| N | formation | rows/robot | filter cruise | filter pushed | moved (pushed) | "
-        "fused RK2 plant | RK2 derivatives | cruise / plant | pushed / plant |",
-        "| --- " * 10 + "|",
+        "| N | formation | rows/robot | filter cruise | moved, fallback (cruise) | "
+        "filter pushed | moved (pushed) | fused RK2 plant | RK2 derivatives | "
+        "cruise / plant | pushed / plant |",
+        "| --- " * 11 + "|",
     ]
     for r in results["rows"]:
         lines.append(
             f"| {r['num_robots']} | {r['shape']} {r['spacing_m']:g} m | "
             f"{r['rows_per_robot']:.1f} | {r['filter_cruise_us']:.1f} | "
+            f"{100 * r['filter_cruise_intervened_share']:.1f} %, "
+            f"{100 * r['filter_cruise_infeasible_share']:.1f} % | "
             f"{r['filter_pushed_us']:.1f} | {100 * r['filter_pushed_intervened_share']:.0f} % | "
             f"{r['plant_fused_rk2_us']:.1f} | {r['plant_rk2_derivatives_us']:.1f} | "
             f"{r['filter_cruise_over_fused_plant']:.2f} | "

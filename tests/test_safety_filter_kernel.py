@@ -615,3 +615,16 @@ def test_obstacles_outside_the_robots_box_are_found_and_bad_ones_ignored() -> No
     assert near[:, 0].sum() >= 1 and near[:, 1].sum() >= 1 and not near[:, 2].any()
     assert near[:, 3].all()
     assert diag[:, COL["constraints"]].tolist() == near.sum(axis=1).tolist()
+
+
+def test_the_output_may_be_the_nominal_array_itself() -> None:
+    # each robot reads only its own nominal pair before writing its own output
+    rng = np.random.default_rng(4)
+    states, obstacles = random_robots(rng, 30, 3.0)
+    u_nom = rng.normal(0.0, 3.0, 60)
+    params = make_params(torque_limit=2.5)
+    u, diag = run_filter(u_nom, states.reshape(-1), obstacles, params)
+    inplace, diag2 = u_nom.copy(), np.empty_like(diag)
+    sf.filter_torques(inplace, states.reshape(-1), obstacles, params, inplace, diag2)
+    assert inplace.tolist() == u.tolist() and diag2.tolist() == diag.tolist()
+    assert diag[:, COL["intervened"]].sum() > 5

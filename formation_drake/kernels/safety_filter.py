@@ -31,8 +31,11 @@ the names of `DIAGNOSTICS`)::
     state      (5N,)   robot-major [x, y, theta, v, w] (docs/equations.md, "Plant")
     obstacles  (M, 3)  [x, y, radius] per obstacle [m] (M may be 0)
     params     (P,)    in the order of PARAMS (units there)
-    u_out      (2N,)   written: the filtered wheel torques [N m]
+    u_out      (2N,)   written: the filtered wheel torques [N m]; may be u_nom itself
     diag_out   (N, len(DIAGNOSTICS)) written: per-robot diagnostics of this tick
+
+All arrays are C-contiguous float64 (`np.ascontiguousarray` a strided view first); no
+obstacles is an array of shape (0, 3).
 
 PARAMS (units; the values a caller should refuse):
 
