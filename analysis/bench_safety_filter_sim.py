@@ -1,7 +1,7 @@
 """What the cbf safety filter costs a simulation: wall time with / without it against N.
 
     python -m analysis.bench_safety_filter_sim [--sizes 100 300 1000] [--duration 5]
-        [--repeats 2] [--out analysis/results/safety_filter_benchmark.json]
+        [--repeats 2] [--out analysis/results/safety_filter_sim_benchmark.json]
 
 For N = 100, 300 and 1000: grid_300 with N robots (a block of robots 1 m apart, 3 m
 behind their slots, on a gentle curve), simulated without a filter and with
@@ -35,7 +35,7 @@ from formation_drake.atomic_io import write_json
 # points ahead of the axles: there it would push the formation apart at every tick).
 SCENARIOS = {100: ("grid_300", 100), 300: ("grid_300", None), 1000: ("grid_300", 1000)}
 TARGETS = {100: 1.3, 300: 1.5, 1000: 2.0}
-DEFAULT_OUT = Path(__file__).parent / "results" / "safety_filter_benchmark.json"
+DEFAULT_OUT = Path(__file__).parent / "results" / "safety_filter_sim_benchmark.json"
 
 
 def scenario(n: int, duration: float, with_filter: bool):
