@@ -105,6 +105,7 @@ def _fmt(x: float, spec: str = ".3g") -> str:
 
 def markdown(results: dict[str, list[dict]], seeds: int) -> str:
     """The section of REPORT.md."""
+    ran = sorted({r["controller"] for rows in results.values() for r in rows})
     lines = [
         SECTION_TITLE,
         "",
@@ -118,6 +119,9 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
         "(position) is the paper's comprehensive position index (10^-4 m, mean over "
         "robots, mean over seeds), and the difference is with minus without, its 95 % t "
         "interval and the paired t-test's p.",
+        "",
+        f"Controllers in this run: {', '.join(ran)} (the command's default is fsmc, smc and "
+        "the user block examples/kanayama.py; `--controllers` chooses).",
         "",
     ]
     for scenario, rows in results.items():
