@@ -385,11 +385,14 @@ def _go_to(state: np.ndarray, goal: np.ndarray) -> np.ndarray:
     return np.column_stack([(u_s + u_d) / 2, (u_s - u_d) / 2]).reshape(-1)
 
 
-def closed_loop(state, goal, obstacles, params, filtered, t_end=6.0, dt=1e-3, sub=2):
+def closed_loop(
+    state, goal, obstacles, params, filtered, t_end=6.0, dt=1e-3, sub=2, disturbance=None
+):
     """A run at 1 kHz (torque held over the tick, RK4 sub-steps) under the worst disturbance.
 
     The disturbance pushes every robot forward at delta_v_max and turns it at
-    +-delta_w_max (a square wave): the bounds the robust term assumes. Returns, at
+    +-delta_w_max (a square wave): the bounds the robust term assumes, unless
+    `disturbance` gives other (delta_v, delta_w) amplitudes. Returns, at
     every sub-step, the smallest obstacle barrier h and body clearance
     |c - o| - r_o - rho (c = (x, y)), the pair barrier and the centres' distance of
     robots 0 and 1, and the final state.
@@ -418,8 +421,9 @@ def closed_loop(state, goal, obstacles, params, filtered, t_end=6.0, dt=1e-3, su
             log["intervened"].append(diag[:, COL["intervened"]].sum())
         else:
             u[:] = u_nom
-        d_s = P["delta_v_max"] / COEFFS.g_v
-        d_d = math.copysign(P["delta_w_max"], math.sin(7 * t)) / COEFFS.g_w
+        dv, dw = disturbance or (P["delta_v_max"], P["delta_w_max"])
+        d_s = dv / COEFFS.g_v
+        d_d = math.copysign(dw, math.sin(7 * t)) / COEFFS.g_w
         d = np.tile([(d_s + d_d) / 2, (d_s - d_d) / 2], n)
         h = dt / sub
         for _ in range(sub):
@@ -460,6 +464,18 @@ def test_closed_loop_keeps_a_robot_outside_an_obstacle_it_is_driven_at(offset) -
         assert end[0] > 3.0
     else:  # head-on it holds it at the barrier
         assert log["h_obstacle"].min() < 0.05
+
+
+def test_without_the_robust_term_the_disturbance_pushes_it_through_the_barrier() -> None:
+    # the same head-on run, the filter told of no disturbance: held at the barrier, the
+    # forward push of 0.5 m/s^2 that the nominal condition does not see drives h below 0
+    params = make_params(delta_v_max=0.0, delta_w_max=0.0)
+    start = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
+    log, _ = closed_loop(
+        start, np.array([[6.0, 0.0]]), [[3.0, 0.0, 0.3]], params, filtered=True,
+        t_end=3.5, disturbance=(0.5, 5.13),
+    )  # fmt: skip
+    assert log["h_obstacle"].min() < -0.01
 
 
 def test_closed_loop_keeps_two_robots_driven_at_each_other_apart() -> None:
