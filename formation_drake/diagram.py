@@ -12,7 +12,12 @@ import sys
 from pathlib import Path
 
 from formation_drake.errors import ArgumentParser, UserError, cli_entry
-from formation_drake.registry import CONTROLLER_HELP, PLANT_HELP, builtin_names
+from formation_drake.registry import (
+    CONTROLLER_HELP,
+    PLANT_HELP,
+    add_safety_filter_argument,
+    builtin_names,
+)
 from formation_drake.report.diagram_render import STYLES
 
 
@@ -46,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--plant", metavar="BLOCK", help=PLANT_HELP.format(names=", ".join(builtin_names("plant")))
     )
+    add_safety_filter_argument(p)
     p.add_argument(
         "--style",
         choices=STYLES,
@@ -79,16 +85,24 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from formation_drake.blocks import BlockSpec
     from formation_drake.builder import build_diagram
-    from formation_drake.registry import parse_block_spec, resolve_option
+    from formation_drake.registry import (
+        parse_block_spec,
+        resolve_option,
+        safety_filter_overrides,
+    )
     from formation_drake.report.diagram_render import write_diagram
-    from formation_drake.scenario import apply_block_spec, load_scenario
+    from formation_drake.scenario import apply_block_spec, apply_override, load_scenario
 
     given = parse_block_spec(args.controller, "--controller") if args.controller else None
     if given is not None:
         resolve_option("--controller", "controller", given.name)
     if args.plant:
         resolve_option("--plant", "plant", args.plant)
+    filters = safety_filter_overrides(args.safety_filter)
     scenarios = [load_scenario(name) for name in args.scenario]
+    for s in scenarios:
+        for key, value in filters:
+            apply_override(s, key, value)
     jobs = []
     for s in scenarios:
         if args.every_controller:

@@ -415,7 +415,7 @@ def test_the_option_is_an_override() -> None:
         safety_filter_overrides("fsmc")
 
 
-@pytest.mark.parametrize("verb", ["run", "compare", "sweep", "tune"])
+@pytest.mark.parametrize("verb", ["run", "compare", "sweep", "tune", "diagram"])
 def test_every_verb_takes_the_option(verb: str) -> None:
     import importlib
 

@@ -419,7 +419,7 @@ def signal_flow(diagram: Diagram, num_robots: int | None = None) -> SignalFlow:
             b: 5 if k == 4 and role[b] != "safety_filter" and b not in ahead else k
             for b, k in stage.items()
         }
-        titles[4], titles[5] = "torque mix and safety filter", STAGES[4]
+        titles[4], titles[5] = "torque mix and safety filter", "actuation, plant and disturbance"
     if num_robots is None and plant is not None:
         sizes = [g.size for g in shown if g.src == plant and g.src_port in state_ports]
         if sizes and sizes[0] and sizes[0] % 5 == 0:
