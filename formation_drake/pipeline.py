@@ -160,8 +160,8 @@ def _planned_extent(s: Scenario, built: BuiltDiagram) -> np.ndarray:
         leader + reach,
         leader - reach,
     ]
-    if s.allocation.obstacles:
-        pts.append(np.asarray(s.allocation.obstacles, dtype=float)[:, :2])
+    if s.world.obstacles:
+        pts.append(np.asarray(s.world.obstacles, dtype=float)[:, :2])
     return np.vstack(pts)
 
 
@@ -221,7 +221,7 @@ def start_run(
     built = build_diagram(s, meshcat=mc)
     viz = built.systems.get("meshcat_visualizer")
     if viz is not None:
-        viz.draw_obstacles(s.allocation.obstacles, obstacle_ring_margin(s))
+        viz.draw_obstacles(s.world.obstacles, obstacle_ring_margin(s))
         viz.draw_state(built.initial_state)
         viz.frame(_planned_extent(s, built), min_slot_spacing(built.slots))
     tuner = None
@@ -334,7 +334,9 @@ def save_results(run: Run) -> None:
     s, result, built = run.s, run.result, run.built
     limits = torque_limits(s, built.plant)
     run.torque = applied_torque(result.logs, limits, result.tracking_start)
-    run.verdict = run_verdict(result.metrics, run.torque, tuple(s.metrics.settle_band))
+    run.verdict = run_verdict(
+        result.metrics, run.torque, tuple(s.metrics.settle_band), result.safety_filter
+    )
     extra: dict = {}
     viz = built.systems.get("meshcat_visualizer")
     if run.mc is not None and viz is not None and viz.reduction_note():

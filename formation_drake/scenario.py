@@ -26,6 +26,10 @@ from formation_drake.yaml_numbers import load_yaml
 __all__ = ["POSITION_LAWS", "PositionLoopConfig"]  # re-exported: the position loop's config
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
+# The scenario sections that name a block and hold its params as YAML gives them.
+BLOCK_SECTIONS = ("controller", "plant", "safety_filter")
+# A safety_filter name that means no filter (as an empty name or null does).
+NO_SAFETY_FILTER = "none"
 DETOURS = ("padded", "paper")
 
 
@@ -81,8 +85,7 @@ class AllocationConfig:
     speed: float = 2.0
     # Two robots closer than this at the same time collide [m].
     safety_distance: float = 0.3
-    # Obstacles [x, y, influence_radius] [m] (paper: influence radius 0.04 m).
-    obstacles: list[list[float]] = field(default_factory=list)
+    # (The obstacles are the world's: world.obstacles.)
     # Eq. (2) detours: padded (around influence radius + robot.footprint_radius +
     # obstacle_margin; a deviation, docs/allocation.md) | paper (Eq. (2) literally: around
     # the influence radius, so the robot's centre grazes the obstacle's edge).
@@ -92,6 +95,19 @@ class AllocationConfig:
     obstacle_margin: float = 0.3
     # Target points beyond the formation's slots [x, y] [m] (M >= N targets in all).
     extra_targets: list[list[float]] = field(default_factory=list)
+
+
+@dataclass
+class WorldConfig:
+    """What the robots move among: the obstacles every part of a run sees (docs/safety.md).
+
+    Allocation plans its Eq. (2) detours around them, the safety metrics measure the
+    clearance to them, a safety filter keeps the robots out of them, and the figures and
+    the replay draw them.
+    """
+
+    # Obstacles [x, y, influence_radius] [m] (paper: influence radius 0.04 m).
+    obstacles: list[list[float]] = field(default_factory=list)
 
 
 @dataclass
@@ -119,6 +135,21 @@ class PlantConfig:
     # plant block name (entry point, package.module:factory, path/to/file.py[:factory]).
     name: str = "wheeled"
     # The plant block's parameters, checked against its config dataclass.
+    params: dict = field(default_factory=dict)
+
+
+@dataclass
+class SafetyFilterConfig:
+    """The safety filter block between the controller and the plant (docs/safety.md).
+
+    Absent, null or an empty name: no filter, the controller's torques go to the plant.
+    """
+
+    # The filter block (formation_drake.registry): the built-in cbf (barrier
+    # certificates, docs/safety.md "Safety filter"); or an entry point name,
+    # package.module:factory, path/to/file.py[:factory]. "" (or none): no filter.
+    name: str = ""
+    # The filter's parameters, checked against its config dataclass.
     params: dict = field(default_factory=dict)
 
 
@@ -223,12 +254,14 @@ class Scenario:
     name: str = "unnamed"
     description: str = ""
     robot: RobotParams = field(default_factory=RobotParams)
+    world: WorldConfig = field(default_factory=WorldConfig)
     leader: LeaderConfig = field(default_factory=LeaderConfig)
     formation: FormationConfig = field(default_factory=FormationConfig)
     initial: InitialConfig = field(default_factory=InitialConfig)
     allocation: AllocationConfig = field(default_factory=AllocationConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
+    safety_filter: SafetyFilterConfig = field(default_factory=SafetyFilterConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
@@ -249,10 +282,13 @@ MOVED_FIELDS = {
     "controller.command_filter_hz": "controller.params.command_filter_hz",
     "controller.fuzzy": "controller.params.fuzzy",
     "controller.fagntsmc": "controller.params.fagntsmc",
+    # The obstacles belong to the whole run, not to the allocation alone.
+    "allocation.obstacles": "world.obstacles",
 }
 _MOVED_WHY = {
     "randomization": "applied to seeded runs; docs/comparison.md",
     "controller": "a setting of the block controller.name; docs/extending.md",
+    "world": "allocation, safety metrics, safety filter and figures all see them; docs/safety.md",
 }
 
 
@@ -310,11 +346,14 @@ def load_scenario_text(text: str, source: str = "<string>") -> Scenario:
         raw = {}
     if not isinstance(raw, dict):
         raise UserError(f"{source}: a scenario must be a YAML mapping of fields")
+    if "safety_filter" in raw and raw["safety_filter"] is None:
+        del raw["safety_filter"]  # null: no filter
+        text = yaml.safe_dump(raw, sort_keys=False)
     _check_mapping(raw, Scenario, "")
     # A block's params are checked against the block's own config type (validate_scenario),
     # not the scenario's schema: they are kept as YAML gives them.
     params = {}
-    for group in ("controller", "plant"):
+    for group in BLOCK_SECTIONS:
         section = raw.get(group)
         if isinstance(section, dict) and "params" in section:
             section = dict(section)
@@ -373,14 +412,14 @@ def validate_scenario(s: Scenario) -> None:
     )
     _require(a.speed > 0, f"allocation.speed: must be positive, got {a.speed}")
     _require(a.safety_distance >= 0, "allocation.safety_distance: must be >= 0")
-    for i, ob in enumerate(a.obstacles):
+    for i, ob in enumerate(s.world.obstacles):
         _require(
             len(ob) == 3,
-            f"allocation.obstacles[{i}]: expected [x, y, influence_radius], got {len(ob)} values",
+            f"world.obstacles[{i}]: expected [x, y, influence_radius], got {len(ob)} values",
         )
         _require(
             ob[2] > 0,
-            f"allocation.obstacles[{i}]: influence radius must be positive, got {ob[2]:g}",
+            f"world.obstacles[{i}]: influence radius must be positive, got {ob[2]:g}",
         )
     _require(
         a.detour in DETOURS,
@@ -394,6 +433,10 @@ def validate_scenario(s: Scenario) -> None:
     # type; its ports are checked by the builder, which calls its factory.
     block_settings(s, "controller")
     block_settings(s, "plant")
+    if s.safety_filter.name:
+        block_settings(s, "safety_filter")
+    else:
+        _require(not s.safety_filter.params, "safety_filter.params: given without a name")
     _require(c.rate_hz > 0, f"controller.rate_hz: must be positive, got {c.rate_hz}")
     _require(s.disturbance.scale >= 0, "disturbance.scale: must be >= 0")
     e = s.environment
@@ -433,7 +476,7 @@ def block_settings(s: Scenario, group: str) -> object:
 
     Args:
         s: the scenario.
-        group: "controller" or "plant".
+        group: "controller", "plant" or "safety_filter".
 
     Raises:
         UserError: naming ``controller.name`` or ``controller.params.<field>``.
@@ -473,6 +516,9 @@ def apply_block_spec(scenario: Scenario, group: str, spec: BlockSpec) -> None:
         UserError: naming ``controller.name`` or ``controller.params.<field>``.
     """
     section = getattr(scenario, group)
+    if group == "safety_filter" and spec.name == NO_SAFETY_FILTER:
+        section.name, section.params = "", {}
+        return
     base = section.params if same_block(group, section.name, spec.name) else {}
     section.name = spec.name
     section.params = merge(copy.deepcopy(base), copy.deepcopy(dict(spec.params)))
@@ -492,19 +538,22 @@ def apply_override(s: Scenario, dotted: str, value: str) -> None:
         raise UserError(moved)
     parts = dotted.split(".")
     obj: object = s
-    if dotted in ("controller.name", "plant.name"):
+    if dotted in tuple(f"{g}.name" for g in BLOCK_SECTIONS):
         # Another block starts from its own defaults: the params belong to the old one.
         section = getattr(s, parts[0])
         try:
             name = load_yaml(value, ("",))
         except yaml.YAMLError:
             raise UserError(f"{dotted}: cannot parse value {value!r}") from None
+        if parts[0] == "safety_filter" and name in (None, NO_SAFETY_FILTER):
+            section.name, section.params = "", {}
+            return
         _check_value(name, str, dotted)
-        if not same_block(parts[0], section.name, name):
+        if not section.name or not same_block(parts[0], section.name, name):
             section.params = {}
         section.name = name
         return
-    if len(parts) >= 3 and parts[0] in ("controller", "plant") and parts[1] == "params":
+    if len(parts) >= 3 and parts[0] in BLOCK_SECTIONS and parts[1] == "params":
         # A block's parameters are kept as YAML gives them, at any depth
         # (controller.params.fuzzy.linear.q_max); validate_scenario checks them against
         # the block's config type.

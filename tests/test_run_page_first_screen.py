@@ -152,7 +152,7 @@ def test_safety_without_obstacles_says_so_instead_of_n_a() -> None:
     html = safety_html(safety, 1.5)
     assert "n/a m" not in html and "robot n/a" not in html
     assert (
-        "<td>Obstacles</td><td>none in this scenario (allocation.obstacles is empty)</td>" in html
+        "<td>Obstacles</td><td>none in this scenario (world.obstacles is empty)</td>" in html
     )
     assert "robots f5, f6" in html
 
@@ -171,7 +171,7 @@ def test_run_captions_of_a_run_without_obstacles(tmp_path: Path) -> None:
     from formation_drake.report.run_outputs import run_captions
 
     s = load_scenario("grid_300")
-    assert not s.allocation.obstacles
+    assert not s.world.obstacles
     result = SimpleNamespace(
         num_robots=300,
         logs={"t": np.linspace(0.0, 5.0, 11)},

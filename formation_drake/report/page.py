@@ -29,6 +29,8 @@ RUN_FIGURES = ("trajectory.png", "velocity_errors.png", "torque.png", "fuzzy_gai
 # (docs/visualization.md, "Text in figures").
 PAGE_WIDTH = 1200
 FIRST_FIGURE_MAX_HEIGHT = 560
+# The figure of a run with a safety filter (docs/safety.md "What a run says").
+SAFETY_FILTER_FIGURE = "safety_filter.png"
 # The other files of a run folder, linked from its page.
 RUN_DATA_FILES = (
     "metrics.json",
@@ -62,6 +64,11 @@ FIGURE_CAPTIONS = {
     "variables s_v, s_w per robot (robot colours; above 8 robots a shaded 5-95 % band "
     "over robots with its median), dashed grey lines at q_min and q_max, and how often "
     "each rule fired (Eq. (16), Fig. 6).",
+    SAFETY_FILTER_FIGURE: "What the safety filter did: the smallest barrier value h over "
+    "the robots (top; h < 0 means a barrier was violated, the dashed red line is h = 0), "
+    "and below the share of robots whose torques it changed (shaded) with the largest "
+    "change |u - u_nom| over the robots (black line); dotted grey: tracking starts "
+    "(docs/safety.md).",
 }
 
 
@@ -552,7 +559,7 @@ def safety_html(safety: dict, tracking_start: float) -> str:
             (
                 "Minimum obstacle clearance (distance - influence radius - footprint)",
                 f"{_fmt(safety.get('min_obstacle_clearance'))} m (robot "
-                f"{robot('obstacle_worst_robot')}, allocation.obstacles[{int(obstacle)}], "
+                f"{robot('obstacle_worst_robot')}, world.obstacles[{int(obstacle)}], "
                 f"t = {_fmt(safety.get('obstacle_worst_time'))} s)",
             ),
             (
@@ -563,7 +570,7 @@ def safety_html(safety: dict, tracking_start: float) -> str:
             ("Time inside an obstacle", f"{_fmt(safety.get('obstacle_violation_time'))} s"),
         ]
     else:
-        rows.append(("Obstacles", "none in this scenario (allocation.obstacles is empty)"))
+        rows.append(("Obstacles", "none in this scenario (world.obstacles is empty)"))
     if measured("min_robot_distance"):
         rows += [
             (
@@ -850,6 +857,11 @@ def write_run_page(
     ]
     if torque:
         facts.append(("Wheel torque", torque_text(torque)))
+    sf = r.metrics.get("safety_filter")
+    if sf:
+        facts.append(
+            ("Safety filter", safety_filter_text(sf, r.safety_filter, s.safety_filter.params))
+        )
     overview = facts_html(facts)
     # The first screen: the verdict and the torque against its limit, then the figure
     # that answers "did it work", then the notes; the tables follow.
@@ -880,6 +892,25 @@ def write_run_page(
     subtitle = s.description or ""
     outcome = run_outcome(r.metrics, verdict)
     return write_page(out_dir, title, sections, subtitle=subtitle, outcome=outcome)
+
+
+def safety_filter_text(sf: dict, name: str | None, params: dict | None = None) -> str:
+    """One line of what the run's safety filter did (metrics.json's safety_filter group)."""
+    given = describe_params(params or {})
+
+    def num(key: str, fmt: str) -> str:
+        x = sf.get(key)
+        return format(x, fmt) if isinstance(x, int | float) and x == x else "n/a"
+
+    return (
+        f"{name}"
+        + (f" (params {given})" if given else "")
+        + f": acted in {num('intervened_share', '.1%')} of the control samples; "
+        f"|u - u_nom| mean {num('mean_correction', '.3g')}, largest "
+        f"{num('max_correction', '.3g')} N m; smallest barrier value "
+        f"{num('min_barrier', '.3g')}; infeasible in {num('infeasible_samples', 'g')} "
+        f"samples; {num('time_per_tick_us', '.1f')} us per tick"
+    )
 
 
 def write_comparison_page(

@@ -9,6 +9,7 @@ the rest. Files of a run folder, each written atomically, index.html last:
     velocity_errors.png  paper Fig. 8/9
     torque.png           the applied wheel torque per robot over time, with its limit
     fuzzy_gain.png       q_v(t), q_w(t) and the sliding variables (fsmc only)
+    safety_filter.png    the filter's smallest barrier value and action (with a filter)
     diagram.dot/.svg     the closed loop in the layout of Fig. 4/6 (SVG with Graphviz)
     replay.html          the recorded Meshcat animation (unless meshcat is off)
     index.html           the page that shows all of the above (report/page.py)
@@ -28,14 +29,20 @@ from formation_drake.errors import UserError, raise_if_terminated, say
 from formation_drake.pipeline import Run, allocation_text, min_slot_spacing, obstacle_ring_margin
 from formation_drake.report.diagram_render import write_diagram
 from formation_drake.report.figure_workers import run_concurrently
-from formation_drake.report.page import PAGE_NAME, RUN_DATA_FILES, RUN_FIGURES, write_run_page
+from formation_drake.report.page import (
+    PAGE_NAME,
+    RUN_DATA_FILES,
+    RUN_FIGURES,
+    SAFETY_FILTER_FIGURE,
+    write_run_page,
+)
 from formation_drake.report.tables import metrics_table
 from formation_drake.safety import safety_text, worst_cases
 from formation_drake.scenario import Scenario
 from formation_drake.simulate import RunResult
 
 # Every file a run writes (what `run --force` replaces in an earlier run's folder).
-RUN_FILES = (*RUN_DATA_FILES, *RUN_FIGURES, PAGE_NAME)
+RUN_FILES = (*RUN_DATA_FILES, *RUN_FIGURES, SAFETY_FILTER_FIGURE, PAGE_NAME)
 # The figure functions, imported at the figure stage (matplotlib is heavy, and a run
 # that fails before its figures, or a verb that only reads RUN_FILES, never needs it).
 _FIGURE_NAMES = ("plot_trajectory", "plot_velocity_errors", "plot_wheel_torque", "robot_colors")
@@ -50,8 +57,8 @@ def _logged_extent(s: Scenario, logs: dict[str, np.ndarray]) -> np.ndarray:
         logs["reference"][..., :2].reshape(-1, 2),
         logs["leader"][:, :2],
     ]
-    if s.allocation.obstacles:
-        pts.append(np.asarray(s.allocation.obstacles, dtype=float)[:, :2])
+    if s.world.obstacles:
+        pts.append(np.asarray(s.world.obstacles, dtype=float)[:, :2])
     return np.vstack(pts)
 
 
@@ -97,6 +104,12 @@ def summary_text(run: Run) -> str:
         )
     )
     lines.append(safety_text(result.metrics.get("safety", {})))
+    if result.metrics.get("safety_filter"):
+        from formation_drake.report.page import safety_filter_text
+
+        sf = result.metrics["safety_filter"]
+        text = safety_filter_text(sf, result.safety_filter, s.safety_filter.params)
+        lines.append("safety filter " + text)
     return "\n".join(lines)
 
 
@@ -179,7 +192,7 @@ def _trajectory_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[st
     _figure("plot_trajectory")(
         result.logs,
         result.allocation,
-        s.allocation.obstacles,
+        s.world.obstacles,
         out_dir / "trajectory.png",
         title=f"{s.name}: formation trajectories ({result.controller}, {result.plant} plant)",
         obstacle_margin=obstacle_ring_margin(s),
@@ -242,6 +255,24 @@ def _torque_figure(
     return []
 
 
+def _safety_filter_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[str]:
+    """safety_filter.png (docs/safety.md "What a run says"); returns its notes (none)."""
+    from formation_drake.report.safety_filter_figures import plot_safety_filter
+
+    lg = result.logs
+    plot_safety_filter(
+        lg["t_control"],
+        lg["nominal_torque"],
+        lg["filtered_torque"],
+        out_dir / SAFETY_FILTER_FIGURE,
+        min_barrier=lg.get("safety_min_barrier"),
+        intervened=lg.get("safety_intervened"),
+        title=f"{s.name}: safety filter {result.safety_filter} on {result.controller}",
+        tracking_start=result.tracking_start,
+    )
+    return []
+
+
 def run_captions(s: Scenario, result: RunResult, limits: list[tuple[str, float]]) -> dict:
     """The captions of this run's figures: each names only the marks its figure has
     (no obstacles in a scenario without any, no snapshots where none are drawn;
@@ -271,7 +302,7 @@ def run_captions(s: Scenario, result: RunResult, limits: list[tuple[str, float]]
     captions = {
         "trajectory.png": page.trajectory_caption(
             n,
-            len(s.allocation.obstacles),
+            len(s.world.obstacles),
             init > 0,
             formation,
             len(worst_cases(result.metrics.get("safety", {}))),
@@ -297,6 +328,14 @@ def _write_replay(s: Scenario, built, result: RunResult, out_dir: Path, mc, tune
             lg["leader"][-1],
         )
     viz.record_map()
+    if result.safety_filter:
+        lg = result.logs
+        n = result.num_robots
+        acted = lg.get("safety_intervened")
+        if acted is None:
+            u_nom = lg["nominal_torque"].reshape(-1, n, 2)
+            acted = np.any(lg["filtered_torque"].reshape(-1, n, 2) != u_nom, axis=2)
+        viz.mark_filter_activity(lg["t_control"], np.asarray(acted) > 0.5)
     for k, (x, y, _) in enumerate(worst_cases(result.metrics.get("safety", {}))):
         viz.mark_violation(k, x, y)
     mc.StopRecording()
@@ -415,6 +454,16 @@ def render_outputs(run: Run, movie: bool = False) -> list[str]:
                     "torque.png", lambda: _torque_figure(s, result, out_dir, limits)
                 ),
                 "fuzzy_gain.png": figure("fuzzy_gain.png", gain_figure),
+                **(
+                    {
+                        SAFETY_FILTER_FIGURE: figure(
+                            SAFETY_FILTER_FIGURE,
+                            lambda: _safety_filter_figure(s, result, out_dir),
+                        )
+                    }
+                    if result.safety_filter
+                    else {}
+                ),
             },
             parent_work=write_the_rest,
         )
@@ -443,7 +492,7 @@ def render_outputs(run: Run, movie: bool = False) -> list[str]:
             s,
             result,
             allocation_text(s, result),
-            RUN_FIGURES,
+            (*RUN_FIGURES, SAFETY_FILTER_FIGURE) if result.safety_filter else RUN_FIGURES,
             notes,
             verdict=verdict,
             missing=missing,
