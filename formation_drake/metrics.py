@@ -157,20 +157,33 @@ def chattering(
     return tv.reshape(-1, 2).mean(axis=1), share.reshape(-1, 2).mean(axis=1)
 
 
-def min_pairwise_distance(xy: np.ndarray) -> float:
-    """Smallest distance between two robots over all samples; xy is (T, N, 2)."""
+# Above this many robots the minimum distance comes from the compiled cell list
+# (`safety.nearest_neighbours`); up to it every pair is compared (T N^2 / 2 numbers).
+DENSE_MAX_ROBOTS = 64
+
+
+def min_pairwise_distance(xy: np.ndarray, nearest: np.ndarray | None = None) -> float:
+    """Smallest distance between two robots over all samples; xy is (T, N, 2).
+
+    Up to DENSE_MAX_ROBOTS robots every pair's ``sqrt(dx^2 + dy^2)``; beyond, the minimum
+    of each robot's nearest-neighbour distance (`safety.nearest_neighbours`, the same
+    arithmetic as the k-d tree this replaced, so the same number to the last digit).
+
+    Args:
+        xy: (T, N, 2) robot centres [m].
+        nearest: beyond DENSE_MAX_ROBOTS robots, the (T, N) nearest-neighbour distances
+            of these samples if already computed (the run's safety summary has them);
+            None: computed here.
+    """
     n = xy.shape[1]
     if n < 2:
         return float("nan")
-    if n > 64:
-        # Nearest neighbour per sample by k-d tree: O(T N log N) instead of T N^2 / 2.
-        from scipy.spatial import cKDTree
+    if n > DENSE_MAX_ROBOTS:
+        if nearest is None:
+            from formation_drake.safety import nearest_neighbours
 
-        best = np.inf
-        for frame in xy:
-            d, _ = cKDTree(frame).query(frame, k=2)
-            best = min(best, float(d[:, 1].min()))
-        return best
+            nearest = nearest_neighbours(xy)[0]
+        return float(nearest.min()) if nearest.size else float("inf")
     i, j = np.triu_indices(n, 1)
     d = xy[:, i, :] - xy[:, j, :]
     return float(np.sqrt((d**2).sum(axis=-1)).min())
@@ -188,6 +201,8 @@ def compute_metrics(
     settle_band: tuple[float, float] = (0.02, 0.05),
     chatter_cutoff_hz: float = 5.0,
     skip_transient: float = 0.0,
+    errors: np.ndarray | None = None,
+    min_distance: float | None = None,
 ) -> dict:
     """All indices of docs/equations.md, "Metrics", for one run.
 
@@ -200,6 +215,10 @@ def compute_metrics(
         settle_band: bands of |e_v| and |e_w| for the settling times.
         chatter_cutoff_hz: cut-off of hf_share.
         skip_transient: seconds after tracking_start excluded from the averages.
+        errors: `tracking_errors(state, reference)` if already computed (a run computes
+            them once for its metrics, its steady-state means and its log).
+        min_distance: the formation's "min_distance" if already computed
+            (`min_pairwise_distance` of the tracking samples); None: computed here.
 
     Returns:
         {"per_robot": {name: [N]}, "mean": {name: float}, "formation": {...}}; the
@@ -211,7 +230,7 @@ def compute_metrics(
     if not np.any(keep):
         raise ValueError(f"no logged samples after the tracking start {t0:.3f} s")
     avg = t >= t0 + skip_transient - 1e-12
-    e = tracking_errors(state, reference)
+    e = tracking_errors(state, reference) if errors is None else errors
     ae = np.abs(e[avg])
     per: dict[str, np.ndarray] = {
         "ave_x": ae[..., 0].mean(axis=0),
@@ -227,8 +246,8 @@ def compute_metrics(
     per["ave_c_vel"] = (per["ave_v"] + per["ave_w"]) / 2.0
     per["ave_c"] = (3.0 * per["ave_c_pos"] + 2.0 * per["ave_c_vel"]) / 5.0
     tk = t[keep]
-    per["settle_v"] = settling_time(tk, e[keep][..., 3], settle_band[0], t0)
-    per["settle_w"] = settling_time(tk, e[keep][..., 4], settle_band[1], t0)
+    per["settle_v"] = settling_time(tk, e[keep, :, 3], settle_band[0], t0)
+    per["settle_w"] = settling_time(tk, e[keep, :, 4], settle_band[1], t0)
     ck = t_control >= t0 + skip_transient - 1e-12
     if np.count_nonzero(ck) > 2:
         per["tv_torque"], per["hf_share"] = chattering(
@@ -236,13 +255,15 @@ def compute_metrics(
         )
     mean = {k: float(np.mean(v)) for k, v in per.items()}
     mean["settle_v"] = float(
-        settling_time(tk, np.abs(e[keep][..., 3]).mean(axis=1), settle_band[0], t0)
+        settling_time(tk, np.abs(e[keep, :, 3]).mean(axis=1), settle_band[0], t0)
     )
     mean["settle_w"] = float(
-        settling_time(tk, np.abs(e[keep][..., 4]).mean(axis=1), settle_band[1], t0)
+        settling_time(tk, np.abs(e[keep, :, 4]).mean(axis=1), settle_band[1], t0)
     )
     formation = {
-        "min_distance": min_pairwise_distance(state[keep][..., :2]),
+        "min_distance": (
+            min_pairwise_distance(state[keep][..., :2]) if min_distance is None else min_distance
+        ),
         "max_abs_torque": float(np.abs(torque[ck]).max()) if np.any(ck) else float("nan"),
         "tracking_start": float(t0),
         "averaged_from": float(t0 + skip_transient),

@@ -95,7 +95,8 @@ def save_logs(path: Path, logs: dict[str, np.ndarray]) -> None:
     from formation_drake.metrics import tracking_errors
 
     data = dict(logs)
-    data["errors"] = tracking_errors(logs["state"], logs["reference"])
+    if "errors" not in data:  # a run's simulate() computed them once for its metrics
+        data["errors"] = tracking_errors(logs["state"], logs["reference"])
     atomic_io.write_npz(path, data)
 
 

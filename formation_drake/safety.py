@@ -21,8 +21,10 @@ pair) violates, times the log period. The numbers go into ``metrics.json`` under
 ``"safety"`` (`SAFETY_KEYS`); docs/safety.md has the definitions and the decisions.
 
 Cost: obstacle clearance is O(T N K) in chunks of samples; the nearest neighbour of every
-robot at every sample is O(T N^2 / 2) for N <= DENSE_MAX_ROBOTS and a k-d tree query per
-sample (O(T N log N)) beyond, as in `metrics.min_pairwise_distance`.
+robot at every sample is O(T N^2 / 2) for N <= DENSE_MAX_ROBOTS and, beyond, a compiled
+cell list (`formation_drake.kernels.neighbours`, O(T N) for robots spread over the plane;
+the numbers of the k-d tree per sample it replaced, to the last digit); the run's
+`metrics.min_pairwise_distance` takes its minimum from the same array.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ import math
 
 import numpy as np
 
-# Above this many robots the nearest neighbours come from a k-d tree per sample.
+# Above this many robots the nearest neighbours come from the compiled cell list.
 DENSE_MAX_ROBOTS = 64
 # Samples x robots x (robots or obstacles) evaluated at once.
 _CHUNK_ELEMENTS = 2_000_000
@@ -134,6 +136,12 @@ def nearest_neighbours(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if N < 2:
         return dist, other
     if N > DENSE_MAX_ROBOTS:
+        if np.isfinite(xy).all():
+            from formation_drake.kernels.neighbours import nearest_neighbours_into
+
+            nearest_neighbours_into(np.ascontiguousarray(xy), dist, other)
+            return dist, other
+        # A non-finite position (a diverged run stops before this): the k-d tree refuses it.
         from scipy.spatial import cKDTree
 
         for k in range(T):
@@ -170,6 +178,7 @@ def safety_summary(
     footprint_radius: float,
     safety_distance: float,
     tracking_start: float,
+    neighbours: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict:
     """The "safety" group of metrics.json for one run (module docstring: definitions).
 
@@ -180,6 +189,7 @@ def safety_summary(
         footprint_radius: rho [m].
         safety_distance: the allocation's safety distance [m].
         tracking_start: end of the initialization [s].
+        neighbours: `nearest_neighbours(xy)` if already computed; None: computed here.
 
     Returns:
         {key: number} for every key of `SAFETY_KEYS` and {name: [N numbers]} for
@@ -234,7 +244,7 @@ def safety_summary(
         out.update(obstacle_violation_depth=0.0, obstacle_violation_time=0.0)
         out["obstacle_violating_robots"] = 0
 
-    near, partner = nearest_neighbours(xy)
+    near, partner = nearest_neighbours(xy) if neighbours is None else neighbours
     if N >= 2 and T:
         k, i = np.unravel_index(int(np.argmin(near)), near.shape)
         j = int(partner[k, i])

@@ -18,8 +18,8 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from formation_drake import randomization
 from formation_drake.builder import BuiltDiagram, set_initial_state
 from formation_drake.errors import DivergenceError, UserError
-from formation_drake.metrics import compute_metrics
-from formation_drake.safety import clearance_by_obstacle, safety_summary
+from formation_drake.metrics import compute_metrics, min_pairwise_distance, tracking_errors
+from formation_drake.safety import clearance_by_obstacle, nearest_neighbours, safety_summary
 from formation_drake.scenario import MetricsConfig, Scenario
 from formation_drake.systems.drake_views import trusted_views
 
@@ -222,8 +222,13 @@ def simulate(
         controller_config=built.controller_config,
         plant_config=built.plant_config,
     )
-    result.metrics = compute_run_metrics(built, result)
-    result.metrics["safety"] = safety_metrics(s, logs, result.tracking_start)
+    # Each quantity once (docs/performance.md, "A run's outputs"): the nearest neighbours
+    # feed the safety summary and the formation's min_distance, the tracking errors the
+    # metrics, the steady-state means and log.npz ("errors").
+    neighbours = nearest_neighbours(logs["state"][..., :2])
+    logs["errors"] = tracking_errors(logs["state"], logs["reference"])
+    result.metrics = compute_run_metrics(built, result, neighbours[0])
+    result.metrics["safety"] = safety_metrics(s, logs, result.tracking_start, neighbours)
     if s.allocation.obstacles:
         result.metrics["safety_by_obstacle"] = clearance_by_obstacle(
             logs["state"][..., :2], np.asarray(s.allocation.obstacles), s.robot.footprint_radius
@@ -231,11 +236,17 @@ def simulate(
     return result
 
 
-def safety_metrics(s: Scenario, logs: dict[str, np.ndarray], tracking_start: float) -> dict:
+def safety_metrics(
+    s: Scenario,
+    logs: dict[str, np.ndarray],
+    tracking_start: float,
+    neighbours: tuple[np.ndarray, np.ndarray] | None = None,
+) -> dict:
     """The "safety" group of a run's metrics: clearance and separation over the whole run.
 
     Obstacles count in both phases, whether or not the allocation plans around them
-    (`formation_drake.safety.safety_summary`).
+    (`formation_drake.safety.safety_summary`); `neighbours` is
+    `safety.nearest_neighbours` of the logged positions if already computed.
     """
     return safety_summary(
         logs["t"],
@@ -244,6 +255,7 @@ def safety_metrics(s: Scenario, logs: dict[str, np.ndarray], tracking_start: flo
         s.robot.footprint_radius,
         s.allocation.safety_distance,
         tracking_start,
+        neighbours,
     )
 
 
@@ -313,9 +325,14 @@ def collect_logs(built: BuiltDiagram, context) -> dict[str, np.ndarray]:
 
 
 def logged_metrics(
-    logs: dict[str, np.ndarray], tracking_start: float, config: MetricsConfig, skip: float
+    logs: dict[str, np.ndarray],
+    tracking_start: float,
+    config: MetricsConfig,
+    skip: float,
+    min_distance: float | None = None,
 ) -> dict:
-    """`compute_metrics` on the logs of `collect_logs` with a scenario's metrics settings."""
+    """`compute_metrics` on the logs of `collect_logs` with a scenario's metrics settings
+    (their "errors" and the given `min_distance` when there, computed once per run)."""
     return compute_metrics(
         logs["t"],
         logs["state"],
@@ -328,14 +345,20 @@ def logged_metrics(
         settle_band=tuple(config.settle_band),
         chatter_cutoff_hz=config.chatter_cutoff_hz,
         skip_transient=skip,
+        errors=logs.get("errors"),
+        min_distance=min_distance,
     )
 
 
-def compute_run_metrics(built: BuiltDiagram, result: RunResult) -> dict:
+def compute_run_metrics(
+    built: BuiltDiagram, result: RunResult, nearest: np.ndarray | None = None
+) -> dict:
     """The metrics (docs/equations.md "Metrics") of a finished run, plus the steady-state means.
 
     "steady" holds the robot means of the indices averaged from
     `metrics.steady_after` seconds after the tracking start, when the run lasts that long.
+    `nearest`: the (T, N) nearest-neighbour distances of the logged positions
+    (`safety.nearest_neighbours`) if already computed, for the formation's min_distance.
     """
     lg = result.logs
     m = built.scenario.metrics
@@ -346,8 +369,13 @@ def compute_run_metrics(built: BuiltDiagram, result: RunResult) -> dict:
             "formation": {"tracking_start": result.tracking_start},
         }
 
+    keep = lg["t"] >= result.tracking_start - 1e-12  # compute_metrics' tracking samples
+    min_distance = min_pairwise_distance(
+        lg["state"][keep][..., :2], None if nearest is None else nearest[keep]
+    )
+
     def indices(skip: float) -> dict:
-        return logged_metrics(lg, result.tracking_start, m, skip)
+        return logged_metrics(lg, result.tracking_start, m, skip, min_distance)
 
     out = indices(m.skip_transient)
     if lg["t"][-1] > result.tracking_start + m.steady_after + 1.0:
