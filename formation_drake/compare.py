@@ -37,6 +37,7 @@ from formation_drake.configs import describe_params
 from formation_drake.errors import EXIT_RUN_FAILED, UserError, cli_entry
 from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.registry import file_texts, parse_block_spec, resolve_option
+from formation_drake.run_log import LOG_NAME, DamagedLogError, read_log
 from formation_drake.scenario import load_scenario
 from formation_drake.stats import TESTS
 from formation_drake.study_overrides import (
@@ -343,12 +344,15 @@ class Comparison:
 
 
 def load_logs(log_dir: Path, run_id: str) -> dict[str, np.ndarray] | None:
-    """``<log_dir>/<run_id>/log.npz`` as a dict of arrays, or None if missing."""
-    path = Path(log_dir) / run_id / "log.npz"
+    """``<log_dir>/<run_id>/log.npz`` as a dict of arrays, or None if missing.
+
+    Raises:
+        run_log.DamagedLogError: the file is truncated or damaged (one line naming it).
+    """
+    path = Path(log_dir) / run_id / LOG_NAME
     if not path.is_file():
         return None
-    with np.load(path) as data:
-        return {k: data[k] for k in data.files}
+    return read_log(path)
 
 
 def seed_logs(
@@ -360,7 +364,11 @@ def seed_logs(
     for spec, row in zip(specs, rows, strict=True):
         if spec.seed != seed or row.get("status") != STATUS_OK:
             continue
-        lg = load_logs(log_dir, spec.run_id)
+        try:
+            lg = load_logs(log_dir, spec.run_id)
+        except DamagedLogError as e:  # the table stands; the figures go without this run
+            print(f"warning: {e}; its curves are left out of the figures", file=sys.stderr)
+            continue
         if lg is not None:
             logs[str(row["controller"])] = lg
             if not math.isfinite(start):

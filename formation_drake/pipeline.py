@@ -91,13 +91,15 @@ class Run:
 
 
 def save_logs(path: Path, logs: dict[str, np.ndarray]) -> None:
-    """log.npz, atomically: time, states, references, errors, commands, torques, gains."""
+    """log.npz, atomically and uncompressed (`run_log.write_log`, docs/performance.md):
+    time, states, references, errors, commands, torques, gains."""
     from formation_drake.metrics import tracking_errors
+    from formation_drake.run_log import write_log
 
     data = dict(logs)
     if "errors" not in data:  # a run's simulate() computed them once for its metrics
         data["errors"] = tracking_errors(logs["state"], logs["reference"])
-    atomic_io.write_npz(path, data)
+    write_log(path, data)
 
 
 def allocation_summary(allocation: object, enabled: bool) -> str:

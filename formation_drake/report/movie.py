@@ -99,7 +99,8 @@ def write_movie(
         The paths written.
 
     Raises:
-        UserError: no log.npz in `run_dir`, or no ffmpeg (naming what to install).
+        UserError: no log.npz in `run_dir`, a truncated or damaged one
+            (`run_log.DamagedLogError`), or no ffmpeg (naming what to install).
     """
     from matplotlib import animation
     from matplotlib.collections import LineCollection, PolyCollection
@@ -112,9 +113,10 @@ def write_movie(
     if not log_path.is_file():
         raise UserError(f"movie: {run_dir}: no log.npz (is it a run folder of `run`?)")
     exe = ffmpeg_exe()
-    with np.load(log_path) as data:
-        t, x = data["t"], data["state"]
-        ref, leader = data["reference"], data["leader"]
+    from formation_drake.run_log import read_log
+
+    log = read_log(log_path, ("t", "state", "reference", "leader"))
+    t, x, ref, leader = log["t"], log["state"], log["reference"], log["leader"]
     info = {}
     if (run_dir / "metrics.json").is_file():
         info = json.loads((run_dir / "metrics.json").read_text())
