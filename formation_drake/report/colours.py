@@ -82,8 +82,15 @@ def robot_colour(i: int, n: int) -> tuple[float, float, float]:
 
 
 def robot_colours(n: int) -> list[tuple[float, float, float]]:
-    """`robot_colour(i, n)` for i = 0..n-1."""
-    return [robot_colour(i, n) for i in range(n)]
+    """`robot_colour(i, n)` for i = 0..n-1 (the colour map evaluated once for all)."""
+    if not uses_colormap(n):
+        return [robot_colour(i, n) for i in range(n)]
+    import numpy as np
+    from matplotlib import colormaps
+
+    lo, hi = COLORMAP_RANGE
+    rgba = colormaps[ROBOT_COLORMAP](lo + (hi - lo) * np.arange(n) / max(n - 1, 1))
+    return [(float(r), float(g), float(b)) for r, g, b, _ in rgba]
 
 
 def robot_colormap(n: int):

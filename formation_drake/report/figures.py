@@ -54,14 +54,20 @@ def plot_trajectory(
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
     many = n > 30
     listed = n <= MAX_LEGEND_ROBOTS
-    for i in range(n):
-        ax.plot(
-            x[:, i, 0],
-            x[:, i, 1],
-            color=colors[i],
-            lw=0.6 if many else 1.4,
-            label=f"f{i + 1}" if listed else None,
+    if many:  # one collection, at the figure's resolution (docs/performance.md)
+        stride = pixel_stride(
+            x[..., :2], np.vstack([x[..., :2].reshape(-1, 2), leader[:, :2]]), fig
         )
+        _add_paths(ax, decimated(x[..., :2], stride), colors=colors, lw=0.6)
+    else:
+        for i in range(n):
+            ax.plot(
+                x[:, i, 0],
+                x[:, i, 1],
+                color=colors[i],
+                lw=1.4,
+                label=f"f{i + 1}" if listed else None,
+            )
     if not listed:
         from matplotlib.lines import Line2D
 
@@ -77,15 +83,28 @@ def plot_trajectory(
         times = np.linspace(0.0, t0, 400)
         pts = np.stack([path_point(allocation, float(tt))[0] for tt in times])
         starts = np.asarray(allocation.starts)
-        for i in range(n):
-            ax.plot(
-                pts[:, i, 0],
-                pts[:, i, 1],
-                ":",
-                color=colours.INIT_PATH,
-                lw=1.0,
-                label="allocated initialization path" if i == 0 else None,
+        if many:
+            stride = pixel_stride(
+                pts, np.vstack([x[..., :2].reshape(-1, 2), pts.reshape(-1, 2)]), fig
             )
+            _add_paths(
+                ax,
+                decimated(pts, stride),
+                colors=colours.INIT_PATH,
+                lw=1.0,
+                ls=":",
+                label="allocated initialization path",
+            )
+        else:
+            for i in range(n):
+                ax.plot(
+                    pts[:, i, 0],
+                    pts[:, i, 1],
+                    ":",
+                    color=colours.INIT_PATH,
+                    lw=1.0,
+                    label="allocated initialization path" if i == 0 else None,
+                )
         ax.scatter(
             starts[:, 0],
             starts[:, 1],
@@ -152,6 +171,64 @@ def plot_trajectory(
     ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Formation trajectories (paper Fig. 7)")
     return save_figure(fig, path, dpi=DPI, close=True)
+
+
+# Above MANY_ROBOTS the paths are drawn as one collection each, with the samples thinned
+# so that a drawn chord is at most this long [px] at the figure's resolution: shorter
+# than the width of the thinnest line, so the figure looks the same (docs/performance.md,
+# "A run's outputs"; tests/test_figure_decimation.py compares the pixels).
+DECIMATE_CHORD_PX = 0.5
+
+
+def pixel_stride(paths: np.ndarray, extent: np.ndarray, fig) -> int:
+    """Every how many samples the (T, N, 2) `paths` need drawing in `fig`.
+
+    The axes' scale [data units per pixel] is at least the span of the `extent` points
+    over the figure's size in pixels (equal aspect; the axes are smaller than the figure),
+    so a stride whose longest chord stays under DECIMATE_CHORD_PX at that scale stays
+    under it on the drawn figure too.
+
+    Args:
+        paths: (T, N, 2) points in order along each of the N paths.
+        extent: (M, 2) every point the axes show.
+        fig: the figure (its size and dpi).
+    """
+    if len(paths) < 3:
+        return 1
+    w_px, h_px = fig.get_size_inches() * fig.dpi
+    span = np.ptp(extent, axis=0)
+    per_px = max(span[0] / w_px, span[1] / h_px)
+    step = float(np.max(np.hypot(*np.diff(paths, axis=0).transpose(2, 0, 1)), initial=0.0))
+    if not (per_px > 0 and np.isfinite(per_px)) or step <= 0 or not np.isfinite(step):
+        return 1
+    return max(1, int(DECIMATE_CHORD_PX * per_px / step))
+
+
+def decimated(paths: np.ndarray, stride: int) -> np.ndarray:
+    """(T', N, 2) every `stride`-th sample of `paths`, the last one always kept."""
+    if stride <= 1:
+        return paths
+    keep = np.arange(0, len(paths), stride)
+    if keep[-1] != len(paths) - 1:
+        keep = np.append(keep, len(paths) - 1)
+    return paths[keep]
+
+
+def _add_paths(ax, paths: np.ndarray, colors, lw: float, ls: str = "-", label=None) -> None:
+    """The N paths of (T, N, 2) `paths` as one LineCollection, drawn as N lines would be
+    (zorder of a line, autoscaled)."""
+    from matplotlib.collections import LineCollection
+
+    lines = LineCollection(
+        np.ascontiguousarray(paths.transpose(1, 0, 2)),
+        colors=colors,
+        linewidths=lw,
+        linestyles=ls,
+        zorder=2,
+        label=label,
+    )
+    ax.add_collection(lines, autolim=True)
+    ax.autoscale_view()
 
 
 def _draw_obstacles(ax, obstacles: list[list[float]], margin: float | None) -> list:
@@ -235,8 +312,10 @@ def _draw_snapshots(ax, t, x, track, snapshots: int, colors, edges) -> None:
 
 
 def mean_velocity_errors(logs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Robot-averaged |v_d - v| and |w_d - w| over time (the curves of Fig. 8, 9)."""
-    e = tracking_errors(logs["state"], logs["reference"])
+    """Robot-averaged |v_d - v| and |w_d - w| over time (the curves of Fig. 8, 9).
+
+    The logs' "errors" (a run's, and log.npz's) when there, else computed."""
+    e = logs["errors"] if "errors" in logs else tracking_errors(logs["state"], logs["reference"])
     return np.abs(e[..., 3]).mean(axis=1), np.abs(e[..., 4]).mean(axis=1)
 
 

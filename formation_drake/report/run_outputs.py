@@ -138,6 +138,7 @@ def write_gain_figure(
     from formation_drake.report.fuzzy_figures import plot_gain_history
 
     idx = _gain_subset(result.num_robots)
+    colors = _figure("robot_colors")(result.num_robots)  # once, not once per robot shown
     config = result.gain_scheduler_config
     if tuned and "q_min_v" in tuned:
         config = dataclasses.replace(
@@ -162,7 +163,7 @@ def write_gain_figure(
         config,
         path,
         robot_labels=[f"f{i + 1}" for i in idx],
-        robot_colors=[_figure("robot_colors")(result.num_robots)[i] for i in idx],
+        robot_colors=[colors[i] for i in idx],
     )
     if len(idx) < result.num_robots:
         return (
