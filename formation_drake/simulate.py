@@ -92,7 +92,7 @@ class NonFiniteOutputError(DivergenceError):
         return str(self.args[0])
 
 
-def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
+def _blame_block(built: BuiltDiagram, context, error: DivergenceError, drain: LogDrain) -> None:
     """Raise NonFiniteOutputError when the controller's torque went non-finite first.
 
     The control log holds the applied torque at the control rate: a non-finite torque
@@ -101,11 +101,11 @@ def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
     stands.
     """
     n = built.num_robots
-    log = built.loggers["control"].FindLog(context)
-    torque = log.data()[: 2 * n].T
+    times, control = drain.get("control")
+    torque = control[:, : 2 * n]
     bad = ~np.isfinite(torque).all(axis=1)
     placed = built.controller_block
-    if bad.any() and log.sample_times()[np.argmax(bad)] <= error.time + 1e-12:
+    if bad.any() and times[np.argmax(bad)] <= error.time + 1e-12:
         k = int(np.argmax(bad))
         robot = int(np.argwhere(~np.isfinite(torque[k]))[0][0] // 2)
         port = "wheel_torque"
@@ -118,9 +118,7 @@ def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
                     if not np.isfinite(outputs[name].Eval(port_ctx)).all():
                         port = name
                         break
-        raise NonFiniteOutputError(
-            built.controller_name, port, float(log.sample_times()[k]), robot
-        ) from None
+        raise NonFiniteOutputError(built.controller_name, port, float(times[k]), robot) from None
 
 
 def simulate(
@@ -178,7 +176,7 @@ def simulate(
         with _user_block_errors(built, context):
             simulator.Initialize()
         allocation = built.allocator.get_allocation(built.allocator.GetMyContextFromRoot(context))
-        state_log = built.loggers["state"]
+        drain = LogDrain(built, duration)
         n = built.num_robots
         t = 0.0
         checked = 0  # samples of the state log already checked
@@ -188,13 +186,14 @@ def simulate(
             # the check reports it with time and robot, so numpy's warnings are not needed.
             with np.errstate(over="ignore", invalid="ignore"), _user_block_errors(built, context):
                 simulator.AdvanceTo(t)
-            log = state_log.FindLog(context)
-            fresh = log.data()[:, checked:].T.reshape(-1, n, 5)
+            drain.drain(context)
+            times, states = drain.get("state")
+            fresh = states[checked:].reshape(-1, n, 5)
             try:
-                _check_divergence(log.sample_times()[checked:], fresh, sim.divergence_speed)
+                _check_divergence(times[checked:], fresh, sim.divergence_speed)
             except DivergenceError as e:
                 if not np.isfinite(fresh).all():
-                    _blame_block(built, context, e)
+                    _blame_block(built, context, e, drain)
                 raise
             checked += len(fresh)
             if progress is not None:
@@ -205,7 +204,9 @@ def simulate(
                 duration = t
                 break
     wall = time.perf_counter() - wall0
-    logs = collect_logs(built, context)
+    # The simulator's logs are empty (drained); freeing it returns their buffers.
+    del simulator, context
+    logs = collect_logs(built, drain)
     result = RunResult(
         scenario_name=s.name,
         controller=built.controller_name,
@@ -286,17 +287,67 @@ def _user_block_errors(built: BuiltDiagram, context) -> Iterator[None]:
         ) from None
 
 
-def collect_logs(built: BuiltDiagram, context) -> dict[str, np.ndarray]:
-    """The logged signals as arrays shaped by robot, saved as log.npz.
+class LogDrain:
+    """The logged samples, moved out of Drake's VectorLogs after every chunk of the run.
+
+    A VectorLog keeps its samples in a buffer that doubles when full (holding both while
+    it copies) and never shrinks; copied out at the end, the run would be in memory
+    twice. Here each logger's samples go after every chunk into arrays sized for the
+    whole run at the start (one row per sample, the layout of log.npz), and the Drake log
+    is cleared, so it never holds more than a chunk (docs/performance.md, "A run's
+    outputs"). The values are Drake's, copied bit for bit.
+
+    Args:
+        built: the diagram (its `loggers`).
+        duration: the simulated time the arrays are sized for [s]; they grow if more
+            samples come (never in a run of `simulate`).
+    """
+
+    def __init__(self, built: BuiltDiagram, duration: float) -> None:
+        sim = built.scenario.simulation
+        self.loggers = built.loggers
+        self.times: dict[str, np.ndarray] = {}
+        self.data: dict[str, np.ndarray] = {}
+        self.count: dict[str, int] = {}
+        for key, logger in self.loggers.items():
+            period = sim.control_log_period if key == "control" else sim.log_period
+            rows = int(duration / period + 1e-9) + 2  # samples at 0, period, ..., duration
+            self.times[key] = np.empty(rows)
+            self.data[key] = np.empty((rows, logger.get_input_port().size()))
+            self.count[key] = 0
+
+    def drain(self, context) -> None:
+        """Move every logger's new samples into the arrays and clear the Drake logs."""
+        for key, logger in self.loggers.items():
+            log = logger.FindMutableLog(context)
+            k = log.num_samples()
+            if k == 0:
+                continue
+            c = self.count[key]
+            if c + k > len(self.times[key]):  # more samples than planned: grow
+                grow = max(c + k, 2 * len(self.times[key]))
+                self.times[key] = np.resize(self.times[key], grow)
+                self.data[key] = np.resize(self.data[key], (grow, self.data[key].shape[1]))
+            self.times[key][c : c + k] = log.sample_times()
+            self.data[key][c : c + k] = log.data().T
+            self.count[key] = c + k
+            log.Clear()
+
+    def get(self, key: str) -> tuple[np.ndarray, np.ndarray]:
+        """(times (T,), samples (T, width)) of one logger so far (views)."""
+        c = self.count[key]
+        return self.times[key][:c], self.data[key][:c]
+
+
+def collect_logs(built: BuiltDiagram, drain: LogDrain) -> dict[str, np.ndarray]:
+    """The logged signals as arrays shaped by robot, saved as log.npz (views of the
+    drained arrays, no copy).
 
     docs/equations.md "Metrics" names what each signal feeds.
     """
     n = built.num_robots
     out: dict[str, np.ndarray] = {}
-
-    def get(key: str) -> tuple[np.ndarray, np.ndarray]:
-        log = built.loggers[key].FindLog(context)
-        return log.sample_times().copy(), log.data().T.copy()
+    get = drain.get
 
     t, state = get("state")
     out["t"] = t
