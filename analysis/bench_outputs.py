@@ -262,6 +262,8 @@ def _child_stages(scenario: str, duration: float, out_dir: str) -> dict:
     run_outputs.render_outputs(run)
     cpu["outputs (save_results + render_outputs)"] = time.process_time() - c
     raw = sum(np.asarray(a).nbytes for a in result.logs.values())
+    if "errors" not in result.logs:  # an older checkout adds them in save_logs
+        raw += result.logs["state"].nbytes
     after = (
         cpu.get("collect logs", 0.0)
         + cpu.get("metrics", 0.0)
@@ -322,7 +324,9 @@ def _print_stages(row: dict) -> None:
         f"{row['code']}, load {row['load_average_at_start']}):"
     )
     for k, v in row["cpu_s"].items():
-        print(f"  {k:42s} {v:7.2f} s CPU  peak RSS {row['peak_rss_mb_after'].get(k, 0):7.0f} MB")
+        peak = row["peak_rss_mb_after"].get(k)
+        shown = f"peak RSS {peak:7.0f} MB" if peak is not None else ""
+        print(f"  {k:42s} {v:7.2f} s CPU  {shown}")
     print(
         f"  after the simulation {row['after_simulation_cpu_s']:.2f} s CPU = "
         f"{row['after_over_simulation']:.2f} x the simulation; peak RSS "

@@ -231,7 +231,8 @@ def compute_metrics(
         raise ValueError(f"no logged samples after the tracking start {t0:.3f} s")
     avg = t >= t0 + skip_transient - 1e-12
     e = tracking_errors(state, reference) if errors is None else errors
-    ae = np.abs(e[avg])
+    ae = e[avg]  # a copy: made absolute in place (one array of the run less in memory)
+    np.abs(ae, out=ae)
     per: dict[str, np.ndarray] = {
         "ave_x": ae[..., 0].mean(axis=0),
         "ave_y": ae[..., 1].mean(axis=0),
@@ -240,8 +241,8 @@ def compute_metrics(
         "ave_w": ae[..., 4].mean(axis=0),
     }
     if v_c is not None and w_c is not None:
-        per["ave_sv"] = np.abs(v_c[avg] - state[avg][..., 3]).mean(axis=0)
-        per["ave_sw"] = np.abs(w_c[avg] - state[avg][..., 4]).mean(axis=0)
+        per["ave_sv"] = np.abs(v_c[avg] - state[avg, :, 3]).mean(axis=0)
+        per["ave_sw"] = np.abs(w_c[avg] - state[avg, :, 4]).mean(axis=0)
     per["ave_c_pos"] = (per["ave_x"] + per["ave_y"] + per["ave_theta"]) / 3.0
     per["ave_c_vel"] = (per["ave_v"] + per["ave_w"]) / 2.0
     per["ave_c"] = (3.0 * per["ave_c_pos"] + 2.0 * per["ave_c_vel"]) / 5.0
