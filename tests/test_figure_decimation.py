@@ -21,14 +21,19 @@ def test_the_stride_keeps_chords_under_half_a_pixel() -> None:
     fig = Figure(figsize=(5.0, 4.0), dpi=100)  # 500 x 400 px
     x = np.arange(1001) / 128.0  # 1/128 m per sample (exact in binary)
     paths = np.stack([x, np.zeros_like(x)], axis=-1)[:, None, :]
-    extent = np.array([[0.0, 0.0], [78.125, 40.0]])  # over 500 px: 0.15625 m per px
+    wide = np.array([[0.0, 0.0], [78.125, 40.0]])  # over 500 px: 0.15625 m per px
+    assert figures.data_per_pixel(fig, paths, wide) == 0.15625
     # 0.5 px = 0.078125 m = 10 samples.
-    assert figures.pixel_stride(paths, extent, fig) == 10
+    assert figures.pixel_stride(paths, 0.15625) == 10
     tall = np.array([[0.0, 0.0], [10.0, 125.0]])  # the height binds: 125 m over 400 px
-    assert figures.pixel_stride(paths, tall, fig) == 20
-    assert figures.pixel_stride(paths[:2], extent, fig) == 1  # too short to thin
+    assert figures.data_per_pixel(fig, paths, tall) == 0.3125
+    assert figures.pixel_stride(paths, 0.3125) == 20
+    diagonal = paths * np.array([1.0, 1.0])  # steps of hypot(1/128, 1/128)
+    diagonal[..., 1] = diagonal[..., 0]
+    assert figures.pixel_stride(diagonal, 0.15625) == int(10 / np.sqrt(2))
+    assert figures.pixel_stride(paths[:2], 0.15625) == 1  # too short to thin
     still = np.zeros((50, 3, 2))
-    assert figures.pixel_stride(still, extent, fig) == 1  # no motion: every sample
+    assert figures.pixel_stride(still, 0.15625) == 1  # no motion: every sample
 
 
 def test_thinning_keeps_the_first_and_the_last_sample() -> None:
@@ -62,9 +67,8 @@ def _draw(logs: dict, path: Path, chord_px: float, monkeypatch) -> np.ndarray:
 
 def test_the_thinned_figure_has_the_full_figures_pixels(tmp_path: Path, monkeypatch) -> None:
     logs = _logs(40, 6001)
-    stride = figures.pixel_stride(
-        logs["state"][..., :2], logs["state"][..., :2].reshape(-1, 2), Figure((7.5, 6.5), 130)
-    )
+    xy = logs["state"][..., :2]
+    stride = figures.pixel_stride(xy, figures.data_per_pixel(Figure((7.5, 6.5), 130), xy))
     assert stride >= 5  # really thinned: 1200 of 6001 samples or fewer
     full = _draw(logs, tmp_path / "full.png", 0.0, monkeypatch)  # stride 1: every sample
     thin = _draw(logs, tmp_path / "thin.png", figures.DECIMATE_CHORD_PX, monkeypatch)

@@ -55,9 +55,8 @@ def plot_trajectory(
     many = n > 30
     listed = n <= MAX_LEGEND_ROBOTS
     if many:  # one collection, at the figure's resolution (docs/performance.md)
-        stride = pixel_stride(
-            x[..., :2], np.vstack([x[..., :2].reshape(-1, 2), leader[:, :2]]), fig
-        )
+        per_px = data_per_pixel(fig, x[..., :2], leader[:, :2])
+        stride = pixel_stride(x[..., :2], per_px)
         _add_paths(ax, decimated(x[..., :2], stride), colors=colors, lw=0.6)
     else:
         for i in range(n):
@@ -79,14 +78,19 @@ def plot_trajectory(
     if t0 > 0:
         from formation_drake.allocation import path_point
 
-        # The allocated paths as the reference follows them (with Eq. (2) detours).
-        times = np.linspace(0.0, t0, 400)
+        # The allocated paths as the reference follows them (with Eq. (2) detours); for
+        # many robots at the figure's resolution: the longest path in chords of at most
+        # DECIMATE_CHORD_PX (the reference moves at a constant speed along each path).
+        samples = 400
+        if many:
+            longest = float(getattr(allocation, "longest_path", np.inf)) / per_px
+            if np.isfinite(longest):
+                samples = int(np.clip(np.ceil(longest / DECIMATE_CHORD_PX) + 1, 16, 400))
+        times = np.linspace(0.0, t0, samples)
         pts = np.stack([path_point(allocation, float(tt))[0] for tt in times])
         starts = np.asarray(allocation.starts)
         if many:
-            stride = pixel_stride(
-                pts, np.vstack([x[..., :2].reshape(-1, 2), pts.reshape(-1, 2)]), fig
-            )
+            stride = pixel_stride(pts, per_px)
             _add_paths(
                 ax,
                 decimated(pts, stride),
@@ -180,26 +184,33 @@ def plot_trajectory(
 DECIMATE_CHORD_PX = 0.5
 
 
-def pixel_stride(paths: np.ndarray, extent: np.ndarray, fig) -> int:
-    """Every how many samples the (T, N, 2) `paths` need drawing in `fig`.
+def data_per_pixel(fig, *points: np.ndarray) -> float:
+    """A lower bound of the figure's scale [data units per pixel] with equal aspect.
 
-    The axes' scale [data units per pixel] is at least the span of the `extent` points
-    over the figure's size in pixels (equal aspect; the axes are smaller than the figure),
-    so a stride whose longest chord stays under DECIMATE_CHORD_PX at that scale stays
-    under it on the drawn figure too.
-
-    Args:
-        paths: (T, N, 2) points in order along each of the N paths.
-        extent: (M, 2) every point the axes show.
-        fig: the figure (its size and dpi).
+    The axes show at least every point of `points` (arrays of (..., 2) x, y) and are
+    smaller than the figure, so their scale is at least the larger of the points' x span
+    over the figure's width and y span over its height, in pixels.
     """
-    if len(paths) < 3:
-        return 1
     w_px, h_px = fig.get_size_inches() * fig.dpi
-    span = np.ptp(extent, axis=0)
-    per_px = max(span[0] / w_px, span[1] / h_px)
-    step = float(np.max(np.hypot(*np.diff(paths, axis=0).transpose(2, 0, 1)), initial=0.0))
-    if not (per_px > 0 and np.isfinite(per_px)) or step <= 0 or not np.isfinite(step):
+    lo = np.min([[p[..., 0].min(), p[..., 1].min()] for p in points if p.size], axis=0)
+    hi = np.max([[p[..., 0].max(), p[..., 1].max()] for p in points if p.size], axis=0)
+    return float(max((hi[0] - lo[0]) / w_px, (hi[1] - lo[1]) / h_px))
+
+
+def pixel_stride(paths: np.ndarray, per_px: float) -> int:
+    """Every how many samples the (T, N, 2) `paths` need drawing at `per_px` data units
+    per pixel (`data_per_pixel`): the largest stride whose chords stay under
+    DECIMATE_CHORD_PX pixels.
+
+    A chord of k samples is at most k times the longest step, and a step at most
+    hypot(largest |dx|, largest |dy|) of one sample: the stride errs on the short side.
+    """
+    if len(paths) < 3 or not (per_px > 0 and np.isfinite(per_px)):
+        return 1
+    dx = float(np.abs(np.diff(paths[..., 0], axis=0)).max())
+    dy = float(np.abs(np.diff(paths[..., 1], axis=0)).max())
+    step = float(np.hypot(dx, dy))
+    if not (step > 0 and np.isfinite(step)):
         return 1
     return max(1, int(DECIMATE_CHORD_PX * per_px / step))
 
