@@ -48,8 +48,24 @@ def write_log(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> Path:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as zf:
             for name, value in arrays.items():
                 with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
-                    np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=True)
+                    _write_npy(f, np.asanyarray(value))
     return Path(path)
+
+
+def _write_npy(f, a: np.ndarray) -> None:
+    """`a` as the bytes of `numpy.save`: a C-ordered array of plain numbers straight from
+    its memory (numpy's own writer copies it in 16 MiB pieces first), else numpy's."""
+    plain = a.flags.c_contiguous and not a.dtype.hasobject and a.dtype.fields is None
+    if plain and a.dtype.isnative:
+        try:
+            header = np.lib.format.header_data_from_array_1_0(a)
+            np.lib.format.write_array_header_1_0(f, header)
+        except ValueError:  # a header too long for format 1.0: numpy picks its version
+            pass
+        else:
+            f.write(memoryview(a.reshape(-1)).cast("B"))
+            return
+    np.lib.format.write_array(f, a, allow_pickle=True)
 
 
 def read_log(path: str | os.PathLike, keys: tuple[str, ...] | None = None) -> dict:

@@ -58,16 +58,18 @@ def test_a_deflated_log_of_an_earlier_release_still_reads(tmp_path: Path) -> Non
 
 
 def test_a_full_disk_leaves_neither_the_log_nor_a_temporary(tmp_path: Path, monkeypatch) -> None:
+    from formation_drake import run_log
+
     calls = []
 
-    def full_after_one(fp, array, **kwargs):
+    def full_after_one(f, a):
         calls.append(1)
         if len(calls) > 1:  # the first array is written, then the disk is full
             raise OSError(errno.ENOSPC, "No space left on device")
-        return write_array(fp, array, **kwargs)
+        return write_npy(f, a)
 
-    write_array = np.lib.format.write_array
-    monkeypatch.setattr(np.lib.format, "write_array", full_after_one)
+    write_npy = run_log._write_npy
+    monkeypatch.setattr(run_log, "_write_npy", full_after_one)
     with pytest.raises(OSError, match="No space left") as e:
         write_log(tmp_path / "log.npz", _arrays())
     assert e.value.filename == str(tmp_path / "log.npz")  # the name the user knows
@@ -128,3 +130,12 @@ def test_compare_leaves_a_truncated_log_out_of_its_figures_with_a_warning(
     with pytest.raises(DamagedLogError):
         load_logs(tmp_path, specs[1].run_id)
     assert load_logs(tmp_path, "missing") is None
+
+
+def test_each_member_holds_the_bytes_numpy_save_writes(tmp_path: Path) -> None:
+    arrays = {**_arrays(), "sliced": _arrays()["state"][:, :3, 1], "empty": np.zeros((0, 4))}
+    ours = write_log(tmp_path / "log.npz", arrays)
+    np.savez(tmp_path / "numpy.npz", **arrays)  # numpy's own stored npz
+    with zipfile.ZipFile(ours) as a, zipfile.ZipFile(tmp_path / "numpy.npz") as b:
+        for name in arrays:
+            assert a.read(f"{name}.npy") == b.read(f"{name}.npy"), name
