@@ -56,7 +56,8 @@ def applied_torque(
     u = np.asarray(logs.get("torque", np.zeros((0, 0))), dtype=float)
     t = np.asarray(logs.get("t_control", np.zeros(len(u))), dtype=float)
     tightest = min((lim for _, lim in limits), default=math.inf)
-    applied = np.clip(u, -tightest, tightest) if u.size else u
+    # max |clip(u, -L, L)| = min(max |u|, L): no clipped copy of the run's torques.
+    commanded = float(np.abs(u).max()) if u.size else math.nan
     share = math.nan
     track = t >= tracking_start - 1e-12
     if u.size and math.isfinite(tightest) and np.any(track):
@@ -64,8 +65,8 @@ def applied_torque(
         share = float(np.mean(at_limit.any(axis=1)))
     return {
         "limits": [d for d, _ in limits],
-        "max_abs_commanded": float(np.abs(u).max()) if u.size else math.nan,
-        "max_abs_applied": float(np.abs(applied).max()) if u.size else math.nan,
+        "max_abs_commanded": commanded,
+        "max_abs_applied": float(np.minimum(commanded, tightest)),
         "saturated_share": share,
     }
 
