@@ -23,7 +23,8 @@ def test_the_applied_maximum_is_that_of_the_clipped_torques(limit: float) -> Non
     got = applied_torque({"torque": u, "t_control": t}, limits, 1.0)
     assert got["max_abs_applied"] == _clipped_max(u, limit)
     assert got["max_abs_commanded"] == float(np.abs(u).max())
-    assert (got["max_abs_applied"] < got["max_abs_commanded"]) == (limit < 2.0)
+    # Both limits are below the largest torque (about 4.9 N m): they clip it.
+    assert (got["max_abs_applied"] < got["max_abs_commanded"]) == math.isfinite(limit)
 
 
 def test_a_non_finite_torque_stays_nan_and_no_torque_is_nan() -> None:
