@@ -147,9 +147,11 @@ def robots_spun_out(log: Path, tracking_start: float) -> tuple[int, int]:
     A robot spun out when its heading lag behind the reference grew by more than
     SPIN_OUT_ANGLE (a whole extra turn) from its value when tracking started.
     """
-    with np.load(log) as d:
-        after = d["t"] >= tracking_start
-        lag = d["state"][after, :, 2] - d["reference"][after, :, 2]
+    from formation_drake.run_log import read_log  # a damaged log: one line naming it
+
+    d = read_log(log, ("t", "state", "reference"))
+    after = d["t"] >= tracking_start
+    lag = d["state"][after, :, 2] - d["reference"][after, :, 2]
     drift = np.abs(lag - lag[0]).max(axis=0)
     return int(np.sum(drift > SPIN_OUT_ANGLE)), len(drift)
 

@@ -27,6 +27,7 @@ Definitions (all over the tracking phase t >= t0, t0 = end of initialization plu
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -142,13 +143,28 @@ def settling_time(t: np.ndarray, err: np.ndarray, band: float, t0: float) -> np.
 
 
 def chattering(
-    t: np.ndarray, torque: np.ndarray, cutoff_hz: float
+    t: np.ndarray, torque: np.ndarray, cutoff_hz: float, overwrite: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(tv per second, high-frequency energy share) per robot from (T, 2N) wheel torques."""
+    """(tv per second, high-frequency energy share) per robot from (T, 2N) wheel torques.
+
+    `overwrite`: `torque` is a copy the caller no longer needs, used as a buffer.
+    """
+    # In place where numpy allows (the same numbers): at N = 1000 each temporary is a
+    # run's worth of torques (48 MB), and this is the peak of a run's memory.
     duration = t[-1] - t[0] if len(t) > 1 else np.nan
-    tv = np.abs(np.diff(torque, axis=0)).sum(axis=0) / duration
-    x = torque - torque.mean(axis=0)
-    spectrum = np.abs(np.fft.rfft(x, axis=0)) ** 2
+    steps = np.diff(torque, axis=0)
+    tv = np.abs(steps, out=steps).sum(axis=0) / duration
+    del steps
+    if overwrite:
+        x = torque
+        x -= torque.mean(axis=0)
+    else:
+        x = torque - torque.mean(axis=0)
+    transform = np.fft.rfft(x, axis=0)
+    del x
+    spectrum = np.abs(transform)
+    del transform
+    spectrum **= 2
     dt = (t[-1] - t[0]) / (len(t) - 1) if len(t) > 1 else np.nan
     freqs = np.fft.rfftfreq(len(t), d=dt)
     total = spectrum.sum(axis=0)
@@ -162,7 +178,9 @@ def chattering(
 DENSE_MAX_ROBOTS = 64
 
 
-def min_pairwise_distance(xy: np.ndarray, nearest: np.ndarray | None = None) -> float:
+def min_pairwise_distance(
+    xy: np.ndarray, nearest: np.ndarray | None = None, samples: np.ndarray | None = None
+) -> float:
     """Smallest distance between two robots over all samples; xy is (T, N, 2).
 
     Up to DENSE_MAX_ROBOTS robots every pair's ``sqrt(dx^2 + dy^2)``; beyond, the minimum
@@ -174,10 +192,16 @@ def min_pairwise_distance(xy: np.ndarray, nearest: np.ndarray | None = None) -> 
         nearest: beyond DENSE_MAX_ROBOTS robots, the (T, N) nearest-neighbour distances
             of these samples if already computed (the run's safety summary has them);
             None: computed here.
+        samples: (T,) mask of the samples to take (of `xy` and `nearest`); None: all.
     """
     n = xy.shape[1]
     if n < 2:
         return float("nan")
+    if samples is not None:  # a copy of only what is used
+        if n > DENSE_MAX_ROBOTS and nearest is not None:
+            nearest = nearest[samples]
+        else:
+            xy = xy[samples]
     if n > DENSE_MAX_ROBOTS:
         if nearest is None:
             from formation_drake.safety import nearest_neighbours
@@ -240,6 +264,7 @@ def compute_metrics(
         "ave_v": ae[..., 3].mean(axis=0),
         "ave_w": ae[..., 4].mean(axis=0),
     }
+    del ae
     if v_c is not None and w_c is not None:
         per["ave_sv"] = np.abs(v_c[avg] - state[avg, :, 3]).mean(axis=0)
         per["ave_sw"] = np.abs(w_c[avg] - state[avg, :, 4]).mean(axis=0)
@@ -250,10 +275,14 @@ def compute_metrics(
     per["settle_v"] = settling_time(tk, e[keep, :, 3], settle_band[0], t0)
     per["settle_w"] = settling_time(tk, e[keep, :, 4], settle_band[1], t0)
     ck = t_control >= t0 + skip_transient - 1e-12
+    averaged = torque[ck]  # one copy of the averaged torques, the buffer of chattering
+    # max |u| = max(max u, -min u), without an array of |u|.
+    max_abs = float(np.maximum(averaged.max(), -averaged.min())) if np.any(ck) else math.nan
     if np.count_nonzero(ck) > 2:
         per["tv_torque"], per["hf_share"] = chattering(
-            t_control[ck], torque[ck], chatter_cutoff_hz
+            t_control[ck], averaged, chatter_cutoff_hz, overwrite=True
         )
+    del averaged
     mean = {k: float(np.mean(v)) for k, v in per.items()}
     mean["settle_v"] = float(
         settling_time(tk, np.abs(e[keep, :, 3]).mean(axis=1), settle_band[0], t0)
@@ -265,7 +294,7 @@ def compute_metrics(
         "min_distance": (
             min_pairwise_distance(state[keep][..., :2]) if min_distance is None else min_distance
         ),
-        "max_abs_torque": float(np.abs(torque[ck]).max()) if np.any(ck) else float("nan"),
+        "max_abs_torque": max_abs,
         "tracking_start": float(t0),
         "averaged_from": float(t0 + skip_transient),
         "duration": float(t[-1] - t0),

@@ -421,9 +421,7 @@ def compute_run_metrics(
         }
 
     keep = lg["t"] >= result.tracking_start - 1e-12  # compute_metrics' tracking samples
-    min_distance = min_pairwise_distance(
-        lg["state"][keep][..., :2], None if nearest is None else nearest[keep]
-    )
+    min_distance = min_pairwise_distance(lg["state"][..., :2], nearest, samples=keep)
 
     def indices(skip: float) -> dict:
         return logged_metrics(lg, result.tracking_start, m, skip, min_distance)
