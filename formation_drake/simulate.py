@@ -294,8 +294,9 @@ class LogDrain:
     it copies) and never shrinks; copied out at the end, the run would be in memory
     twice. Here each logger's samples go after every chunk into arrays sized for the
     whole run at the start (one row per sample, the layout of log.npz), and the Drake log
-    is cleared, so it never holds more than a chunk (docs/performance.md, "A run's
-    outputs"). The values are Drake's, copied bit for bit.
+    is cleared, so it never grows beyond its initial capacity (1000 samples) or one
+    chunk (docs/performance.md, "A run's outputs"). The values are Drake's, copied bit
+    for bit.
 
     Args:
         built: the diagram (its `loggers`).
