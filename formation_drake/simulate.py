@@ -19,8 +19,8 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from formation_drake import randomization
 from formation_drake.builder import BuiltDiagram, set_initial_state
 from formation_drake.errors import DivergenceError, UserError
-from formation_drake.metrics import compute_metrics
-from formation_drake.safety import clearance_by_obstacle, safety_summary
+from formation_drake.metrics import compute_metrics, min_pairwise_distance, tracking_errors
+from formation_drake.safety import clearance_by_obstacle, nearest_neighbours, safety_summary
 from formation_drake.scenario import MetricsConfig, Scenario
 from formation_drake.systems.drake_views import trusted_views
 
@@ -97,7 +97,7 @@ class NonFiniteOutputError(DivergenceError):
         return str(self.args[0])
 
 
-def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
+def _blame_block(built: BuiltDiagram, context, error: DivergenceError, drain: LogDrain) -> None:
     """Raise NonFiniteOutputError when the controller's torque went non-finite first.
 
     The control log holds the applied torque at the control rate: a non-finite torque
@@ -106,13 +106,13 @@ def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
     stands.
     """
     n = built.num_robots
-    log = built.loggers["control"].FindLog(context)
-    torque = log.data()[: 2 * n].T
+    times, control = drain.get("control")
+    torque = control[:, : 2 * n]
     bad = ~np.isfinite(torque).all(axis=1)
     if built.safety_filter_block is not None and bad.any():
-        _blame_safety_filter(built, log, error)
+        _blame_safety_filter(built, times, control, error)
     placed = built.controller_block
-    if bad.any() and log.sample_times()[np.argmax(bad)] <= error.time + 1e-12:
+    if bad.any() and times[np.argmax(bad)] <= error.time + 1e-12:
         k = int(np.argmax(bad))
         robot = int(np.argwhere(~np.isfinite(torque[k]))[0][0] // 2)
         port = "wheel_torque"
@@ -125,27 +125,27 @@ def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
                     if not np.isfinite(outputs[name].Eval(port_ctx)).all():
                         port = name
                         break
-        raise NonFiniteOutputError(
-            built.controller_name, port, float(log.sample_times()[k]), robot
-        ) from None
+        raise NonFiniteOutputError(built.controller_name, port, float(times[k]), robot) from None
 
 
-def _control_columns(built: BuiltDiagram, data: np.ndarray, key: str) -> np.ndarray:
-    """(samples, width) of the control log's signal `key` (`BuiltDiagram.control_layout`)."""
+def _control_columns(built: BuiltDiagram, control: np.ndarray, key: str) -> np.ndarray:
+    """(samples, width) of the control log's signal `key` (`BuiltDiagram.control_layout`),
+    from the (samples, columns) control log."""
     start = 0
     for name, width in built.control_layout:
         if name == key:
-            return data[start : start + width].T
+            return control[:, start : start + width]
         start += width
     raise KeyError(key)
 
 
-def _blame_safety_filter(built: BuiltDiagram, log: object, error: DivergenceError) -> None:
+def _blame_safety_filter(
+    built: BuiltDiagram, times: np.ndarray, control: np.ndarray, error: DivergenceError
+) -> None:
     """Raise NonFiniteOutputError naming the safety filter when its output went non-finite
     while its input, the controller's torque, was finite."""
-    data, times = log.data(), log.sample_times()
-    nominal = _control_columns(built, data, "nominal_torque")
-    filtered = _control_columns(built, data, "filtered_torque")
+    nominal = _control_columns(built, control, "nominal_torque")
+    filtered = _control_columns(built, control, "filtered_torque")
     bad = ~np.isfinite(filtered).all(axis=1)
     k = int(np.argmax(bad))
     if bad[k] and times[k] <= error.time + 1e-12 and np.isfinite(nominal[: k + 1]).all():
@@ -258,7 +258,7 @@ def simulate(
         with _user_block_errors(built, context):
             simulator.Initialize()
         allocation = built.allocator.get_allocation(built.allocator.GetMyContextFromRoot(context))
-        state_log = built.loggers["state"]
+        drain = LogDrain(built, duration)
         n = built.num_robots
         t = 0.0
         checked = 0  # samples of the state log already checked
@@ -268,13 +268,14 @@ def simulate(
             # the check reports it with time and robot, so numpy's warnings are not needed.
             with np.errstate(over="ignore", invalid="ignore"), _user_block_errors(built, context):
                 simulator.AdvanceTo(t)
-            log = state_log.FindLog(context)
-            fresh = log.data()[:, checked:].T.reshape(-1, n, 5)
+            drain.drain(context)
+            times, states = drain.get("state")
+            fresh = states[checked:].reshape(-1, n, 5)
             try:
-                _check_divergence(log.sample_times()[checked:], fresh, sim.divergence_speed)
+                _check_divergence(times[checked:], fresh, sim.divergence_speed)
             except DivergenceError as e:
                 if not np.isfinite(fresh).all():
-                    _blame_block(built, context, e)
+                    _blame_block(built, context, e, drain)
                 raise
             checked += len(fresh)
             if progress is not None:
@@ -285,7 +286,9 @@ def simulate(
                 duration = t
                 break
     wall = time.perf_counter() - wall0
-    logs = collect_logs(built, context)
+    # The simulator's logs are empty (drained); freeing it returns their buffers.
+    del simulator, context
+    logs = collect_logs(built, drain)
     result = RunResult(
         scenario_name=s.name,
         controller=built.controller_name,
@@ -303,8 +306,13 @@ def simulate(
         plant_config=built.plant_config,
         safety_filter=built.safety_filter_name,
     )
-    result.metrics = compute_run_metrics(built, result)
-    result.metrics["safety"] = safety_metrics(s, logs, result.tracking_start)
+    # Each quantity once (docs/performance.md, "A run's outputs"): the nearest neighbours
+    # feed the safety summary and the formation's min_distance, the tracking errors the
+    # metrics, the steady-state means and log.npz ("errors").
+    neighbours = nearest_neighbours(logs["state"][..., :2])
+    logs["errors"] = tracking_errors(logs["state"], logs["reference"])
+    result.metrics = compute_run_metrics(built, result, neighbours[0])
+    result.metrics["safety"] = safety_metrics(s, logs, result.tracking_start, neighbours)
     if built.safety_filter_block is not None:
         result.metrics["safety_filter"] = safety_filter_metrics(built, logs)
     if s.world.obstacles:
@@ -314,11 +322,17 @@ def simulate(
     return result
 
 
-def safety_metrics(s: Scenario, logs: dict[str, np.ndarray], tracking_start: float) -> dict:
+def safety_metrics(
+    s: Scenario,
+    logs: dict[str, np.ndarray],
+    tracking_start: float,
+    neighbours: tuple[np.ndarray, np.ndarray] | None = None,
+) -> dict:
     """The "safety" group of a run's metrics: clearance and separation over the whole run.
 
     Obstacles count in both phases, whether or not the allocation plans around them
-    (`formation_drake.safety.safety_summary`).
+    (`formation_drake.safety.safety_summary`); `neighbours` is
+    `safety.nearest_neighbours` of the logged positions if already computed.
     """
     return safety_summary(
         logs["t"],
@@ -327,6 +341,7 @@ def safety_metrics(s: Scenario, logs: dict[str, np.ndarray], tracking_start: flo
         s.robot.footprint_radius,
         s.allocation.safety_distance,
         tracking_start,
+        neighbours,
     )
 
 
@@ -410,17 +425,68 @@ def _user_block_errors(built: BuiltDiagram, context) -> Iterator[None]:
         ) from None
 
 
-def collect_logs(built: BuiltDiagram, context) -> dict[str, np.ndarray]:
-    """The logged signals as arrays shaped by robot, saved as log.npz.
+class LogDrain:
+    """The logged samples, moved out of Drake's VectorLogs after every chunk of the run.
+
+    A VectorLog keeps its samples in a buffer that doubles when full (holding both while
+    it copies) and never shrinks; copied out at the end, the run would be in memory
+    twice. Here each logger's samples go after every chunk into arrays sized for the
+    whole run at the start (one row per sample, the layout of log.npz), and the Drake log
+    is cleared, so it never grows beyond its initial capacity (1000 samples) or one
+    chunk (docs/performance.md, "A run's outputs"). The values are Drake's, copied bit
+    for bit.
+
+    Args:
+        built: the diagram (its `loggers`).
+        duration: the simulated time the arrays are sized for [s]; they grow if more
+            samples come (never in a run of `simulate`).
+    """
+
+    def __init__(self, built: BuiltDiagram, duration: float) -> None:
+        sim = built.scenario.simulation
+        self.loggers = built.loggers
+        self.times: dict[str, np.ndarray] = {}
+        self.data: dict[str, np.ndarray] = {}
+        self.count: dict[str, int] = {}
+        for key, logger in self.loggers.items():
+            period = sim.control_log_period if key == "control" else sim.log_period
+            rows = int(duration / period + 1e-9) + 2  # samples at 0, period, ..., duration
+            self.times[key] = np.empty(rows)
+            self.data[key] = np.empty((rows, logger.get_input_port().size()))
+            self.count[key] = 0
+
+    def drain(self, context) -> None:
+        """Move every logger's new samples into the arrays and clear the Drake logs."""
+        for key, logger in self.loggers.items():
+            log = logger.FindMutableLog(context)
+            k = log.num_samples()
+            if k == 0:
+                continue
+            c = self.count[key]
+            if c + k > len(self.times[key]):  # more samples than planned: grow
+                grow = max(c + k, 2 * len(self.times[key]))
+                self.times[key] = np.resize(self.times[key], grow)
+                self.data[key] = np.resize(self.data[key], (grow, self.data[key].shape[1]))
+            self.times[key][c : c + k] = log.sample_times()
+            self.data[key][c : c + k] = log.data().T
+            self.count[key] = c + k
+            log.Clear()
+
+    def get(self, key: str) -> tuple[np.ndarray, np.ndarray]:
+        """(times (T,), samples (T, width)) of one logger so far (views)."""
+        c = self.count[key]
+        return self.times[key][:c], self.data[key][:c]
+
+
+def collect_logs(built: BuiltDiagram, drain: LogDrain) -> dict[str, np.ndarray]:
+    """The logged signals as arrays shaped by robot, saved as log.npz (views of the
+    drained arrays, no copy).
 
     docs/equations.md "Metrics" names what each signal feeds.
     """
     n = built.num_robots
     out: dict[str, np.ndarray] = {}
-
-    def get(key: str) -> tuple[np.ndarray, np.ndarray]:
-        log = built.loggers[key].FindLog(context)
-        return log.sample_times().copy(), log.data().T.copy()
+    get = drain.get
 
     t, state = get("state")
     out["t"] = t
@@ -449,9 +515,14 @@ def collect_logs(built: BuiltDiagram, context) -> dict[str, np.ndarray]:
 
 
 def logged_metrics(
-    logs: dict[str, np.ndarray], tracking_start: float, config: MetricsConfig, skip: float
+    logs: dict[str, np.ndarray],
+    tracking_start: float,
+    config: MetricsConfig,
+    skip: float,
+    min_distance: float | None = None,
 ) -> dict:
-    """`compute_metrics` on the logs of `collect_logs` with a scenario's metrics settings."""
+    """`compute_metrics` on the logs of `collect_logs` with a scenario's metrics settings
+    (their "errors" and the given `min_distance` when there, computed once per run)."""
     return compute_metrics(
         logs["t"],
         logs["state"],
@@ -464,14 +535,20 @@ def logged_metrics(
         settle_band=tuple(config.settle_band),
         chatter_cutoff_hz=config.chatter_cutoff_hz,
         skip_transient=skip,
+        errors=logs.get("errors"),
+        min_distance=min_distance,
     )
 
 
-def compute_run_metrics(built: BuiltDiagram, result: RunResult) -> dict:
+def compute_run_metrics(
+    built: BuiltDiagram, result: RunResult, nearest: np.ndarray | None = None
+) -> dict:
     """The metrics (docs/equations.md "Metrics") of a finished run, plus the steady-state means.
 
     "steady" holds the robot means of the indices averaged from
     `metrics.steady_after` seconds after the tracking start, when the run lasts that long.
+    `nearest`: the (T, N) nearest-neighbour distances of the logged positions
+    (`safety.nearest_neighbours`) if already computed, for the formation's min_distance.
     """
     lg = result.logs
     m = built.scenario.metrics
@@ -482,8 +559,11 @@ def compute_run_metrics(built: BuiltDiagram, result: RunResult) -> dict:
             "formation": {"tracking_start": result.tracking_start},
         }
 
+    keep = lg["t"] >= result.tracking_start - 1e-12  # compute_metrics' tracking samples
+    min_distance = min_pairwise_distance(lg["state"][..., :2], nearest, samples=keep)
+
     def indices(skip: float) -> dict:
-        return logged_metrics(lg, result.tracking_start, m, skip)
+        return logged_metrics(lg, result.tracking_start, m, skip, min_distance)
 
     out = indices(m.skip_transient)
     if lg["t"][-1] > result.tracking_start + m.steady_after + 1.0:

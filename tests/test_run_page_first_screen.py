@@ -151,9 +151,7 @@ def test_safety_without_obstacles_says_so_instead_of_n_a() -> None:
     }
     html = safety_html(safety, 1.5)
     assert "n/a m" not in html and "robot n/a" not in html
-    assert (
-        "<td>Obstacles</td><td>none in this scenario (world.obstacles is empty)</td>" in html
-    )
+    assert "<td>Obstacles</td><td>none in this scenario (world.obstacles is empty)</td>" in html
     assert "robots f5, f6" in html
 
 

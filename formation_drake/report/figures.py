@@ -59,14 +59,19 @@ def plot_trajectory(
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
     many = n > MAX_SNAPSHOT_ROBOTS
     listed = n <= MAX_LEGEND_ROBOTS
-    for i in range(n):
-        ax.plot(
-            x[:, i, 0],
-            x[:, i, 1],
-            color=colors[i],
-            lw=0.6 if many else 1.4,
-            label=f"f{i + 1}" if listed else None,
-        )
+    if many:  # one collection, at the figure's resolution (docs/performance.md)
+        per_px = data_per_pixel(fig, x[..., :2], leader[:, :2])
+        stride = pixel_stride(x[..., :2], per_px)
+        _add_paths(ax, decimated(x[..., :2], stride), colors=colors, lw=0.6)
+    else:
+        for i in range(n):
+            ax.plot(
+                x[:, i, 0],
+                x[:, i, 1],
+                color=colors[i],
+                lw=1.4,
+                label=f"f{i + 1}" if listed else None,
+            )
     if not listed:
         from matplotlib.lines import Line2D
 
@@ -78,19 +83,37 @@ def plot_trajectory(
     if t0 > 0:
         from formation_drake.allocation import path_point
 
-        # The allocated paths as the reference follows them (with Eq. (2) detours).
-        times = np.linspace(0.0, t0, 400)
+        # The allocated paths as the reference follows them (with Eq. (2) detours); for
+        # many robots at the figure's resolution: the longest path in chords of at most
+        # DECIMATE_CHORD_PX (the reference moves at a constant speed along each path).
+        samples = 400
+        if many:
+            longest = float(getattr(allocation, "longest_path", np.inf)) / per_px
+            if np.isfinite(longest):
+                samples = int(np.clip(np.ceil(longest / DECIMATE_CHORD_PX) + 1, 16, 400))
+        times = np.linspace(0.0, t0, samples)
         pts = np.stack([path_point(allocation, float(tt))[0] for tt in times])
         starts = np.asarray(allocation.starts)
-        for i in range(n):
-            ax.plot(
-                pts[:, i, 0],
-                pts[:, i, 1],
-                ":",
-                color=colours.INIT_PATH,
+        if many:
+            stride = pixel_stride(pts, per_px)
+            _add_paths(
+                ax,
+                decimated(pts, stride),
+                colors=colours.INIT_PATH,
                 lw=1.0,
-                label="allocated initialization path" if i == 0 else None,
+                ls=":",
+                label="allocated initialization path",
             )
+        else:
+            for i in range(n):
+                ax.plot(
+                    pts[:, i, 0],
+                    pts[:, i, 1],
+                    ":",
+                    color=colours.INIT_PATH,
+                    lw=1.0,
+                    label="allocated initialization path" if i == 0 else None,
+                )
         ax.scatter(
             starts[:, 0],
             starts[:, 1],
@@ -157,6 +180,71 @@ def plot_trajectory(
     ax.legend(handles=handles, fontsize=9, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(title or "Formation trajectories (paper Fig. 7)")
     return save_figure(fig, path, dpi=DPI, close=True)
+
+
+# Above MANY_ROBOTS the paths are drawn as one collection each, with the samples thinned
+# so that a drawn chord is at most this long [px] at the figure's resolution: shorter
+# than the width of the thinnest line, so the figure looks the same (docs/performance.md,
+# "A run's outputs"; tests/test_figure_decimation.py compares the pixels).
+DECIMATE_CHORD_PX = 0.5
+
+
+def data_per_pixel(fig, *points: np.ndarray) -> float:
+    """A lower bound of the figure's scale [data units per pixel] with equal aspect.
+
+    The axes show at least every point of `points` (arrays of (..., 2) x, y) and are
+    smaller than the figure, so their scale is at least the larger of the points' x span
+    over the figure's width and y span over its height, in pixels.
+    """
+    w_px, h_px = fig.get_size_inches() * fig.dpi
+    lo = np.min([[p[..., 0].min(), p[..., 1].min()] for p in points if p.size], axis=0)
+    hi = np.max([[p[..., 0].max(), p[..., 1].max()] for p in points if p.size], axis=0)
+    return float(max((hi[0] - lo[0]) / w_px, (hi[1] - lo[1]) / h_px))
+
+
+def pixel_stride(paths: np.ndarray, per_px: float) -> int:
+    """Every how many samples the (T, N, 2) `paths` need drawing at `per_px` data units
+    per pixel (`data_per_pixel`): the largest stride whose chords stay under
+    DECIMATE_CHORD_PX pixels.
+
+    A chord of k samples is at most k times the longest step, and a step at most
+    hypot(largest |dx|, largest |dy|) of one sample: the stride errs on the short side.
+    """
+    if len(paths) < 3 or not (per_px > 0 and np.isfinite(per_px)):
+        return 1
+    dx = float(np.abs(np.diff(paths[..., 0], axis=0)).max())
+    dy = float(np.abs(np.diff(paths[..., 1], axis=0)).max())
+    step = float(np.hypot(dx, dy))
+    if not (step > 0 and np.isfinite(step)):
+        return 1
+    return max(1, int(DECIMATE_CHORD_PX * per_px / step))
+
+
+def decimated(paths: np.ndarray, stride: int) -> np.ndarray:
+    """(T', N, 2) every `stride`-th sample of `paths`, the last one always kept."""
+    if stride <= 1:
+        return paths
+    keep = np.arange(0, len(paths), stride)
+    if keep[-1] != len(paths) - 1:
+        keep = np.append(keep, len(paths) - 1)
+    return paths[keep]
+
+
+def _add_paths(ax, paths: np.ndarray, colors, lw: float, ls: str = "-", label=None) -> None:
+    """The N paths of (T, N, 2) `paths` as one LineCollection, drawn as N lines would be
+    (zorder of a line, autoscaled)."""
+    from matplotlib.collections import LineCollection
+
+    lines = LineCollection(
+        np.ascontiguousarray(paths.transpose(1, 0, 2)),
+        colors=colors,
+        linewidths=lw,
+        linestyles=ls,
+        zorder=2,
+        label=label,
+    )
+    ax.add_collection(lines, autolim=True)
+    ax.autoscale_view()
 
 
 def _draw_obstacles(ax, obstacles: list[list[float]], margin: float | None) -> list:
@@ -240,8 +328,10 @@ def _draw_snapshots(ax, t, x, track, snapshots: int, colors, edges) -> None:
 
 
 def mean_velocity_errors(logs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Robot-averaged |v_d - v| and |w_d - w| over time (the curves of Fig. 8, 9)."""
-    e = tracking_errors(logs["state"], logs["reference"])
+    """Robot-averaged |v_d - v| and |w_d - w| over time (the curves of Fig. 8, 9).
+
+    The logs' "errors" (a run's, and log.npz's) when there, else computed."""
+    e = logs["errors"] if "errors" in logs else tracking_errors(logs["state"], logs["reference"])
     return np.abs(e[..., 3]).mean(axis=1), np.abs(e[..., 4]).mean(axis=1)
 
 
