@@ -18,6 +18,7 @@ the speed loops; a ``speed_loops`` block sits behind the paper's position loop.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -468,6 +469,7 @@ def build_diagram(
     meshcat: Meshcat | None = None,
     with_loggers: bool = True,
     plant: str | None = None,
+    before_build: Callable[[DiagramBuilder], None] | None = None,
 ) -> BuiltDiagram:
     """Assemble the closed loop of Fig. 4/6 for `scenario` with its blocks.
 
@@ -484,6 +486,9 @@ def build_diagram(
         with_loggers: add the VectorLogSinks a simulation needs; the picture of the
             diagram is drawn without them so that it reads like Fig. 4 and 6.
         plant: overrides scenario.plant.name.
+        before_build: called with the DiagramBuilder just before it builds, to export
+            ports (the learning environments export the policy's action input and
+            observation output; docs/learning.md).
     """
     s, ctrl_entry, plant_entry = _resolved_blocks(scenario, controller, plant)
     rng = np.random.default_rng(s.simulation.seed)
@@ -517,6 +522,8 @@ def build_diagram(
             w, meshcat, s.simulation.meshcat_period, state, reference, leader, robots
         )
 
+    if before_build is not None:
+        before_build(w.builder)
     diagram = w.builder.Build()
     diagram.set_name(f"formation_{s.name}_{ctrl_entry.name}")
     (plant_system,) = robots.systems.values() if len(robots.systems) == 1 else (None,)

@@ -92,7 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     jobs = []
     for s in scenarios:
         if args.every_controller:
-            specs = [BlockSpec(name) for name in builtin_names("controller")]
+            # The policy block has no controller to draw until a callable is named.
+            names = [n for n in builtin_names("controller") if n != "policy"]
+            specs = [BlockSpec(name) for name in names]
         else:
             specs = [given or BlockSpec(s.controller.name)]
         for spec in specs:

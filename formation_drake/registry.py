@@ -69,6 +69,8 @@ BUILTINS: dict[str, dict[str, str]] = {
         "smc": "formation_drake.controllers.smc:smc",
         "smc_sat": "formation_drake.controllers.smc_sat:smc_sat",
         "fagntsmc": "formation_drake.controllers.fagntsmc:fagntsmc",
+        # A user's Python policy (a learned controller; docs/learning.md).
+        "policy": "formation_drake.controllers.policy:policy",
     },
     "plant": {
         "wheeled": "formation_drake.plants.wheeled:wheeled",

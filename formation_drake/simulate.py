@@ -123,6 +123,33 @@ def _blame_block(built: BuiltDiagram, context, error: DivergenceError) -> None:
         ) from None
 
 
+def make_simulator(built: BuiltDiagram, realtime: bool = False) -> Simulator:
+    """The Simulator of a run, not yet initialized: its seeded sensor-noise generator,
+    the start state, the fixed-step integrator of ``simulation`` (`simulate`; the
+    learning environments step the same Simulator, docs/learning.md)."""
+    s = built.scenario
+    sim = s.simulation
+    if sim.integrator not in INTEGRATORS:
+        raise UserError(
+            f"simulation.integrator: unknown {sim.integrator!r} (known: {', '.join(INTEGRATORS)})"
+        )
+    diagram = built.diagram
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    # Random sources (sensor noise) draw from the context's generator, seeded per run.
+    diagram.SetRandomContext(context, RandomGenerator(randomization.noise_seed(s)))
+    set_initial_state(built, context)
+    config = SimulatorConfig(
+        integration_scheme=FUSED_SCHEME.get(sim.integrator, sim.integrator),
+        max_step_size=sim.max_step,
+        use_error_control=False,
+        target_realtime_rate=1.0 if realtime else 0.0,
+        publish_every_time_step=False,
+    )
+    ApplySimulatorConfig(config, simulator)
+    return simulator
+
+
 def simulate(
     built: BuiltDiagram,
     duration: float | None = None,
@@ -154,24 +181,9 @@ def simulate(
     duration = float(sim.duration if duration is None else duration)
     if not duration > 0:
         raise UserError(f"--duration: must be positive, got {duration}")
-    if sim.integrator not in INTEGRATORS:
-        raise UserError(
-            f"simulation.integrator: unknown {sim.integrator!r} (known: {', '.join(INTEGRATORS)})"
-        )
     diagram = built.diagram
-    simulator = Simulator(diagram)
+    simulator = make_simulator(built, realtime)
     context = simulator.get_mutable_context()
-    # Random sources (sensor noise) draw from the context's generator, seeded per run.
-    diagram.SetRandomContext(context, RandomGenerator(randomization.noise_seed(s)))
-    set_initial_state(built, context)
-    config = SimulatorConfig(
-        integration_scheme=FUSED_SCHEME.get(sim.integrator, sim.integrator),
-        max_step_size=sim.max_step,
-        use_error_control=False,
-        target_realtime_rate=1.0 if realtime else 0.0,
-        publish_every_time_step=False,
-    )
-    ApplySimulatorConfig(config, simulator)
     wall0 = time.perf_counter()
     # Kept views are valid while this Simulator owns the contexts (drake_views.py).
     with trusted_views(diagram):
