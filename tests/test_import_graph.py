@@ -21,7 +21,8 @@ The layers, lowest first; a module may import its own layer and the layers below
 4. builder: builder.py (scenario -> Diagram) and block_placement.py (one block in).
 5. pipeline: pipeline.py (prepare -> build -> simulate -> save), run_spec.py,
    simulate.py, preflight.py, live_tuning.py, the study executor (batch.py,
-   result_table.py) and what every run of a study shares (study_overrides.py).
+   result_table.py), what every run of a study shares (study_overrides.py) and the
+   learning environments (envs/, which step the pipeline's Simulator).
 6. report: report/ (renders what the pipeline saved).
 7. verbs: the modules of ``python -m formation_drake.<verb>`` and their options module,
    with tuner.py (the tune verb's study); tuning.py (search space and scoring, pure)
@@ -77,6 +78,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "batch",
             "result_table",
             "study_overrides",
+            "envs",
         ),
     ),
     ("report", ("report",)),

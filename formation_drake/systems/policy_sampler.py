@@ -72,9 +72,10 @@ class PolicySampler(LeafSystem):
     """The action, sampled every `every`-th control tick from t = 0 and held.
 
     The sampler runs on the control period itself, so that its samples fall on the very
-    control ticks (a period of its own, k * T, would put its event times an ulp off the
-    control ticks' n * T) and does nothing on the other ticks. Action layout (robot-major, 2 per robot): velocity mode [v_c, w_c] [m/s, rad/s],
-    torque mode [u_R, u_L] [N m]. Before the first sample the held action is zero.
+    control ticks (a period of its own, k T, would put its event times an ulp off the
+    control ticks' n T), and does nothing on the other ticks. Action layout (robot-major,
+    2 per robot): velocity mode [v_c, w_c] [m/s, rad/s], torque mode [u_R, u_L] [N m].
+    Before the first sample the held action is zero.
 
     Ports:
         action (input, 2N) when `policy` is None; else observation (input, N d);
