@@ -289,7 +289,8 @@ def test_cli_end_to_end_files_and_identical_numbers_on_rerun(tmp_path, capsys):
         (
             ["--controllers", "fsmc", "pid"],
             "error: --controllers: controller block 'pid': unknown name; known: fsmc, smc, "
-            "smc_sat, fagntsmc; or give path/to/file.py[:factory] or package.module:factory",
+            "smc_sat, fagntsmc, policy; or give path/to/file.py[:factory] or "
+            "package.module:factory",
         ),
         (
             ["--controllers", "fsmc", "--seeds", "2"],
@@ -429,7 +430,8 @@ def test_python_m_compare_unknown_controller_real_process():
     assert proc.returncode == 2
     assert proc.stderr == (
         "error: --controllers: controller block 'lqr': unknown name; known: fsmc, smc, "
-        "smc_sat, fagntsmc; or give path/to/file.py[:factory] or package.module:factory\n"
+        "smc_sat, fagntsmc, policy; or give path/to/file.py[:factory] or "
+        "package.module:factory\n"
     )
 
 
