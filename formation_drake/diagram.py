@@ -41,7 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     who.add_argument(
         "--every-controller",
         action="store_true",
-        help="one diagram per built-in controller (fsmc, smc, smc_sat, fagntsmc; not the policy block)",
+        help="one diagram per built-in controller (fsmc, smc, smc_sat, fagntsmc; not the "
+        "policy block)",
     )
     p.add_argument(
         "--plant", metavar="BLOCK", help=PLANT_HELP.format(names=", ".join(builtin_names("plant")))

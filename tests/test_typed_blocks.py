@@ -140,7 +140,8 @@ def test_config_types_and_search_ranges() -> None:
 def test_registry_imports_no_block_at_import() -> None:
     code = (
         "import sys, formation_drake.registry as r\n"
-        "assert r.builtin_names('controller') == ['fsmc', 'smc', 'smc_sat', 'fagntsmc', 'policy']\n"
+        "assert r.builtin_names('controller') == "
+        "['fsmc', 'smc', 'smc_sat', 'fagntsmc', 'policy']\n"
         "assert not [m for m in sys.modules if m.startswith(('formation_drake.controllers',"
         " 'formation_drake.plants', 'formation_drake.gain_schedulers'))]\n"
         "assert r.resolve('controller', 'smc').builtin\n"
