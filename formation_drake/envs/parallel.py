@@ -9,8 +9,6 @@ are each robot's own terms (``reward="individual"``) or the team's mean for ever
 
 from __future__ import annotations
 
-import functools
-
 import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
@@ -45,13 +43,12 @@ class FormationParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
 
-    @functools.cache  # noqa: B019 (one space object per agent)
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
-        """Robot `agent`'s d features (`formation_drake.laws.observation`)."""
+        """Robot `agent`'s d features (`formation_drake.laws.observation`); the same
+        space object at every call, as PettingZoo asks."""
         self._check_agent(agent)
         return self.env.robot_observation_space
 
-    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> gymnasium.spaces.Box:
         """Robot `agent`'s [v_c, w_c] (or [u_R, u_L])."""
         self._check_agent(agent)
