@@ -240,11 +240,11 @@ def test_bad_actions_raise_invalid_action(action, message) -> None:
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"scenario": "triangle_lne"}, "triangle_lne"),
+        ({"scenario": "triangle_lne"}, "scenario: unknown scenario 'triangle_lne'"),
         ({"rate_hz": 300.0}, "rate_hz: 300 Hz does not divide the control rate"),
-        ({"action": "force"}, "controller.params.action: unknown 'force'"),
+        ({"action": "force"}, "action: unknown 'force' (known: velocity, torque)"),
         ({"reward_weights": {"trackng": 1.0}}, "reward_weights: unknown term 'trackng'"),
-        ({"neighbours": -1}, "controller.params.observation.neighbours: must be >= 0"),
+        ({"neighbours": -1}, "neighbours: must be >= 0"),
         ({"overrides": [("simulation.durration", "3")]}, "simulation.durration"),
     ],
 )
@@ -252,7 +252,7 @@ def test_bad_arguments_raise_one_line(kwargs, message) -> None:
     with pytest.raises(FormationEnvError) as err:
         FormationEnv(**kwargs)
     assert isinstance(err.value, gymnasium.error.Error)
-    assert message in str(err.value) and "\n" not in str(err.value)
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
 
 
 def test_an_unknown_id_is_gymnasiums_error() -> None:

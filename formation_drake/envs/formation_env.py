@@ -48,7 +48,13 @@ class FormationEnvError(gymnasium.error.Error, ValueError):
 
 
 def _env_error(e: UserError) -> FormationEnvError:
-    return FormationEnvError(str(e))
+    """The UserError of a field, named by the environment's argument where it is one
+    (``controller.params.observation.neighbours`` -> ``neighbours``)."""
+    text = str(e)
+    for prefix in ("controller.params.observation.", "controller.params."):
+        if text.startswith(prefix):
+            return FormationEnvError(text[len(prefix) :])
+    return FormationEnvError(text)
 
 
 class FormationEnv(DrakeGymEnv):
