@@ -335,7 +335,7 @@ class FormationEnv(DrakeGymEnv):
         self._torque_seen = log.num_samples()
         with np.errstate(invalid="ignore"):
             tv = np.abs(np.diff(torque, axis=1)).sum(axis=1).reshape(n, 2).mean(axis=1)
-        tv = np.nan_to_num(tv, nan=0.0, posinf=0.0)
+        tv[~np.isfinite(tv)] = 0.0  # a diverged torque: the divergence ends the episode
         state_ctx = self._state_port.get_system().GetMyContextFromRoot(context)
         x = np.asarray(self._state_port.Eval(state_ctx)).reshape(n, 5)
         collision = self._collisions(x)
@@ -349,7 +349,8 @@ class FormationEnv(DrakeGymEnv):
         )
         w = self.weights
         r = -(w["tracking"] * tracking + w["torque_variation"] * tv + w["collision"] * collision)
-        self.robot_rewards = np.nan_to_num(r, nan=-w["collision"])
+        r[np.isnan(r)] = -w["collision"]
+        self.robot_rewards = r
         self._last = {
             "collision": collision,
             "diverged": diverged,

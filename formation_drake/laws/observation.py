@@ -139,6 +139,7 @@ def observe(
     speed_bound: float,
     obstacles: np.ndarray | None = None,
     footprint_radius: float = 0.0,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """The (N, d) observation of N robots (module table), clipped into its bounds.
 
@@ -149,6 +150,7 @@ def observe(
         speed_bound: V [m/s] (``simulation.divergence_speed``).
         obstacles: (M, 3) [x, y, radius] (``allocation.obstacles``), or None.
         footprint_radius: the robots' footprint radius rho [m] (clearances).
+        bounds: `robot_bounds` of (config, speed_bound), if the caller keeps them.
     """
     reference = np.ascontiguousarray(reference, dtype=float)
     state = np.ascontiguousarray(state, dtype=float)
@@ -203,6 +205,8 @@ def observe(
             block[:, :kk, 2] = np.where(present, clearance, 0.0)
             block[:, :kk, 3] = present
             out[:, col : col + 4 * k] = block.reshape(n, 4 * k)
-    low, high = robot_bounds(config, speed_bound)
-    np.nan_to_num(out, copy=False, nan=0.0)
+    low, high = bounds if bounds is not None else robot_bounds(config, speed_bound)
+    nan = np.isnan(out)
+    if nan.any():
+        out[nan] = 0.0
     return np.clip(out, low, high, out=out)

@@ -16,7 +16,12 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
 from formation_drake.errors import UserError
-from formation_drake.laws.observation import ObservationConfig, features_per_robot, observe
+from formation_drake.laws.observation import (
+    ObservationConfig,
+    features_per_robot,
+    observe,
+    robot_bounds,
+)
 
 ACTION_MODES = ("velocity", "torque")
 
@@ -49,6 +54,7 @@ class PolicyObservation(LeafSystem):
         self.num_robots, self.config = n, config
         self._args = (config, float(speed_bound), np.asarray(obstacles, float).reshape(-1, 3))
         self._rho = float(footprint_radius)
+        self._bounds = robot_bounds(config, speed_bound)
         self._ref = self.DeclareVectorInputPort("reference", 5 * n)
         self._state = self.DeclareVectorInputPort("robot_state", 5 * n)
         self.size = n * features_per_robot(config)
@@ -62,7 +68,9 @@ class PolicyObservation(LeafSystem):
     def observe(self, reference: np.ndarray, state: np.ndarray) -> np.ndarray:
         """The (N d,) observation of stacked reference and state (`observe`)."""
         config, bound, obstacles = self._args
-        return observe(reference, state, config, bound, obstacles, self._rho).reshape(-1)
+        return observe(
+            reference, state, config, bound, obstacles, self._rho, self._bounds
+        ).reshape(-1)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.observe(self._ref.Eval(context), self._state.Eval(context)))
