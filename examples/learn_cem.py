@@ -2,7 +2,8 @@
 
 docs/learning.md, "Learning without heavy dependencies". One linear map, shared by all
 robots, from a robot's observation o_i (e_x, e_y, e_theta, v, w, v_d, w_d) to its
-velocity command: a_i = clip(W o_i + b) (2 x 7 gains and 2 offsets, 16 numbers). The
+velocity command: a_i = clip(W o_i) (2 x 7 gains, 14 numbers; the saved file has a
+zero offset b, which `linear_policy` would add). The
 cross-entropy method (Rubinstein 1999) samples a population of parameter vectors from a
 Gaussian, scores each by an episode's return in `formation_drake.envs.FormationEnv`,
 and refits the Gaussian to the best (the elite). Every candidate of an iteration meets
@@ -10,7 +11,7 @@ the same training seeds (common random numbers); training seeds start at 1000, s
 comparison seeds 0..K-1 are held out.
 
     pip install -e ".[rl]"
-    python examples/learn_cem.py --out runs/cem            # 15 x 16 episodes of 6 s
+    python examples/learn_cem.py --out runs/cem            # 12 x 12 episodes of 10 s
     python -m formation_drake.compare triangle_line --seeds 10 --controllers fsmc \\
         '{name: policy, label: cem, params: {callable:
           "formation_drake.controllers.policy:linear_policy", load: runs/cem/policy.npz}}'
@@ -41,12 +42,12 @@ def initial_mean() -> np.ndarray:
     """Feed-forward only: v_c = v_d, w_c = w_d (W[0, 5] = W[1, 6] = 1), no feedback."""
     w = np.zeros((2, FEATURES))
     w[0, 5] = w[1, 6] = 1.0
-    return np.concatenate([w.reshape(-1), np.zeros(2)])
+    return w.reshape(-1)
 
 
 def unpack(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(W (2, 7), b (2,)) of a parameter vector."""
-    return theta[: 2 * FEATURES].reshape(2, FEATURES), theta[2 * FEATURES :]
+    """(W (2, 7), b = 0 (2,)) of a parameter vector."""
+    return theta.reshape(2, FEATURES), np.zeros(2)
 
 
 def act(theta: np.ndarray, obs: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
@@ -96,11 +97,17 @@ def main(argv: list[str] | None = None) -> int:
     """Train, save runs/cem/policy.npz and history.csv, then compare against fsmc."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="triangle_line")
-    p.add_argument("--iterations", type=int, default=15)
-    p.add_argument("--population", type=int, default=16)
-    p.add_argument("--elite", type=int, default=4)
+    p.add_argument("--iterations", type=int, default=12)
+    p.add_argument("--population", type=int, default=12)
+    p.add_argument("--elite", type=int, default=3)
     p.add_argument("--episodes", type=int, default=1, help="training seeds per iteration")
-    p.add_argument("--duration", type=float, default=6.0, help="episode length [s]")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=10.0,
+        help="episode length [s]: past the initialization (5.35 s on triangle_line), so that "
+        "formation tracking is learned too",
+    )
     p.add_argument("--rate-hz", type=float, default=50.0, help="policy rate [Hz]")
     p.add_argument("--std", type=float, default=0.5, help="initial std of every parameter")
     p.add_argument("--first-seed", type=int, default=1000, help="first training seed")
@@ -124,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
             **kwargs,
         )
     rng = np.random.default_rng(args.rng)
-    mean, std = initial_mean(), np.full(2 * FEATURES + 2, args.std)
+    mean, std = initial_mean(), np.full(2 * FEATURES, args.std)
     args.out.mkdir(parents=True, exist_ok=True)
     history = []
     t0 = time.perf_counter()
