@@ -24,8 +24,15 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.primitives import Multiplexer
 
+from formation_drake.atomic_io import atomic_path
 from formation_drake.blocks import Block, BlockContext, BlockSpec, block
 from formation_drake.errors import UserError
+from formation_drake.kernels.position_loop import (
+    LAW_KANAYAMA,
+    LAW_SMC,
+    PARAMS,
+    position_commands_step,
+)
 from formation_drake.laws.observation import ObservationConfig, features_per_robot
 from formation_drake.laws.position_loop import PositionLoopConfig
 from formation_drake.registry import make_block, resolve_option
@@ -415,8 +422,6 @@ def save_linear_policy(
         path: the .npz file.
         w: (2, d) gains; b: (2,) offsets; low, high: (2,) one robot's action bounds.
     """
-    from formation_drake.atomic_io import atomic_path
-
     with atomic_path(Path(path)) as tmp, open(tmp, "wb") as f:
         np.savez(f, W=np.asarray(w, float), b=np.asarray(b, float), low=low, high=high)
 
@@ -439,8 +444,6 @@ class PositionLoopPolicy:
     def __init__(
         self, features: int = 7, gain: float = 10.0, config: PositionLoopConfig | None = None
     ) -> None:
-        from formation_drake.kernels.position_loop import LAW_KANAYAMA, LAW_SMC, PARAMS
-
         c = config or PositionLoopConfig()
         values = {
             "lateral_gain": c.lateral_gain,
@@ -463,8 +466,6 @@ class PositionLoopPolicy:
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         """[v_c, w_c] per robot, robot-major (2N,)."""
-        from formation_drake.kernels.position_loop import position_commands_step
-
         o = np.asarray(observation, dtype=float).reshape(-1, self.features)
         n = len(o)
         reference = np.zeros(5 * n)

@@ -36,7 +36,12 @@ from formation_drake.errors import UserError
 from formation_drake.laws.observation import YAW_RATE_FACTOR, features_per_robot, robot_bounds
 from formation_drake.registry import resolve
 from formation_drake.run_spec import RunSpec, prepare_scenario
-from formation_drake.simulate import collect_logs, compute_run_metrics, make_simulator
+from formation_drake.simulate import (
+    RunResult,
+    collect_logs,
+    compute_run_metrics,
+    make_simulator,
+)
 from formation_drake.systems.drake_views import trusted_views
 
 # Weights of the reward's terms (docs/learning.md, "Reward").
@@ -398,8 +403,6 @@ class FormationEnv(DrakeGymEnv):
 
     def episode_metrics(self) -> dict:
         """The paper's metrics of the episode so far (docs/equations.md "Metrics")."""
-        from formation_drake.simulate import RunResult
-
         built, context = self._built, self.simulator.get_context()
         allocation = built.allocator.get_allocation(built.allocator.GetMyContextFromRoot(context))
         logs = self.episode_logs()
