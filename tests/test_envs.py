@@ -157,7 +157,7 @@ def test_torque_variation_terms_sum_to_the_episode_total_variation() -> None:
     env = FormationEnv(
         "triangle_line",
         duration=0.5,
-        reward_weights={"tracking": 0.0, "torque_variation": 1.0, "collision": 0.0},
+        reward_weights={"tracking": 0, "torque_variation": 1, "collision": 0, "termination": 0},
     )
     obs, _ = env.reset(seed=1)
     total, terms = 0.0, np.zeros(3)
@@ -192,13 +192,15 @@ def test_collision_terminates_with_its_penalty() -> None:
         "triangle_line",
         duration=1.0,
         overrides=[("initial.poses", "[[-9, 4, 0], [-9, 3.7, 0], [-7, -8, 0]]")],
-        reward_weights={"tracking": 0.0, "torque_variation": 0.0, "collision": 5.0},
+        reward_weights={"tracking": 0, "torque_variation": 0, "collision": 5, "termination": 2},
     )
     env.reset(seed=0)
     _, reward, terminated, truncated, info = env.step(np.zeros(6))
     assert terminated and not truncated and info["collision"]
-    assert info["robot_rewards"].tolist() == [-5.0, -5.0, 0.0]
-    assert reward == pytest.approx(-10.0 / 3)
+    # The collision penalty of robots 0 and 1, and every robot charged the 0.98 s left.
+    assert info["termination_penalty"] == pytest.approx(2 * 0.98)
+    np.testing.assert_allclose(info["robot_rewards"], [-6.96, -6.96, -1.96])
+    assert reward == pytest.approx(-(6.96 * 2 + 1.96) / 3)
     keep_going = FormationEnv(
         "triangle_line",
         duration=1.0,
@@ -262,7 +264,7 @@ def test_an_unknown_id_is_gymnasiums_error() -> None:
 
 def test_parallel_rewards_individual_and_shared() -> None:
     poses = [("initial.poses", "[[-9, 4, 0], [-9, 3.7, 0], [-7, -8, 0]]")]
-    weights = {"tracking": 0.0, "torque_variation": 0.0, "collision": 1.0}
+    weights = {"tracking": 0.0, "torque_variation": 0.0, "collision": 1.0, "termination": 0}
     for mode, expected in (("individual", [-1.0, -1.0, 0.0]), ("shared", [-2 / 3] * 3)):
         env = FormationParallelEnv(
             "triangle_line", reward=mode, duration=1.0, overrides=poses, reward_weights=weights

@@ -45,7 +45,12 @@ from formation_drake.simulate import (
 from formation_drake.systems.drake_views import trusted_views
 
 # Weights of the reward's terms (docs/learning.md, "Reward").
-DEFAULT_REWARD_WEIGHTS = {"tracking": 1.0, "torque_variation": 1e-3, "collision": 10.0}
+DEFAULT_REWARD_WEIGHTS = {
+    "tracking": 1.0,
+    "torque_variation": 1e-4,
+    "collision": 10.0,
+    "termination": 10.0,
+}
 
 
 class FormationEnvError(gymnasium.error.Error, ValueError):
@@ -80,8 +85,8 @@ class FormationEnv(DrakeGymEnv):
         max_tracking_error: bound of e_x, e_y [m]; beyond it the episode ends (diverged).
         speed_loops: the speed_loops block behind a velocity action (fsmc: the paper's).
         max_torque: wheel-torque bound of a torque action [N m] (torque_limit wins).
-        reward_weights: {"tracking", "torque_variation", "collision"} over
-            `DEFAULT_REWARD_WEIGHTS`.
+        reward_weights: {"tracking", "torque_variation", "collision", "termination"}
+            over `DEFAULT_REWARD_WEIGHTS`.
         terminate_on_collision: end the episode at a collision (else only penalise it).
         duration: episode length [s] (default: simulation.duration); truncation.
         overrides: ("dotted.field", "YAML value") pairs, as ``run --set``.
@@ -274,6 +279,13 @@ class FormationEnv(DrakeGymEnv):
             or (self.terminate_on_collision and self._last["collision"].any())
         )
         truncated = bool(truncated or context.get_time() >= self.duration - 1e-9)
+        if terminated:
+            # Ending early must not pay: every robot is charged the time it leaves.
+            left = max(self.duration - context.get_time(), 0.0)
+            penalty = self.weights["termination"] * left
+            self.robot_rewards = self.robot_rewards - penalty
+            reward = float(self.robot_rewards.mean())
+            self._last["termination"] = penalty
         self._done = terminated or truncated
         return observation, float(reward), terminated, truncated, self._info()
 
@@ -388,6 +400,7 @@ class FormationEnv(DrakeGymEnv):
             "robot_rewards": self.robot_rewards.copy(),
             "collision": bool(self._last["collision"].any()),
             "diverged": bool(self._last["diverged"]),
+            "termination_penalty": float(self._last.get("termination", 0.0)),
         }
         for key in ("tracking", "torque_variation"):
             if key in self._last:
