@@ -53,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     who.add_argument(
         "--every-controller",
         action="store_true",
-        help="one diagram per built-in controller (fsmc, smc, smc_sat, fagntsmc)",
+        help="one diagram per built-in controller (fsmc, smc, smc_sat, fagntsmc; not the "
+        "policy block)",
     )
     p.add_argument(
         "--plant", metavar="BLOCK", help=PLANT_HELP.format(names=", ".join(builtin_names("plant")))
@@ -113,7 +114,9 @@ def main(argv: list[str] | None = None) -> int:
     jobs = []
     for s in scenarios:
         if args.every_controller:
-            specs = [BlockSpec(name) for name in builtin_names("controller")]
+            # The policy block has no controller to draw until a callable is named.
+            names = [n for n in builtin_names("controller") if n != "policy"]
+            specs = [BlockSpec(name) for name in names]
         else:
             specs = [given or BlockSpec(s.controller.name)]
         for spec in specs:
