@@ -19,8 +19,8 @@ parameters (docs/safety.md, "Parameters").
 
 Cost per tick: O(N + cells) for the cell list, O(K) per robot when the clipped nominal
 satisfies its K rows, O(K^2) at worst per robot whose QP moves (docs/safety.md, "The
-solver"); no allocation per robot (one row table, grown only for a robot with more
-candidates than it holds).
+solver"); each pair of neighbours is found and its shared terms computed once, for both
+robots; no allocation per robot (one row table per tick, a slice per robot).
 
 Interface (the caller builds `params` by name from `PARAMS` and reads `diag_out` by
 the names of `DIAGNOSTICS`)::
@@ -170,18 +170,39 @@ def barrier_row(
         a_v, a_w: input gains; arm: l - d [m]; k1, k0: barrier gains [1/s, 1/s^2].
         dv, dw: disturbance bounds of the robust term [m/s^2, rad/s^2].
     """
-    q1 = c * rx + s * ry
-    q2 = c * ry - s * rx
     h = rx * rx + ry * ry - distance * distance
     hd = 2.0 * (rx * rvx + ry * rvy)
+    rest = share * (2.0 * (rvx * rvx + rvy * rvy) + k1 * hd + k0 * h)
+    a_r, a_l, b = barrier_row_with(rx, ry, rest, c, s, ax, ay, a_v, a_w, arm, dv, dw)
+    return a_r, a_l, b, h
+
+
+@register_jitable
+def barrier_row_with(
+    rx: float,
+    ry: float,
+    rest: float,
+    c: float,
+    s: float,
+    ax: float,
+    ay: float,
+    a_v: float,
+    a_w: float,
+    arm: float,
+    dv: float,
+    dw: float,
+) -> tuple[float, float, float]:
+    """`barrier_row` given rest = share (2 |r'|^2 + k1 h' + k0 h): (a_R, a_L, b).
+
+    The part of a row that is the robot's own; a pair's rest is the same number for
+    both robots (r -> -r leaves it unchanged), so it is computed once per pair.
+    """
+    q1 = c * rx + s * ry
+    q2 = c * ry - s * rx
     g_s = 2.0 * a_v * q1
     g_d = 2.0 * arm * a_w * q2
-    b = (
-        -2.0 * (rx * ax + ry * ay)
-        - share * (2.0 * (rvx * rvx + rvy * rvy) + k1 * hd + k0 * h)
-        + 2.0 * (abs(q1) * dv + arm * abs(q2) * dw)
-    )
-    return g_s + g_d, g_s - g_d, b, h
+    b = -2.0 * (rx * ax + ry * ay) - rest + 2.0 * (abs(q1) * dv + arm * abs(q2) * dw)
+    return g_s + g_d, g_s - g_d, b
 
 
 @register_jitable
@@ -415,12 +436,6 @@ def cell_list(
 
 
 @register_jitable
-def _grow(rows: np.ndarray, need: int) -> np.ndarray:
-    """An empty row table for at least `need` rows (twice that, to grow rarely)."""
-    return np.empty((max(2 * need, 2 * rows.shape[0]), ROW_WIDTH))
-
-
-@register_jitable
 def obstacle_cells(
     obstacles: np.ndarray,
     reach: float,
@@ -445,8 +460,8 @@ def obstacle_cells(
     start = np.zeros(nx * ny + 1, np.int64)
     for o in range(m):
         ox, oy, r = obstacles[o, 0], obstacles[o, 1], obstacles[o, 2]
-        span[o, 0] = 1
-        span[o, 1] = 0  # empty unless it meets the grid
+        # empty ranges unless it meets the grid
+        span[o, 0], span[o, 1], span[o, 2], span[o, 3] = 1, 0, 1, 0
         if not (math.isfinite(ox) and math.isfinite(oy) and math.isfinite(r)):
             continue
         half = r + reach
@@ -558,57 +573,84 @@ def filter_torques(u_nom, state, obstacles, params, u_out, diag_out):
             diag_out[i, 5] = 0.0
             diag_out[i, 6] = 0.0
 
-    rows = np.empty((16 + obstacles.shape[0], ROW_WIDTH))
+    # Each robot's rows live in its own slice of `table`, sized by its candidates (the
+    # robots of its 3 x 3 cells and the obstacles of its cell). A pair is found once, by
+    # the robot that comes first in cell order (its later cells: the rest of its own
+    # grid row and the row above), which writes both robots' rows; so by the time a
+    # robot is solved, every row it has is there. Per robot: the clipped nominal xr, xl
+    # (per-robot scratch `nominal`), the count of rows, whether one is violated at the
+    # clipped nominal, how many are tight there, and the smallest h.
+    base = np.empty(n_ok + 1, np.int64)
+    base[0] = 0
+    for si in range(n_ok):
+        i = order[si]
+        cxi, cyi = ix[i], iy[i]
+        cx0, cx1 = max(cxi - 1, 0), min(cxi + 1, nx - 1)
+        cc = cxi + nx * cyi
+        need = o_start[cc + 1] - o_start[cc]
+        for cy in range(max(cyi - 1, 0), min(cyi + 2, ny)):
+            need += start[cx1 + nx * cy + 1] - start[cx0 + nx * cy]
+        base[si + 1] = base[si] + need
+    table = np.empty((base[n_ok], ROW_WIDTH))
+    count = np.zeros(n_ok, np.int64)
+    tight = np.zeros(n_ok, np.int64)
+    violated = np.zeros(n_ok, np.bool_)
+    h_min = np.full(n_ok, math.inf)
+    nominal = np.empty((n_ok, 4))  # xr, xl, satisfied tolerance, active tolerance
     for si in range(n_ok):
         i = order[si]
         un_r, un_l = u_nom[2 * i], u_nom[2 * i + 1]
         scale = 1.0 + abs(un_r) + abs(un_l) + limit
-        satisfied_tol = SATISFIED_TOL * scale
-        active_tol = ACTIVE_TOL * scale
         if limit > 0.0:
-            xr = min(max(un_r, -limit), limit)
-            xl = min(max(un_l, -limit), limit)
+            nominal[si, 0] = min(max(un_r, -limit), limit)
+            nominal[si, 1] = min(max(un_l, -limit), limit)
         else:
-            xr, xl = un_r, un_l
+            nominal[si, 0], nominal[si, 1] = un_r, un_l
+        nominal[si, 2] = SATISFIED_TOL * scale
+        nominal[si, 3] = ACTIVE_TOL * scale
+
+    for si in range(n_ok):
+        i = order[si]
         pxi, pyi = grid[si, _PX], grid[si, _PY]
         vxi, vyi = grid[si, _VX], grid[si, _VY]
-        c, s = grid[si, _COS], grid[si, _SIN]
-        axi, ayi = grid[si, _AX], grid[si, _AY]
-        k = 0
-        tight = 0
-        violated = False
-        h_min = math.inf
         cxi, cyi = ix[i], iy[i]
-        cy0, cy1 = max(cyi - 1, 0), min(cyi + 2, ny)
         cx0, cx1 = max(cxi - 1, 0), min(cxi + 1, nx - 1)
-        cc = cxi + nx * cyi
-        # room for every candidate, made before the scans (no reallocation inside them)
-        need = o_start[cc + 1] - o_start[cc]
-        for cy in range(cy0, cy1):
-            need += start[cx1 + nx * cy + 1] - start[cx0 + nx * cy]
-        if need > rows.shape[0]:
-            rows = _grow(rows, need)
-        for cy in range(cy0, cy1):
-            for t in range(start[cx0 + nx * cy], start[cx1 + nx * cy + 1]):
+        # the pairs this robot finds: later robots of its own grid row, then the row above
+        for cy in range(cyi, min(cyi + 2, ny)):
+            first = si + 1 if cy == cyi else start[cx0 + nx * cy]
+            for t in range(first, start[cx1 + nx * cy + 1]):
                 rx = pxi - grid[t, _PX]
                 ry = pyi - grid[t, _PY]
-                if rx * rx + ry * ry > sensing2 or t == si:
+                if rx * rx + ry * ry > sensing2:
                     continue
-                ar, al, b, h = barrier_row(
-                    rx, ry, vxi - grid[t, _VX], vyi - grid[t, _VY], pair_d, 0.5,
-                    c, s, axi, ayi, a_v, a_w, arm, k1, k0, dv, dw,
-                )  # fmt: skip
-                rows[k, 0], rows[k, 1], rows[k, 2], rows[k, 3] = ar, al, b, h
-                k += 1
-                h_min = min(h_min, h)
-                # the row at the clipped nominal, on the scale of a unit row
-                # (|a|_1 >= |a|_2: at most sqrt(2) looser than solve_torque_qp's test)
-                res = ar * xr + al * xl - b
-                size = abs(ar) + abs(al)
-                if res < -satisfied_tol * size:
-                    violated = True
-                elif res <= active_tol * size:
-                    tight += 1
+                rvx = vxi - grid[t, _VX]
+                rvy = vyi - grid[t, _VY]
+                h = rx * rx + ry * ry - pair_d * pair_d
+                hd = 2.0 * (rx * rvx + ry * rvy)
+                rest = 0.5 * (2.0 * (rvx * rvx + rvy * rvy) + k1 * hd + k0 * h)
+                for side in range(2):
+                    me = si if side == 0 else t
+                    sign = 1.0 if side == 0 else -1.0
+                    ar, al, b = barrier_row_with(
+                        sign * rx, sign * ry, rest, grid[me, _COS], grid[me, _SIN],
+                        grid[me, _AX], grid[me, _AY], a_v, a_w, arm, dv, dw,
+                    )  # fmt: skip
+                    # append to `me`'s slice and check at its clipped nominal, on the scale
+                    # of a unit row (|a|_1 >= |a|_2: at most sqrt(2) looser than the solver)
+                    r = base[me] + count[me]
+                    table[r, 0], table[r, 1], table[r, 2], table[r, 3] = ar, al, b, h
+                    count[me] += 1
+                    if h < h_min[me]:
+                        h_min[me] = h
+                    res = ar * nominal[me, 0] + al * nominal[me, 1] - b
+                    size = abs(ar) + abs(al)
+                    if res < -nominal[me, 2] * size:
+                        violated[me] = True
+                    elif res <= nominal[me, 3] * size:
+                        tight[me] += 1
+        # this robot's obstacles
+        cc = cxi + nx * cyi
+        c, s = grid[si, _COS], grid[si, _SIN]
         for idx in range(o_start[cc], o_start[cc + 1]):
             o = o_index[idx]
             rx = pxi - obstacles[o, 0]
@@ -618,29 +660,38 @@ def filter_torques(u_nom, state, obstacles, params, u_out, diag_out):
                 continue
             ar, al, b, h = barrier_row(
                 rx, ry, vxi, vyi, obstacles[o, 2] + obstacle_d, 1.0,
-                c, s, axi, ayi, a_v, a_w, arm, k1, k0, dv, dw,
+                c, s, grid[si, _AX], grid[si, _AY], a_v, a_w, arm, k1, k0, dv, dw,
             )  # fmt: skip
-            rows[k, 0], rows[k, 1], rows[k, 2], rows[k, 3] = ar, al, b, h
-            k += 1
-            h_min = min(h_min, h)
-            res = ar * xr + al * xl - b
+            r = base[si] + count[si]
+            table[r, 0], table[r, 1], table[r, 2], table[r, 3] = ar, al, b, h
+            count[si] += 1
+            if h < h_min[si]:
+                h_min[si] = h
+            res = ar * nominal[si, 0] + al * nominal[si, 1] - b
             size = abs(ar) + abs(al)
-            if res < -satisfied_tol * size:
-                violated = True
-            elif res <= active_tol * size:
-                tight += 1
-        constraints = k
+            if res < -nominal[si, 2] * size:
+                violated[si] = True
+            elif res <= nominal[si, 3] * size:
+                tight[si] += 1
+
+        # every row of this robot is in its slice now: solve
+        un_r, un_l = u_nom[2 * i], u_nom[2 * i + 1]
+        xr, xl = nominal[si, 0], nominal[si, 1]
+        active_tol = nominal[si, 3]
+        scale = 1.0 + abs(un_r) + abs(un_l) + limit
+        k = count[si]
         bad = False
         feasible = True
         shift = 0.0
-        if not violated:  # the clipped nominal satisfies every row: it is the optimum
+        if not violated[si]:  # the clipped nominal satisfies every row: it is the optimum
             ur, ul = xr, xl
-            active = tight
+            active = tight[si]
             if limit > 0.0:
                 active += (abs(abs(ur) - limit) <= active_tol) + (
                     abs(abs(ul) - limit) <= active_tol
                 )
         else:
+            rows = table[base[si] : base[si] + k]
             k, bad = _normalize_rows(rows, k)
             ur, ul, feasible = solve_torque_qp(rows, k, un_r, un_l, limit, 0.0)
             if not feasible:
@@ -653,10 +704,10 @@ def filter_torques(u_nom, state, obstacles, params, u_out, diag_out):
         u_out[2 * i + 1] = ul
         diag_out[i, 0] = 1.0 if (ur != un_r or ul != un_l) else 0.0
         diag_out[i, 1] = math.sqrt((ur - un_r) ** 2 + (ul - un_l) ** 2)
-        diag_out[i, 2] = h_min
+        diag_out[i, 2] = h_min[si]
         diag_out[i, 3] = 1.0 if (bad or not feasible) else 0.0
         diag_out[i, 4] = float(active)
-        diag_out[i, 5] = float(constraints)
+        diag_out[i, 5] = float(count[si])
         diag_out[i, 6] = shift
 
 
