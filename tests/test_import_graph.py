@@ -7,8 +7,9 @@ depends on ``package.name`` when that is a module, else on the package.
 
 The layers, lowest first; a module may import its own layer and the layers below it:
 
-0. foundation: errors, atomic_io, and report/colours.py (the one palette; pure
-   constants that the live Meshcat view and the figures share).
+0. foundation: errors, atomic_io, run_log (log.npz, written and read), and
+   report/colours.py (the one palette; pure constants that the live Meshcat view and
+   the figures share).
 1. laws: kernels/, laws/, models/ and the other pure numerical or data modules that
    import no Drake system: blocks.py (the block contract, whose `searchable` makes the
    laws' typed configs findable), configs.py, formations.py, allocation, metrics.py,
@@ -41,7 +42,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "formation_drake"
 
 # (layer, module prefixes relative to the package), lowest first.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("foundation", ("errors", "atomic_io", "report.colours")),
+    ("foundation", ("errors", "atomic_io", "run_log", "report.colours")),
     (
         "laws",
         (
