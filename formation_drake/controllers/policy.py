@@ -337,7 +337,7 @@ def policy(ctx: BlockContext) -> Block:
         n,
         config.observation,
         s.simulation.divergence_speed,
-        np.asarray(s.allocation.obstacles, dtype=float).reshape(-1, 3),
+        np.asarray(s.world.obstacles, dtype=float).reshape(-1, 3),
         s.robot.footprint_radius,
     )
     systems: dict = {OBSERVATION_SYSTEM: obs_system}

@@ -176,7 +176,7 @@ class FormationEnv(DrakeGymEnv):
         action_space = spaces.Box(a_low, a_high, dtype=np.float64)
         self.action_mode = config.action
         self.rate_hz = float(rate_hz)
-        self._obstacles = np.asarray(s.allocation.obstacles, dtype=float).reshape(-1, 3)
+        self._obstacles = np.asarray(s.world.obstacles, dtype=float).reshape(-1, 3)
         self._built: BuiltDiagram | None = None
         self._views = contextlib.ExitStack()
         self._episode_seed: int | None = None

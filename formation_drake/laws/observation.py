@@ -51,7 +51,7 @@ class ObservationConfig:
 
     # K nearest other robots observed (0: none).
     neighbours: int = 0
-    # K nearest obstacles (allocation.obstacles) observed (0: none).
+    # K nearest obstacles (world.obstacles) observed (0: none).
     obstacles: int = 0
     # Neighbours and obstacles beyond this distance are absent; bound of their offsets [m].
     sensing_range: float = 5.0
@@ -148,7 +148,7 @@ def observe(
         state: (5N,) robot-major measured [x, y, theta, v, w].
         config: neighbours, obstacles, bounds.
         speed_bound: V [m/s] (``simulation.divergence_speed``).
-        obstacles: (M, 3) [x, y, radius] (``allocation.obstacles``), or None.
+        obstacles: (M, 3) [x, y, radius] (``world.obstacles``), or None.
         footprint_radius: the robots' footprint radius rho [m] (clearances).
         bounds: `robot_bounds` of (config, speed_bound), if the caller keeps them.
     """
