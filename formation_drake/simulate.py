@@ -467,8 +467,10 @@ class LogDrain:
             self.data[key] = np.empty((rows, logger.get_input_port().size()))
             self.count[key] = 0
 
-    def drain(self, context) -> None:
-        """Move every logger's new samples into the arrays and clear the Drake logs."""
+    def drain(self, context, clear: bool = True) -> None:
+        """Move every logger's new samples into the arrays and clear the Drake logs
+        (``clear=False``: copy them and leave the Drake logs as they are, for a reader
+        in the middle of a simulation such as the learning env)."""
         for key, logger in self.loggers.items():
             log = logger.FindMutableLog(context)
             k = log.num_samples()
@@ -482,7 +484,8 @@ class LogDrain:
             self.times[key][c : c + k] = log.sample_times()
             self.data[key][c : c + k] = log.data().T
             self.count[key] = c + k
-            log.Clear()
+            if clear:
+                log.Clear()
 
     def get(self, key: str) -> tuple[np.ndarray, np.ndarray]:
         """(times (T,), samples (T, width)) of one logger so far (views)."""

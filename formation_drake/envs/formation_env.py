@@ -37,6 +37,7 @@ from formation_drake.laws.observation import YAW_RATE_FACTOR, features_per_robot
 from formation_drake.registry import resolve
 from formation_drake.run_spec import RunSpec, prepare_scenario
 from formation_drake.simulate import (
+    LogDrain,
     RunResult,
     collect_logs,
     compute_run_metrics,
@@ -412,7 +413,10 @@ class FormationEnv(DrakeGymEnv):
         """The episode's logs so far, as a run's log.npz (`simulate.collect_logs`)."""
         if self._built is None:
             raise gymnasium.error.ResetNeeded("episode_logs: call reset() first")
-        return collect_logs(self._built, self.simulator.get_context())
+        context = self.simulator.get_context()
+        drain = LogDrain(self._built, float(context.get_time()))
+        drain.drain(context, clear=False)  # the step's reward reads the Drake log too
+        return collect_logs(self._built, drain)
 
     def episode_metrics(self) -> dict:
         """The paper's metrics of the episode so far (docs/equations.md "Metrics")."""
