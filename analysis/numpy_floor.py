@@ -128,7 +128,9 @@ def simulate_numpy(
     wall0 = time.perf_counter()
     # The allocator's own pure computation (padded detours and the path-aware collision
     # check included), so that the floor starts from the allocation the diagram uses.
-    alloc = TargetAllocator(n, targets, s.allocation, s.robot.footprint_radius).compute(x0)
+    alloc = TargetAllocator(
+        n, targets, s.allocation, s.robot.footprint_radius, s.world.obstacles
+    ).compute(x0)
     pq = slots[alloc.assignment]
     p, q = pq[:, 0].copy(), pq[:, 1].copy()
 

@@ -232,7 +232,9 @@ def initialization_time(s) -> float:
     f = s.formation
     n = f.num_robots if f.shape != "explicit" else len(f.slots)
     x0 = initial_state(s, targets, n, np.random.default_rng(s.simulation.seed))
-    allocator = TargetAllocator(n, targets, s.allocation, s.robot.footprint_radius)
+    allocator = TargetAllocator(
+        n, targets, s.allocation, s.robot.footprint_radius, s.world.obstacles
+    )
     return float(allocator.compute(x0).init_time)
 
 

@@ -47,7 +47,7 @@ class TargetAllocator(LeafSystem):
         targets: np.ndarray,
         config: AllocationConfig,
         footprint_radius: float,
-        obstacles: list[list[float]] = (),
+        obstacles: list[list[float]],
     ) -> None:
         super().__init__()
         self.num_robots = num_robots
