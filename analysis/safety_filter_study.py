@@ -3,15 +3,17 @@
     python -m analysis.safety_filter_study [--seeds 4] [--controllers fsmc smc ...]
                                            [--work runs/safety-filter] [--report DIR]
 
-For each shipped obstacle scenario (wedge5_obstacles: a five-robot wedge through three
-obstacles; crossing4: four robots whose paths cross) and each controller (the paper's
-fsmc and smc and the user block examples/kanayama.py), one paired comparison
+For each obstacle scenario (the shipped wedge5_obstacles: a five-robot wedge through
+three obstacles; crossing4: four robots whose paths cross; and, with ``--scenarios``,
+the N = 100 case analysis/report/grid100_obstacles.yaml: a 10 x 10 grid through six
+obstacles) and each controller (the paper's fsmc, smc, smc_sat and fagntsmc and the user
+block examples/kanayama.py), one paired comparison
 ``compare S --controllers C '{name: C, safety_filter: cbf, label: C+cbf}'`` over the
 same seeds (seed k: the same start jitter, disturbance phases and noise with and
 without the filter; docs/comparison.md). From the runs' table: runs with a collision,
 the deepest obstacle overlap, the smallest clearance and robot distance, the tracking
 cost (Ave_c, position) with and without and its paired difference (mean, 95 % t
-interval, paired t-test), and how much the filter acted. Writes
+interval, paired t-test), how much the filter acted and the runs' wall time. Writes
 analysis/report/safety_filter_study.md and .json and puts the Markdown into REPORT.md
 as its section "Safety filter: with and without". The same command with the same
 --work resumes (compare's own resume).
@@ -31,7 +33,7 @@ from formation_drake.atomic_io import write_json, write_text
 
 REPORT_DIR = Path(__file__).parent / "report"
 SCENARIOS = ("wedge5_obstacles", "crossing4")
-CONTROLLERS = ("fsmc", "smc", "examples/kanayama.py")
+CONTROLLERS = ("fsmc", "smc", "smc_sat", "fagntsmc", "examples/kanayama.py")
 SECTION_TITLE = "## Safety filter: with and without"
 
 
@@ -40,12 +42,17 @@ def label(controller: str) -> str:
     return Path(controller).stem if controller.endswith(".py") else controller
 
 
+def scenario_label(scenario: str) -> str:
+    """The scenario's name in folders and headings (a YAML path by its stem)."""
+    return Path(scenario).stem if scenario.endswith((".yaml", ".yml")) else scenario
+
+
 def run_pair(scenario: str, controller: str, seeds: int, work: Path) -> Path:
     """One paired compare of `controller` without and with cbf; returns its folder."""
     from formation_drake.compare import main as compare
 
     name = label(controller)
-    out = work / f"{scenario}-{name}"
+    out = work / f"{scenario_label(scenario)}-{name}"
     item = f"{{name: {controller}, safety_filter: cbf, label: {name}+cbf}}"
     argv = [scenario, "--controllers", controller, item, "--seeds", str(seeds)]
     argv += ["--workers", "0", "--no-progress", "--allow-failures", "--out", str(out)]
@@ -88,6 +95,7 @@ def summarize(out: Path, controller: str) -> dict:
             "intervened_share": [_num(r, "safety_filter.intervened_share") for r in rs],
             "infeasible_samples": [_num(r, "safety_filter.infeasible_samples") for r in rs],
             "time_per_tick_us": [_num(r, "safety_filter.time_per_tick_us") for r in rs],
+            "wall_time": [_num(r, "wall_time") for r in rs],
         }
     diff = np.array(result["with"]["ave_c_pos"]) - np.array(result["without"]["ave_c_pos"])
     n = len(diff)
@@ -111,7 +119,7 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
         "",
         '`python -m analysis.safety_filter_study` (docs/safety.md "Safety filter"): each '
         "controller without and with the built-in `cbf` filter (its defaults) on the two "
-        f"shipped obstacle scenarios, {seeds} seeds each, paired by seed (seed k is the "
+        f"obstacle scenarios below, {seeds} seeds each, paired by seed (seed k is the "
         "same start jitter and disturbance phases with and without the filter). "
         "Collisions: runs with any safety violation (a body inside an obstacle's influence "
         "disc, or two centres closer than allocation.safety_distance = 0.3 m) over the "
@@ -120,8 +128,10 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
         "robots, mean over seeds), and the difference is with minus without, its 95 % t "
         "interval and the paired t-test's p.",
         "",
-        f"Controllers in this run: {', '.join(ran)} (the command's default is fsmc, smc and "
-        "the user block examples/kanayama.py; `--controllers` chooses).",
+        f"Controllers in this run: {', '.join(ran)} (the command's default is fsmc, smc, "
+        "smc_sat, fagntsmc and the user block examples/kanayama.py; `--controllers` "
+        "chooses). Wall: the mean wall time of one run (simulation, metrics and its "
+        "files), on the shared 2-core host of the run.",
         "",
     ]
     for scenario, rows in results.items():
@@ -131,8 +141,8 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
             "| controller | filter | runs with a collision | deepest overlap [m] | min "
             "clearance [m] | min robot distance [m] | Ave_c position [10^-4 m] | with - "
             "without [10^-4 m] (95 % CI) | p (paired t) | filter acted in | infeasible "
-            "samples |",
-            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+            "samples | wall [s] |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for r in rows:
             n = len(r["seeds"])
@@ -155,7 +165,8 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
                     f"{_fmt(ave)} | {diff} | "
                     f"{_fmt(d['p'], '.2g') if key == 'with' and d else ''} | "
                     f"{_fmt(100 * acted, '.1f') + ' %' if key == 'with' else ''} | "
-                    f"{_fmt(infeasible, 'g') if key == 'with' else ''} |"
+                    f"{_fmt(infeasible, 'g') if key == 'with' else ''} | "
+                    f"{_fmt(np.nanmean(g['wall_time']), '.1f')} |"
                 )
         lines.append("")
     lines += [
@@ -194,7 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     for scenario in args.scenarios:
         for controller in args.controllers:
             out = run_pair(scenario, controller, args.seeds, args.work)
-            results.setdefault(scenario, []).append(summarize(out, controller))
+            rows = results.setdefault(scenario_label(scenario), [])
+            rows.append(summarize(out, controller))
     text = markdown(results, args.seeds)
     write_json(args.report / "safety_filter_study.json", results)
     write_text(args.report / "safety_filter_study.md", text)
