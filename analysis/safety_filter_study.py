@@ -96,6 +96,7 @@ def summarize(out: Path, controller: str) -> dict:
             "infeasible_samples": [_num(r, "safety_filter.infeasible_samples") for r in rs],
             "time_per_tick_us": [_num(r, "safety_filter.time_per_tick_us") for r in rs],
             "wall_time": [_num(r, "wall_time") for r in rs],
+            "verdict_failed": int(sum(r.get("verdict", "ok") != "ok" for r in rs)),
         }
     diff = np.array(result["with"]["ave_c_pos"]) - np.array(result["without"]["ave_c_pos"])
     n = len(diff)
@@ -131,7 +132,9 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
         f"Controllers in this run: {', '.join(ran)} (the command's default is fsmc, smc, "
         "smc_sat, fagntsmc and the user block examples/kanayama.py; `--controllers` "
         "chooses). Wall: the mean wall time of one run (simulation, metrics and its "
-        "files), on the shared 2-core host of the run.",
+        "files), on the shared 2-core host of the run. Verdict failed: runs that ended but "
+        "did not work: position errors that stayed large, the time against a torque limit, "
+        'no settling (docs/failures.md, "A failed run says so"); they stay in the numbers.',
         "",
     ]
     for scenario, rows in results.items():
@@ -141,8 +144,8 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
             "| controller | filter | runs with a collision | deepest overlap [m] | min "
             "clearance [m] | min robot distance [m] | Ave_c position [10^-4 m] | with - "
             "without [10^-4 m] (95 % CI) | p (paired t) | filter acted in | infeasible "
-            "samples | wall [s] |",
-            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+            "samples | verdict failed | wall [s] |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for r in rows:
             n = len(r["seeds"])
@@ -166,7 +169,7 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
                     f"{_fmt(d['p'], '.2g') if key == 'with' and d else ''} | "
                     f"{_fmt(100 * acted, '.1f') + ' %' if key == 'with' else ''} | "
                     f"{_fmt(infeasible, 'g') if key == 'with' else ''} | "
-                    f"{_fmt(np.nanmean(g['wall_time']), '.1f')} |"
+                    f"{g['verdict_failed']} | {_fmt(np.nanmean(g['wall_time']), '.1f')} |"
                 )
         lines.append("")
     lines += [
