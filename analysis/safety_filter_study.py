@@ -56,7 +56,9 @@ def run_pair(scenario: str, controller: str, seeds: int, work: Path) -> Path:
     item = f"{{name: {controller}, safety_filter: cbf, label: {name}+cbf}}"
     argv = [scenario, "--controllers", controller, item, "--seeds", str(seeds)]
     argv += ["--workers", "0", "--no-progress", "--allow-failures", "--out", str(out)]
-    compare(argv)
+    status = compare(argv)
+    if status:  # compare printed its own error line
+        raise SystemExit(status)
     return out
 
 

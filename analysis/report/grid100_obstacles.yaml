@@ -38,3 +38,7 @@ simulation:
   integrator: fused_rk2
   log_period: 0.02
   control_log_period: 0.01
+# The start jitter of grid_300 (docs/scaling.md): compare's default 0.2 m can put two
+# neighbours 1 m apart closer than the safety distance at the start.
+randomization:
+  start_jitter: [0.1, 0.1, 0.05]
