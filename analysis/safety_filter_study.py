@@ -95,6 +95,9 @@ def summarize(out: Path, controller: str) -> dict:
             ),
             "ave_c_pos": [_num(r, "mean.ave_c_pos") for r in rs],
             "intervened_share": [_num(r, "safety_filter.intervened_share") for r in rs],
+            "intervened_robot_share": [
+                _num(r, "safety_filter.intervened_robot_share") for r in rs
+            ],
             "infeasible_samples": [_num(r, "safety_filter.infeasible_samples") for r in rs],
             "time_per_tick_us": [_num(r, "safety_filter.time_per_tick_us") for r in rs],
             "wall_time": [_num(r, "wall_time") for r in rs],
@@ -145,8 +148,8 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
             "",
             "| controller | filter | runs with a collision | deepest overlap [m] | min "
             "clearance [m] | min robot distance [m] | Ave_c position [10^-4 m] | with - "
-            "without [10^-4 m] (95 % CI) | p (paired t) | filter acted in | infeasible "
-            "samples | verdict failed | wall [s] |",
+            "without [10^-4 m] (95 % CI) | p (paired t) | filter acted in: any robot / "
+            "per robot | infeasible samples | verdict failed | wall [s] |",
             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for r in rows:
@@ -156,6 +159,10 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
                 g = r[key]
                 ave = np.mean(g["ave_c_pos"]) * 1e4 if g["ave_c_pos"] else math.nan
                 acted = np.nanmean(g["intervened_share"]) if key == "with" else math.nan
+                acted_text = ""
+                if key == "with":
+                    robot = np.nanmean(g["intervened_robot_share"])
+                    acted_text = f"{_fmt(100 * acted, '.1f')} % / {_fmt(100 * robot, '.1f')} %"
                 infeasible = np.nansum(g["infeasible_samples"]) if key == "with" else math.nan
                 diff = (
                     f"{_fmt(d['mean'] * 1e4)} ({_fmt((d['mean'] - d['ci95']) * 1e4)}, "
@@ -169,7 +176,7 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
                     f"{_fmt(g['min_obstacle_clearance'])} | {_fmt(g['min_robot_distance'])} | "
                     f"{_fmt(ave)} | {diff} | "
                     f"{_fmt(d['p'], '.2g') if key == 'with' and d else ''} | "
-                    f"{_fmt(100 * acted, '.1f') + ' %' if key == 'with' else ''} | "
+                    f"{acted_text} | "
                     f"{_fmt(infeasible, 'g') if key == 'with' else ''} | "
                     f"{g['verdict_failed']} | {_fmt(np.nanmean(g['wall_time']), '.1f')} |"
                 )
