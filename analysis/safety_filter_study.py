@@ -69,6 +69,26 @@ def _num(row: dict, key: str) -> float:
         return math.nan
 
 
+def excursion(out: Path, controller: str, seed: int) -> tuple[float, float]:
+    """Largest distance of any robot from its slot [m] and top speed |v| [m/s] of a run.
+
+    From the run's logged state and reference (its log.npz): a robot the filter holds in
+    front of an obstacle falls behind its slot and then sprints to catch up, which the
+    averaged indices blur. NaN when the run kept no log.
+    """
+    from formation_drake.report.comparison import run_folder_name
+
+    log = out / "runs" / run_folder_name(controller, seed) / "log.npz"
+    if not log.is_file():
+        return math.nan, math.nan
+    with np.load(log) as d:
+        state, ref = d["state"], d["reference"]
+    n = state.shape[-1] // 5 if state.ndim == 2 else state.shape[1]
+    state, ref = state.reshape(len(state), n, 5), ref.reshape(len(ref), n, 5)
+    error = np.hypot(state[..., 0] - ref[..., 0], state[..., 1] - ref[..., 1])
+    return float(error.max()), float(np.abs(state[..., 3]).max())
+
+
 def summarize(out: Path, controller: str) -> dict:
     """The study's numbers of one compare folder (its runs.csv)."""
     name = label(controller)
@@ -101,6 +121,8 @@ def summarize(out: Path, controller: str) -> dict:
             "infeasible_samples": [_num(r, "safety_filter.infeasible_samples") for r in rs],
             "time_per_tick_us": [_num(r, "safety_filter.time_per_tick_us") for r in rs],
             "wall_time": [_num(r, "wall_time") for r in rs],
+            "max_slot_error": [excursion(out, runs[s]["controller"], s)[0] for s in seeds],
+            "top_speed": [excursion(out, runs[s]["controller"], s)[1] for s in seeds],
             "verdict_failed": int(sum(r.get("verdict", "ok") != "ok" for r in rs)),
         }
     diff = np.array(result["with"]["ave_c_pos"]) - np.array(result["without"]["ave_c_pos"])
@@ -136,8 +158,11 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
         "",
         f"Controllers in this run: {', '.join(ran)} (the command's default is fsmc, smc, "
         "smc_sat, fagntsmc and the user block examples/kanayama.py; `--controllers` "
-        "chooses). Wall: the mean wall time of one run (simulation, metrics and its "
-        "files), on the shared 2-core host of the run. Verdict failed: runs that ended but "
+        "chooses). Largest slot error and top speed: the largest distance of any robot "
+        "from its slot and the largest |v| of any robot at any logged sample, over the "
+        "seeds (a robot held in front of an obstacle falls behind and then sprints). Wall: "
+        "the mean wall time of one run (simulation, metrics and its files), on the shared "
+        "2-core host of the run. Verdict failed: runs that ended but "
         "did not work: position errors that stayed large, the time against a torque limit, "
         'no settling (docs/failures.md, "A failed run says so"); they stay in the numbers.',
         "",
@@ -149,8 +174,9 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
             "| controller | filter | runs with a collision | deepest overlap [m] | min "
             "clearance [m] | min robot distance [m] | Ave_c position [10^-4 m] | with - "
             "without [10^-4 m] (95 % CI) | p (paired t) | filter acted in: any robot / "
-            "per robot | infeasible samples | verdict failed | wall [s] |",
-            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+            "per robot | infeasible samples | largest slot error [m] | top speed [m/s] | verdict "
+            "failed | wall [s] |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for r in rows:
             n = len(r["seeds"])
@@ -178,6 +204,8 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
                     f"{_fmt(d['p'], '.2g') if key == 'with' and d else ''} | "
                     f"{acted_text} | "
                     f"{_fmt(infeasible, 'g') if key == 'with' else ''} | "
+                    f"{_fmt(np.nanmax(g['max_slot_error']))} | "
+                    f"{_fmt(np.nanmax(g['top_speed']))} | "
                     f"{g['verdict_failed']} | {_fmt(np.nanmean(g['wall_time']), '.1f')} |"
                 )
         lines.append("")
