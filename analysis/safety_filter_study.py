@@ -146,7 +146,7 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
         SECTION_TITLE,
         "",
         '`python -m analysis.safety_filter_study` (docs/safety.md "Safety filter"): each '
-        "controller without and with the built-in `cbf` filter (its defaults) on the two "
+        "controller without and with the built-in `cbf` filter (its defaults) on the "
         f"obstacle scenarios below, {seeds} seeds each, paired by seed (seed k is the "
         "same start jitter and disturbance phases with and without the filter). "
         "Collisions: runs with any safety violation (a body inside an obstacle's influence "
