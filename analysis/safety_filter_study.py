@@ -14,7 +14,8 @@ without the filter; docs/comparison.md). From the runs' table: runs with a colli
 the deepest obstacle overlap, the smallest clearance and robot distance, the tracking
 cost (Ave_c, position) with and without and its paired difference (mean, 95 % t
 interval, paired t-test), how much the filter acted and the runs' wall time. Writes
-analysis/report/safety_filter_study.md and .json and puts the Markdown into REPORT.md
+analysis/report/safety_filter_study.md and .json, every run's row (without the per-robot
+columns) to safety_filter_study_runs.csv, and puts the Markdown into REPORT.md
 as its section "Safety filter: with and without". The same command with the same
 --work resumes (compare's own resume).
 """
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import math
 from pathlib import Path
 
@@ -135,6 +137,30 @@ def summarize(out: Path, controller: str) -> dict:
     return result
 
 
+def run_rows(out: Path, scenario: str) -> list[dict]:
+    """The runs of one compare folder without their per-robot columns, for the data file.
+
+    Every column of its runs.csv whose name does not end in a robot index (``.0``,
+    ``.1``, ...), with the scenario's name first.
+    """
+    with (out / "runs.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    keep = [k for k in (rows[0] if rows else {}) if not k.rsplit(".", 1)[-1].isdigit()]
+    return [{"scenario": scenario, **{k: r[k] for k in keep if k != "scenario"}} for r in rows]
+
+
+def runs_csv(rows: list[dict]) -> str:
+    """The study's runs as one CSV text (the union of the columns, in first-seen order)."""
+    columns: dict[str, None] = {}
+    for r in rows:
+        columns.update(dict.fromkeys(r))
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(columns), restval="", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
 def _fmt(x: float, spec: str = ".3g") -> str:
     return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
 
@@ -242,14 +268,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--report", type=Path, default=REPORT_DIR)
     args = p.parse_args(argv)
     results: dict[str, list[dict]] = {}
+    every_run: list[dict] = []
     for scenario in args.scenarios:
         for controller in args.controllers:
             out = run_pair(scenario, controller, args.seeds, args.work)
             rows = results.setdefault(scenario_label(scenario), [])
             rows.append(summarize(out, controller))
+            every_run += run_rows(out, scenario_label(scenario))
     text = markdown(results, args.seeds)
     write_json(args.report / "safety_filter_study.json", results)
     write_text(args.report / "safety_filter_study.md", text)
+    write_text(args.report / "safety_filter_study_runs.csv", runs_csv(every_run))
     splice_section(args.report / "REPORT.md", text)
     print(text)
     return 0
