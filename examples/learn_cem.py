@@ -12,7 +12,8 @@ comparison seeds 0..K-1 are held out.
 
     pip install -e ".[rl]"
     python examples/learn_cem.py --out runs/cem            # 12 x 12 episodes of 10 s
-    python -m formation_drake.compare triangle_line --seeds 10 --controllers fsmc \\
+    python -m formation_drake.compare triangle_line --seeds 10 --allow-failures \\
+        --controllers fsmc \\
         '{name: policy, label: cem, params: {callable:
           "formation_drake.controllers.policy:linear_policy", load: runs/cem/policy.npz}}'
 
@@ -175,6 +176,9 @@ def main(argv: list[str] | None = None) -> int:
         sys.executable, "-m", "formation_drake.compare", args.scenario,
         "--controllers", "fsmc", learned, "--seeds", str(args.compare_seeds),
         "--out", str(args.out / "compare"), "--no-progress",
+        # A learned policy that fails its verdict is what the comparison is there to show;
+        # its runs stay in the tables either way, so the study exits 0 (docs/failures.md).
+        "--allow-failures",
     ]  # fmt: skip
     if args.compare_duration is not None:
         command += ["--duration", str(args.compare_duration)]
