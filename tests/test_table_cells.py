@@ -324,6 +324,9 @@ def test_sweep_summary_of_recorded_runs_keeps_every_cell():
 # ------------------------------------------------------------ the verbs, end to end
 
 TINY_SETS = ["--set", "allocation.enabled=false", "--set", "initial.poses=[]"]
+# Runs of a second or two fail their verdict (nothing settles that fast), which exits 3;
+# these tests read the tables, which are written all the same.
+ALLOW = ["--allow-failures"]
 
 
 @pytest.mark.slow
@@ -332,7 +335,7 @@ def test_compare_outputs_keep_every_cell(tmp_path, capsys):
     from formation_drake.stats import read_table_csv
 
     argv = ["triangle_curve", "--controllers", "fsmc", "smc", "--seeds", "2"]
-    argv += ["--duration", "1.5", "--workers", "0", "--no-progress", *TINY_SETS]
+    argv += ["--duration", "1.5", "--workers", "0", "--no-progress", *TINY_SETS, *ALLOW]
     assert main([*argv, "--out", str(tmp_path / "compare")]) == 0
     printed = capsys.readouterr().out
     out = tmp_path / "compare"
@@ -350,10 +353,11 @@ def test_sweep_summary_keeps_every_cell(tmp_path, capsys):
 
     grid = ["controller.name=fsmc,smc", "allocation.enabled=false", "initial.poses=[]"]
     argv = ["triangle_line", *(a for g in grid for a in ("--grid", g)), "--seeds", "1"]
-    argv += ["--duration", "1", "--workers", "0", "--no-progress"]
+    argv += ["--duration", "1", "--workers", "0", "--no-progress", *ALLOW]
     assert main([*argv, "--out", str(tmp_path)]) == 0
     (table,) = check_terminal((tmp_path / "summary.txt").read_text())
-    assert len(table) == 3 and [r[1] for r in table[1:]] == ["1", "1"]
+    # One run per point, each a one-second run that failed its verdict: ok 0, failed 1.
+    assert len(table) == 3 and [r[1:3] for r in table[1:]] == [["0", "1"], ["0", "1"]]
     check_terminal(capsys.readouterr().out)
 
 
@@ -366,7 +370,7 @@ def test_tune_page_keeps_every_cell(tmp_path, capsys):
     kanayama = str(Path(__file__).resolve().parents[1] / "examples" / "kanayama.py")
     argv = ["triangle_line", "--controller", kanayama, "--space", str(space), "--trials", "2"]
     argv += ["--seeds", "1", "--duration", "1", "--workers", "0", "--no-progress", *TINY_SETS]
-    assert main([*argv, "--out", str(tmp_path / "tune")]) == 0
+    assert main([*argv, *ALLOW, "--out", str(tmp_path / "tune")]) == 0
     tables = check_html(tmp_path / "tune" / "index.html")
     assert tables
 
@@ -376,7 +380,7 @@ def test_run_outputs_keep_every_cell(tmp_path, capsys):
     from formation_drake.run import main
 
     argv = ["triangle_line", "--duration", "1", "--no-meshcat", "--no-wait", *TINY_SETS]
-    assert main([*argv, "--out", str(tmp_path)]) == 0
+    assert main([*argv, *ALLOW, "--out", str(tmp_path)]) == 0
     indices, _ = check_terminal(capsys.readouterr().out)
     assert set(PIPED) <= {r[0] for r in indices}
     tables = check_html(tmp_path / "index.html")

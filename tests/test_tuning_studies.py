@@ -113,7 +113,8 @@ def test_compare_tunes_a_short_form_block_and_reads_each_items_space(tmp_path):
     argv = ["triangle_line", "--controllers", "fsmc", str(pi), "--tune-budget", "1"]
     argv += ["--tune-seeds", "1", "--seeds", "1", "--duration", "1", "--workers", "0"]
     argv += ["--space", str(space), "--no-progress", "--out", str(out), *SETS]
-    assert compare_main(argv) == 0
+    # One-second runs fail their verdict (exit 3); the studies are what is checked here.
+    assert compare_main([*argv, "--allow-failures"]) == 0
     info = json.loads((out / "compare.json").read_text())
     assert set(info["tuned"]) == {"fsmc", "pi"}
     assert list(info["tuned"]["pi"]["params"]) == ["kp_v"]  # the declared range only
