@@ -61,8 +61,8 @@ def time_run(n: int, duration: float, controller: object) -> dict:
     """CPU and wall of a run's stepping: `simulate`'s Simulator advanced in its 1 s
     chunks (set-up, initialization and the metrics after it are not counted, as the
     env's resets are not)."""
+    from formation_drake.batch.run_spec import RunSpec, prepare_scenario
     from formation_drake.builder import build_diagram
-    from formation_drake.run_spec import RunSpec, prepare_scenario
     from formation_drake.simulate import make_simulator
     from formation_drake.systems.drake_views import trusted_views
 

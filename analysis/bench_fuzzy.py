@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_drake.laws.fuzzy import (
+from formation_drake.laws.fuzzy_rules import (
     FuzzyGainConfig,
     FuzzyGainSchedule,
     build_gain_table,

@@ -66,7 +66,7 @@ def _read_npy_compressed(folder: Path, open_reader) -> dict:
 def _candidates() -> dict:
     """name -> (write(path, arrays), read(path) -> dict) or a reason it is missing."""
     from formation_drake.atomic_io import write_npz
-    from formation_drake.run_log import read_log, write_log
+    from formation_drake.formats.run_log import read_log, write_log
 
     out: dict = {
         "npz deflate (zlib 1)": (lambda p, a: write_npz(p, a, compresslevel=1), read_log),
@@ -148,7 +148,7 @@ def _same(a: dict, b: dict) -> bool:
 def _run_logs(scenario: str, duration: float) -> dict:
     """The logs a run writes (with "errors"), simulated here."""
     from formation_drake.builder import build_diagram
-    from formation_drake.run import build_parser, prepare_scenario
+    from formation_drake.cli.run import build_parser, prepare_scenario
     from formation_drake.simulate import simulate
 
     s = prepare_scenario(build_parser().parse_args([scenario, "--duration", str(duration)]))
@@ -157,7 +157,7 @@ def _run_logs(scenario: str, duration: float) -> dict:
 
 def formats(scenario: str, duration: float, log: Path | None, rounds: int) -> dict:
     """Write, size and read-back of every candidate format on one run's logs."""
-    from formation_drake.run_log import read_log
+    from formation_drake.formats.run_log import read_log
 
     arrays = read_log(log) if log is not None else _run_logs(scenario, duration)
     raw = sum(np.asarray(a).nbytes for a in arrays.values())
@@ -227,8 +227,8 @@ def _child_stages(scenario: str, duration: float, out_dir: str) -> dict:
     c0 = time.process_time()
     from formation_drake import pipeline
     from formation_drake import simulate as sim_module
+    from formation_drake.cli.run import build_parser, prepare_scenario
     from formation_drake.report import run_outputs
-    from formation_drake.run import build_parser, prepare_scenario
 
     cpu["imports"] = time.process_time() - c0
     rss["imports"] = peak_mb()

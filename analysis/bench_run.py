@@ -109,9 +109,9 @@ def _child_breakdown(scenario: str, out_dir: str) -> dict:
 
     times: dict[str, list[float]] = {}
     c0, w0 = time.process_time(), time.perf_counter()
-    import formation_drake.run as run
+    import formation_drake.cli.run as run
 
-    times["import formation_drake.run"] = [time.perf_counter() - w0, time.process_time() - c0]
+    times["import formation_drake.cli.run"] = [time.perf_counter() - w0, time.process_time() - c0]
     c1, w1 = time.process_time(), time.perf_counter()
     importlib.import_module("formation_drake.report.run_outputs")
     times["import run_outputs (the report)"] = [
@@ -156,9 +156,9 @@ def _child_outputs(scenario: str, out_dir: str, rounds: int) -> dict:
     """In a fresh process: simulate once, then time `write_outputs` with the workers on
     and off in alternation, after one untimed round (matplotlib imported, caches warm)."""
     from formation_drake.builder import build_diagram
+    from formation_drake.cli.run import build_parser, prepare_scenario
     from formation_drake.pipeline import Run, save_results
     from formation_drake.report.run_outputs import render_outputs
-    from formation_drake.run import build_parser, prepare_scenario
     from formation_drake.simulate import simulate
 
     s = prepare_scenario(build_parser().parse_args([scenario]))
@@ -241,7 +241,7 @@ def timed(*a, **k):
         import formation_drake
         open(out, "w").write(repr((time.process_time() - c, formation_drake.__file__)))
 setattr(stage, name, timed)
-from formation_drake.run import main
+from formation_drake.cli.run import main
 raise SystemExit(main(sys.argv[2:]))
 """
 

@@ -68,7 +68,7 @@ def time_call(fn: Callable[[], object], budget: float = 0.03, repeats: int = 15)
 
 def formation_instance(shape: str, n: int, rng: np.random.Generator) -> dict:
     """Robots on their slots cruising at ~1 m/s, obstacles in the formation's gaps."""
-    from formation_drake.formations import formation_slots
+    from formation_drake.laws.formation_shapes import formation_slots
 
     slots = formation_slots(shape, n, SHAPES[shape])
     state = np.zeros((n, 5))

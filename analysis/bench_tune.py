@@ -3,7 +3,7 @@
     python -m analysis.bench_tune [--trials 6] [--seeds 3] [--duration 12]
                                   [--controller fsmc] [--workers 1 2] [--out FILE]
 
-Each trial of `formation_drake.tune` runs its training seeds as one Dask batch, so a
+Each trial of `formation_drake.cli.tune` runs its training seeds as one Dask batch, so a
 trial takes about the longest of its seeds' runs when there are as many workers as
 seeds. The study is the paper's 3-robot curve (triangle_curve: allocation phase, then
 tracking), fsmc's declared search space, the default objective (mean.ave_c), K training
@@ -32,9 +32,10 @@ DEFAULT_OUT = RESULTS / "tune_benchmark.json"
 
 def measure(args: argparse.Namespace, workers: int) -> dict:
     """One study of `args.trials` trials on a fresh LocalCluster of `workers` workers."""
-    from formation_drake import tune, tuner
     from formation_drake.batch import _Cluster as Cluster
     from formation_drake.batch import run_many
+    from formation_drake.cli import tune
+    from formation_drake.tuning import optuna_study as tuner
 
     with tempfile.TemporaryDirectory(prefix="bench-tune-") as tmp:
         out = Path(tmp)

@@ -4,7 +4,7 @@
                                     [--duration 20] [--workers N] [--work DIR]
 
 Every verdict of REPORT.md compares the controllers at their hand-set defaults. Here
-each controller is first tuned by `formation_drake.tune` with the same budget: the same
+each controller is first tuned by `formation_drake.cli.tune` with the same budget: the same
 number of trials, the same training seeds (1000, 1001, ...), the same objective
 (mean.ave_c) and the search space its own config declares (docs/tuning.md); then the
 tuned controllers are compared on held-out seeds 0.. that no trial saw, paired as in
@@ -130,8 +130,9 @@ def tune_setting(
 ) -> Outcome:
     """Tune every controller of `setting` with the same budget, then run the tuned and the
     default controllers on the held-out seeds (one batch, logs kept for the figures)."""
-    from formation_drake import tune, tuner
     from formation_drake.batch import read_table, run_many
+    from formation_drake.cli import tune
+    from formation_drake.tuning import optuna_study as tuner
 
     t0 = time.perf_counter()
     folder = work / setting.key
@@ -228,8 +229,8 @@ def write_comparison(
     outcome: Outcome, work: Path, report: Path, budget: int, test_seeds: list[int]
 ) -> None:
     """The tuned controllers' paired comparison (`compare`'s table and figures)."""
-    from formation_drake.compare import collect, write_outputs
-    from formation_drake.tuner import params_text
+    from formation_drake.cli.compare import collect, write_outputs
+    from formation_drake.tuning.optuna_study import params_text
 
     s = outcome.setting
     comp = collect(
@@ -388,7 +389,7 @@ def markdown(outcomes: list[Outcome], args, test_seeds: list[int], wall: float) 
         SECTION_TITLE,
         "",
         "Every verdict above compares the controllers at their defaults. Here each is first "
-        f"tuned by `formation_drake.tune` with the **same budget: {args.budget} trials** "
+        f"tuned by `formation_drake.cli.tune` with the **same budget: {args.budget} trials** "
         f"(TPE, sampler seed 0; trial 0 = the defaults), the same training seeds "
         f"{train[0]}..{train[-1]}, the same objective `{OBJECTIVE}` (Ave_c, the mean of "
         "the five tracking indices over the robots, averaged over the training seeds) and "
@@ -419,7 +420,7 @@ def markdown(outcomes: list[Outcome], args, test_seeds: list[int], wall: float) 
         lines += table + [""]
         lines.append("Tuned parameters:")
         lines.append("")
-        from formation_drake.tuner import params_text
+        from formation_drake.tuning.optuna_study import params_text
 
         for c, t in o.tuned.items():
             lines.append(f"- {c}: {params_text(o.setups[c], t['params'])}")

@@ -58,7 +58,7 @@ INDICES = (
 
 def run_comparisons(seeds: int, duration: float | None, workers: int | None, runs: Path) -> dict:
     """Run (or resume) the three comparisons; their runs.csv paths by plant key."""
-    from formation_drake.compare import main as compare_main
+    from formation_drake.cli.compare import main as compare_main
 
     out = {}
     for key, _label, plant, params in PLANTS:
@@ -147,7 +147,7 @@ def robots_spun_out(log: Path, tracking_start: float) -> tuple[int, int]:
     A robot spun out when its heading lag behind the reference grew by more than
     SPIN_OUT_ANGLE (a whole extra turn) from its value when tracking started.
     """
-    from formation_drake.run_log import read_log  # a damaged log: one line naming it
+    from formation_drake.formats.run_log import read_log  # a damaged log: one line naming it
 
     d = read_log(log, ("t", "state", "reference"))
     after = d["t"] >= tracking_start

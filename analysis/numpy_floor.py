@@ -54,7 +54,7 @@ from formation_drake.kernels.position_loop import (
 from formation_drake.kernels.speed_loops import command_rate, smc_speed_law, wheel_torques
 from formation_drake.kernels.virtual_leader import leader_pose, slot_pose
 from formation_drake.laws.formation import slot_reference
-from formation_drake.laws.fuzzy import FuzzyGainSchedule, build_gain_table
+from formation_drake.laws.fuzzy_rules import FuzzyGainSchedule, build_gain_table
 from formation_drake.laws.plant import plant_coefficients
 from formation_drake.simulate import logged_metrics
 from formation_drake.systems.target_allocator import TargetAllocator

@@ -1,6 +1,6 @@
 """`python -m analysis.reproduce`: every table and figure of the paper's Sec. 4, one command.
 
-Runs the paper's experiments as paired comparisons (`formation_drake.compare`): the
+Runs the paper's experiments as paired comparisons (`formation_drake.cli.compare`): the
 triangle formation on the line and on the curve, the paper's fuzzy SMC (`fsmc`) against
 its "F algorithm" (`fagntsmc`), with the constant-gain `smc` and the boundary-layer
 `smc_sat` for context, in the ideal environment (Table 2, Fig. 8-11) and in the actual
@@ -32,7 +32,8 @@ import numpy as np
 
 from formation_drake.atomic_io import write_text
 from formation_drake.batch import STATUS_OK, run_many
-from formation_drake.compare import (
+from formation_drake.batch.overrides import ACTUAL_ENVIRONMENT, comparison_overrides
+from formation_drake.cli.compare import (
     Comparison,
     collect,
     comparison_specs,
@@ -41,11 +42,10 @@ from formation_drake.compare import (
     write_outputs,
 )
 from formation_drake.errors import UserError, cli_entry
-from formation_drake.metrics import DISPLAY
+from formation_drake.evaluation.metrics import DISPLAY
 from formation_drake.report.comparison import comparison_rows, row_of, velocity_error_peaks
 from formation_drake.scenario import RandomizationConfig
 from formation_drake.stats import SIGNIFICANCE
-from formation_drake.study_overrides import ACTUAL_ENVIRONMENT, comparison_overrides
 
 SCENARIOS = ("triangle_line", "triangle_curve")
 ENVIRONMENTS = ("ideal", "actual")
@@ -994,7 +994,8 @@ def write_report(
         "- Verdicts under Welch's unpaired t-test, which the report used before: " + changes,
         "- Metrics: time means over the tracking phase (after the allocation's "
         "initialization) of the follower-frame errors, in the paper's units "
-        "(`formation_drake/metrics.py`). Ave_c (position) = (Ave_x + Ave_y + Ave_theta)/3, "
+        "(`formation_drake/evaluation/metrics.py`). "
+        "Ave_c (position) = (Ave_x + Ave_y + Ave_theta)/3, "
         "Ave_c (velocity) = (Ave_v + Ave_w)/2, Ave_c = mean of all five: the paper does not "
         "define its Ave_c, and its Table 2 values cannot be recomputed from its own "
         "Ave_x, Ave_y, Ave_theta (for F: (43.3e-3 + 3.2e-4 + 289e-4)/3 = 241.7e-4, not "

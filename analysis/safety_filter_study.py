@@ -51,7 +51,7 @@ def scenario_label(scenario: str) -> str:
 
 def run_pair(scenario: str, controller: str, seeds: int, work: Path) -> Path:
     """One paired compare of `controller` without and with cbf; returns its folder."""
-    from formation_drake.compare import main as compare
+    from formation_drake.cli.compare import main as compare
 
     name = label(controller)
     out = work / f"{scenario_label(scenario)}-{name}"

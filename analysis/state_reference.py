@@ -69,7 +69,7 @@ def _both(*modifiers):
 
 def _runs() -> dict[str, tuple[str, float, object]]:
     """name -> (scenario, duration, modifier) of the reference runs."""
-    from formation_drake.laws.fuzzy import two_input_rule_base
+    from formation_drake.laws.fuzzy_rules import two_input_rule_base
 
     runs = {
         "triangle_curve_fsmc_30s": ("triangle_curve", 30.0, None),

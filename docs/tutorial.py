@@ -38,7 +38,7 @@ from pathlib import Path
 from IPython.display import Image, display
 from tqdm import TqdmWarning
 
-from formation_drake import compare, run, tune
+from formation_drake.cli import compare, run, tune
 
 # The verbs' progress bars are for terminals; here they are off (--no-progress).
 warnings.filterwarnings("ignore", category=TqdmWarning)

@@ -9,8 +9,9 @@ The public plant interface is importable from the top level:
 ``formation_drake.RobotParams``. They are loaded lazily so that the pure numerical modules
 (``formation_drake.allocation``, ``formation_drake.laws``) do not import Drake.
 
-A verb's process (``python -m formation_drake.<verb>``) runs numpy's and scipy's BLAS
-on one thread unless the environment says otherwise: the product's matrices are small,
+A verb's process (``python -m formation_drake.<verb>``, ``formation-drake <verb>``) runs
+numpy's and scipy's BLAS on one thread unless the environment says otherwise: the
+product's matrices are small,
 and each library's OpenBLAS pool otherwise spins up threads that cost 0.2-0.3 s of CPU
 per process and nothing else (docs/performance.md, "One BLAS thread"). Dask's workers
 do the same by default. Importing the package from your own program changes nothing.
@@ -26,7 +27,8 @@ BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THR
 
 
 def _started_as_verb(argv: list[str]) -> bool:
-    """Whether the interpreter's command line `argv` is ``python -m formation_drake.X``."""
+    """Whether the interpreter's command line `argv` is ``python -m formation_drake.X`` or
+    the console script ``formation-drake X``."""
     args = iter(argv[1:])
     for arg in args:
         if arg == "-m":
@@ -35,8 +37,10 @@ def _started_as_verb(argv: list[str]) -> bool:
             return arg[2:].startswith("formation_drake.")
         if arg in ("-X", "-W"):  # options with a separate argument
             next(args, None)
-        elif arg == "-c" or not arg.startswith("-"):
+        elif arg == "-c":
             return False
+        elif not arg.startswith("-"):  # a script: the console script formation-drake
+            return _os.path.basename(arg) == "formation-drake"
     return False
 
 

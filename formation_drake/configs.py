@@ -49,7 +49,7 @@ def check_value(
     """Check raw YAML `value` against type `tp`; UserError naming `path` in one line.
 
     Args:
-        value: as `formation_drake.yaml_numbers.load_yaml` gives it.
+        value: as `formation_drake.formats.yaml_numbers.load_yaml` gives it.
         tp: the field's type.
         path: the dotted path shown in errors.
         moved: looks a key up among fields that moved (message) before "unknown key".
@@ -112,7 +112,7 @@ def check_value(
 def text_field_paths(schema: type, path: str = "") -> frozenset[str]:
     """Dotted paths of the text (``str``) fields of dataclass `schema`, nested ones too.
 
-    What `formation_drake.yaml_numbers.load_yaml` keeps as written (``name: 1e3`` stays
+    What `formation_drake.formats.yaml_numbers.load_yaml` keeps as written (``name: 1e3`` stays
     ``'1e3'``; docs/extending.md "Numbers in YAML").
 
     Args:

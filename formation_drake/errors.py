@@ -5,7 +5,7 @@ stderr and one of the statuses below, never to a traceback:
 
     0    every run ok
     2    user error (bad option, scenario, value; a folder that cannot be written)
-    3    a run crashed, diverged or failed its verdict (formation_drake/verdict.py), in
+    3    a run crashed, diverged or failed its verdict (formation_drake/evaluation/verdict.py), in
          any verb, after every result is written; --allow-failures makes it 0
     130  interrupted by Ctrl-C (SIGINT)
     143  terminated by SIGTERM (a scheduler, `timeout`, systemd)
@@ -68,7 +68,7 @@ def failed_runs_line(failed: int, total: int, where: str, allow_failures: bool) 
     """The last line of a verb whose runs failed: ``error:`` (exit 3) or ``warning:``.
 
     Args:
-        failed: how many runs failed (`formation_drake.verdict.run_failure`).
+        failed: how many runs failed (`formation_drake.evaluation.verdict.run_failure`).
         total: how many runs there were.
         where: where they are listed (``comparison.md``, a table's path).
         allow_failures: --allow-failures was given (exit 0, a warning).

@@ -49,7 +49,7 @@ from formation_drake.blocks import (
 )
 from formation_drake.configs import build_config, to_raw
 from formation_drake.errors import UserError
-from formation_drake.yaml_numbers import dump_flow_yaml, load_yaml
+from formation_drake.formats.yaml_numbers import dump_flow_yaml, load_yaml
 
 # A registry group and the block kinds it holds. The "controller" group is what
 # `--controller` names: a whole controller, or speed loops behind the paper's position loop.
@@ -80,7 +80,7 @@ BUILTINS: dict[str, dict[str, str]] = {
         "multibody": "formation_drake.plants.multibody:multibody",
     },
     "gain_scheduler": {
-        "fuzzy": "formation_drake.gain_schedulers.fuzzy:fuzzy",
+        "fuzzy": "formation_drake.gain_schedulers.fuzzy_schedule:fuzzy",
         "constant": "formation_drake.gain_schedulers.constant:constant",
     },
     "safety_filter": {

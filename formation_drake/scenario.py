@@ -19,9 +19,9 @@ from pydrake.common.yaml import yaml_load_typed
 from formation_drake.blocks import BlockSpec
 from formation_drake.configs import check_mapping, check_value, merge, set_path, text_field_paths
 from formation_drake.errors import UserError
+from formation_drake.formats.yaml_numbers import load_yaml
 from formation_drake.laws.plant import RobotParams
 from formation_drake.laws.position_loop import POSITION_LAWS, PositionLoopConfig
-from formation_drake.yaml_numbers import load_yaml
 
 __all__ = ["POSITION_LAWS", "PositionLoopConfig"]  # re-exported: the position loop's config
 
@@ -268,6 +268,12 @@ class Scenario:
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
 
+    def obstacle_ring_margin(self) -> float | None:
+        """Margin of the ring around each obstacle in the replay [m]: the robot's footprint
+        radius when the scenario has one (None: the visualizer's default footprint)."""
+        r = getattr(self.robot, "footprint_radius", None)
+        return None if r is None else float(r)
+
 
 # Fields that moved: a scenario or --set naming the old key (or a key inside it) gets an
 # error that says where it went.
@@ -336,7 +342,7 @@ def load_scenario_text(text: str, source: str = "<string>") -> Scenario:
     """Parse and validate scenario YAML text; UserError names the bad field.
 
     Numbers as people write them (``1e12``) are numbers, the text fields keep their text
-    (`formation_drake.yaml_numbers`); pydrake's ``yaml_load_typed`` reads the same values.
+    (`formation_drake.formats.yaml_numbers`); pydrake's ``yaml_load_typed`` reads the same values.
     """
     try:
         raw = load_yaml(text, _text_fields())

@@ -16,11 +16,18 @@ import numpy as np
 from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
-from formation_drake import randomization
-from formation_drake.builder import BuiltDiagram, set_initial_state
+from formation_drake.builder import BuiltDiagram, randomization, set_initial_state
 from formation_drake.errors import DivergenceError, UserError
-from formation_drake.metrics import compute_metrics, min_pairwise_distance, tracking_errors
-from formation_drake.safety import clearance_by_obstacle, nearest_neighbours, safety_summary
+from formation_drake.evaluation.metrics import (
+    compute_metrics,
+    min_pairwise_distance,
+    tracking_errors,
+)
+from formation_drake.evaluation.safety import (
+    clearance_by_obstacle,
+    nearest_neighbours,
+    safety_summary,
+)
 from formation_drake.scenario import MetricsConfig, Scenario
 from formation_drake.systems.drake_views import trusted_views
 
@@ -49,7 +56,7 @@ class RunResult:
     gain_scheduler_config: object = None  # its config dataclass instance
     controller_config: object = None  # the controller block's config (params over defaults)
     plant_config: object = None  # the plant block's config
-    # The verdict's problem lines (formation_drake/verdict.py; empty: it worked), set
+    # The verdict's problem lines (formation_drake/evaluation/verdict.py; empty: it worked), set
     # once the results are saved.
     verdict: list[str] = field(default_factory=list)
     safety_filter: str | None = None  # the safety filter block's name, if any
@@ -343,7 +350,7 @@ def safety_metrics(
     """The "safety" group of a run's metrics: clearance and separation over the whole run.
 
     Obstacles count in both phases, whether or not the allocation plans around them
-    (`formation_drake.safety.safety_summary`); `neighbours` is
+    (`formation_drake.evaluation.safety.safety_summary`); `neighbours` is
     `safety.nearest_neighbours` of the logged positions if already computed.
     """
     return safety_summary(

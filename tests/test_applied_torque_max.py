@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from formation_drake.verdict import applied_torque
+from formation_drake.evaluation.verdict import applied_torque
 
 
 def _clipped_max(u: np.ndarray, limit: float) -> float:

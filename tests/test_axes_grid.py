@@ -11,8 +11,12 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from formation_drake.laws.fuzzy import FuzzyGainConfig, default_rule_base, two_input_rule_base
-from formation_drake.report import fuzzy_figures
+from formation_drake.laws.fuzzy_rules import (
+    FuzzyGainConfig,
+    default_rule_base,
+    two_input_rule_base,
+)
+from formation_drake.report import fuzzy_surfaces as fuzzy_figures
 from formation_drake.report.axes_grid import EDGE_PAD, place_axes_grid
 from formation_drake.report.figure_file import figure_renderer
 

@@ -43,7 +43,7 @@ def write(tmp_path: Path, name: str, body: str) -> Path:
 
 
 def run_main(capsys, *argv: str) -> tuple[int, str]:
-    from formation_drake.run import main
+    from formation_drake.cli.run import main
 
     rc = main([*argv, "--no-meshcat", "--duration", "0.05"])
     return rc, capsys.readouterr().err
@@ -292,8 +292,8 @@ def test_register_refuses_a_builtin_name() -> None:
 
 
 def test_diagram_and_sweep_take_a_file_block(tmp_path: Path, capsys) -> None:
-    from formation_drake.diagram import main as diagram_main
-    from formation_drake.sweep import main as sweep_main
+    from formation_drake.cli.diagram import main as diagram_main
+    from formation_drake.cli.sweep import main as sweep_main
 
     path = str(EXAMPLES / "pi_speed_loops.py")
     assert diagram_main(["triangle_curve", "--controller", path, "--out", str(tmp_path)]) == 0
@@ -313,7 +313,7 @@ def test_diagram_and_sweep_take_a_file_block(tmp_path: Path, capsys) -> None:
 @pytest.mark.dask
 def test_compare_file_block_on_a_local_cluster(tmp_path: Path, capsys) -> None:
     """Two Dask worker processes load the block from its file (shipped by absolute path)."""
-    from formation_drake.compare import main
+    from formation_drake.cli.compare import main
 
     path = EXAMPLES / "pi_speed_loops.py"
     rc = main(
@@ -331,7 +331,7 @@ def test_compare_file_block_on_a_local_cluster(tmp_path: Path, capsys) -> None:
 
 def test_block_tunables_become_sliders() -> None:
     """A block's declared tunables get sliders; a moved slider reaches its parameter."""
-    from formation_drake.live_tuning import LiveTuner
+    from formation_drake.pipeline.gain_sliders import LiveTuner
     from formation_drake.systems.formation_visualizer import start_meshcat
 
     meshcat = start_meshcat()

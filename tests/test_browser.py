@@ -48,7 +48,7 @@ TIMES = (1.0, 6.5)  # animation times of the two screenshots [s]
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
     """A short triangle_line run with Meshcat on: initialization, then tracking."""
-    from formation_drake.run import execute_run
+    from formation_drake.cli.run import execute_run
     from formation_drake.scenario import load_scenario
 
     s = load_scenario("triangle_line")
@@ -80,7 +80,7 @@ def _robot_pixels(png: bytes, n: int, legend: dict | None = None) -> list[np.nda
     from matplotlib.colors import rgb_to_hsv
     from PIL import Image
 
-    from formation_drake.report.colours import ROBOT_HUES
+    from formation_drake.colours import ROBOT_HUES
 
     rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float) / 255.0
     hsv = rgb_to_hsv(rgb)
@@ -233,7 +233,7 @@ def test_page_shows_everything_offline(run_dir: Path, browser) -> None:
 def test_live_sliders_and_stop_button_in_the_browser(browser) -> None:
     """`run --interactive` as a user sees it: type a gain into a slider, click Stop."""
     from formation_drake.builder import build_diagram
-    from formation_drake.live_tuning import LiveTuner
+    from formation_drake.pipeline.gain_sliders import LiveTuner
     from formation_drake.scenario import load_scenario
     from formation_drake.simulate import simulate
     from formation_drake.systems.formation_visualizer import start_meshcat
@@ -315,7 +315,7 @@ def test_live_url_shows_the_recording_while_run_waits(browser, tmp_path: Path) -
 def compare_dir(tmp_path_factory) -> Path:
     """A comparison folder as `compare` writes it, from hand-made runs (no simulation)."""
     from formation_drake.batch import RunSpec
-    from formation_drake.compare import collect, write_outputs
+    from formation_drake.cli.compare import collect, write_outputs
 
     rng = np.random.default_rng(3)
     rows, specs = [], []
@@ -426,7 +426,7 @@ CAMERA_PROBE = """() => {
 def test_multibody_replay_shows_3d_robots_with_turning_wheels(tmp_path: Path, browser) -> None:
     """`--plant multibody` records Drake's MeshcatVisualizer: three robot models
     in the replay, their chassis move and their wheels turn with the animation time."""
-    from formation_drake.run import execute_run
+    from formation_drake.cli.run import execute_run
     from formation_drake.scenario import load_scenario
 
     s = load_scenario("triangle_line")
@@ -593,7 +593,7 @@ GRID_MAX_READY_S = 20.0
 @pytest.fixture(scope="module")
 def grid_dir(tmp_path_factory) -> Path:
     """grid_300 as shipped (30 s, 300 robots) with Meshcat on."""
-    from formation_drake.run import execute_run
+    from formation_drake.cli.run import execute_run
     from formation_drake.scenario import load_scenario
 
     out = tmp_path_factory.mktemp("grid_300")

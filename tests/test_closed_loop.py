@@ -10,7 +10,7 @@ from pydrake.systems.framework import EventStatus
 from formation_drake.blocks import BlockSpec
 from formation_drake.builder import build_diagram
 from formation_drake.errors import DivergenceError, UserError
-from formation_drake.metrics import tracking_errors
+from formation_drake.evaluation.metrics import tracking_errors
 from formation_drake.report.diagram_render import diagram_dot
 from formation_drake.scenario import apply_block_spec
 from formation_drake.simulate import simulate

@@ -1,4 +1,4 @@
-"""The colour language (formation_drake.report.colours): one meaning per colour."""
+"""The colour language (formation_drake.colours): one meaning per colour."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import colorsys
 import numpy as np
 import pytest
 
-from formation_drake.report import colours
+from formation_drake import colours
 
 
 def _hue(c) -> float:

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from formation_drake.compare import main
+from formation_drake.batch.overrides import comparison_overrides, parse_sets
+from formation_drake.cli.compare import main
 from formation_drake.errors import UserError
 from formation_drake.report.comparison import (
     comparison_markdown,
@@ -25,7 +26,6 @@ from formation_drake.report.comparison import (
     write_comparison,
 )
 from formation_drake.stats import read_table_csv, read_table_json
-from formation_drake.study_overrides import comparison_overrides, parse_sets
 
 # --------------------------------------------------------------- hand-made batch rows
 
@@ -444,8 +444,8 @@ def test_help_states_the_defaults_that_the_code_applies(capsys):
     # the values a seeded run and comparison_overrides actually use.
     import yaml
 
+    from formation_drake.batch.overrides import ACTUAL_ENVIRONMENT
     from formation_drake.scenario import RandomizationConfig
-    from formation_drake.study_overrides import ACTUAL_ENVIRONMENT
 
     with pytest.raises(SystemExit) as exc:
         main(["--help"])

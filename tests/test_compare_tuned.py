@@ -5,7 +5,7 @@ import json
 import optuna
 
 from formation_drake.batch import read_table
-from formation_drake.compare import main as compare_main
+from formation_drake.cli.compare import main as compare_main
 
 TUNE_SETS = [
     "--set",

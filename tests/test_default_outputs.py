@@ -26,7 +26,7 @@ VERBS = {
 @pytest.mark.parametrize("verb", sorted(VERBS))
 def test_default_output_is_one_new_folder_under_runs(verb: str, tmp_path: Path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    main = importlib.import_module(f"formation_drake.{verb}").main
+    main = importlib.import_module(f"formation_drake.cli.{verb}").main
     assert main(VERBS[verb]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"]
     (folder,) = (tmp_path / "runs").iterdir()

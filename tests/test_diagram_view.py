@@ -248,7 +248,7 @@ def test_a_users_nested_blocks_land_by_signal_flow_not_by_name() -> None:
 
 
 def test_diagram_verb_styles_and_every_controller(tmp_path: Path, monkeypatch, capsys) -> None:
-    from formation_drake.diagram import main
+    from formation_drake.cli.diagram import main
 
     monkeypatch.chdir(tmp_path)
     assert main(["triangle_line"]) == 0

@@ -15,11 +15,11 @@ gymnasium = pytest.importorskip(
 pytest.importorskip("pettingzoo", reason='needs pettingzoo: pip install -e ".[rl]"')
 
 from formation_drake import envs  # noqa: E402
+from formation_drake.batch.run_spec import RunSpec, prepare_scenario  # noqa: E402
 from formation_drake.blocks import BlockSpec  # noqa: E402
 from formation_drake.builder import build_diagram  # noqa: E402
 from formation_drake.controllers.policy import paper_position_loop  # noqa: E402
 from formation_drake.envs import FormationEnv, FormationEnvError, FormationParallelEnv  # noqa: E402
-from formation_drake.run_spec import RunSpec, prepare_scenario  # noqa: E402
 from formation_drake.simulate import simulate  # noqa: E402
 
 EXPERT = "formation_drake.controllers.policy:paper_position_loop"

@@ -23,7 +23,7 @@ from formation_drake.laws.fagntsmc import (
     validate_config,
     validate_gains,
 )
-from formation_drake.laws.fuzzy import FuzzyGainConfig
+from formation_drake.laws.fuzzy_rules import FuzzyGainConfig
 from formation_drake.laws.speed_loops import channel_coefficients
 
 A_V, F_V, A_W, F_W = channel_coefficients(20.0, 0.162, 0.1, 0.1, 0.135, 1.0, 0.01)

@@ -1,7 +1,7 @@
 """One definition of a failed run, its exit status in every verb, and Ctrl-C to a verb's
 process group (docs/failures.md "What counts as a failed run" and "Signals").
 
-A failed run crashed, diverged or failed its verdict (formation_drake/verdict.py). The
+A failed run crashed, diverged or failed its verdict (formation_drake/evaluation/verdict.py). The
 short runs here fail their verdict on purpose: triangle_line without allocation starts
 metres from the slots, and 1 s cannot settle.
 """
@@ -26,7 +26,7 @@ from formation_drake.errors import (
     EXIT_STATUS_RULE,
     INTERRUPTED_LINE,
 )
-from formation_drake.verdict import (
+from formation_drake.evaluation.verdict import (
     CRASHED,
     DIVERGED,
     VERDICT_FAILED,
@@ -95,7 +95,7 @@ def test_a_study_counts_each_kind_and_lists_every_failed_run() -> None:
 def _help(verb: str) -> str:
     import importlib
 
-    return importlib.import_module(f"formation_drake.{verb}").build_parser().format_help()
+    return importlib.import_module(f"formation_drake.cli.{verb}").build_parser().format_help()
 
 
 def test_the_exit_status_rule_is_one_sentence_repeated_word_for_word() -> None:
@@ -111,7 +111,7 @@ def test_the_exit_status_rule_is_one_sentence_repeated_word_for_word() -> None:
 
 
 def test_run_that_fails_its_verdict_writes_everything_then_exits_3(tmp_path: Path, capsys):
-    from formation_drake import run
+    from formation_drake.cli import run
 
     out = tmp_path / "run"
     args = ["triangle_line", *UNSETTLED, "--no-meshcat", "--no-wait", "--out", str(out)]
@@ -130,7 +130,7 @@ def test_run_that_fails_its_verdict_writes_everything_then_exits_3(tmp_path: Pat
 
 
 def test_compare_counts_verdict_failures_beside_crashes_and_exits_3(tmp_path: Path, capsys):
-    from formation_drake.compare import main
+    from formation_drake.cli.compare import main
 
     out = tmp_path / "cmp"
     args = ["triangle_line", "--controllers", "fsmc", str(FAILING_BLOCK), "--seeds", "1"]
@@ -162,7 +162,7 @@ def test_compare_counts_verdict_failures_beside_crashes_and_exits_3(tmp_path: Pa
 
 
 def test_sweep_counts_verdict_failures_per_grid_point_and_exits_3(tmp_path: Path, capsys):
-    from formation_drake.sweep import main
+    from formation_drake.cli.sweep import main
 
     out = tmp_path / "sweep"
     args = ["triangle_line", "--grid", "allocation.enabled=false"]
@@ -189,7 +189,7 @@ def test_sweep_counts_verdict_failures_per_grid_point_and_exits_3(tmp_path: Path
 
 
 def test_tune_exits_3_when_a_held_out_run_failed(tmp_path: Path, capsys) -> None:
-    from formation_drake.tune import held_out_status
+    from formation_drake.cli.tune import held_out_status
 
     ok = {"run_id": "a", "controller": "fsmc", "seed": 0, "status": "ok", "verdict": "ok"}
     bad = {**ok, "run_id": "b", "seed": 1, "verdict": "failed", "error": "verdict failed: p"}
@@ -206,7 +206,7 @@ def test_tune_exits_3_when_a_held_out_run_failed(tmp_path: Path, capsys) -> None
 
 
 def test_the_settings_line_names_the_multibody_plants_motor_limit() -> None:
-    from formation_drake.compare import settings_lines
+    from formation_drake.cli.compare import settings_lines
 
     def environment(overrides) -> str:
         lines = settings_lines("triangle_line", ["fsmc", "smc"], [0], 1.0, overrides, False)
@@ -245,7 +245,7 @@ def test_a_diverging_multibody_run_is_one_line_and_exit_3(tmp_path: Path, run_ve
 
 @pytest.mark.multibody
 def test_a_diverging_multibody_run_is_a_counted_failure_of_a_study(tmp_path: Path, capsys):
-    from formation_drake.sweep import main
+    from formation_drake.cli.sweep import main
 
     out = tmp_path / "sweep"
     args = ["triangle_curve", "--controller", str(KANAYAMA), "--plant", "multibody"]
@@ -327,7 +327,7 @@ STUDY = ["--workers", "1", "--no-progress"]
 def test_ctrl_c_to_a_sweeps_process_group_leaves_no_worker_traceback(
     tmp_path: Path, settle: float
 ) -> None:
-    args = ["formation_drake.sweep", *LONG[:1], "--grid", "allocation.enabled=false"]
+    args = ["formation_drake.cli.sweep", *LONG[:1], "--grid", "allocation.enabled=false"]
     args += ["--grid", "disturbance.scale=0,1", "--duration", "60", *STUDY]
     status, err = _interrupt_group_when([*args, "--out", str(tmp_path)], _dask_worker, settle)
     _assert_one_clean_line(status, err)
@@ -335,14 +335,14 @@ def test_ctrl_c_to_a_sweeps_process_group_leaves_no_worker_traceback(
 
 @pytest.mark.dask
 def test_ctrl_c_to_a_compares_process_group_leaves_no_worker_traceback(tmp_path: Path) -> None:
-    args = ["formation_drake.compare", *LONG, "--controllers", "fsmc", "smc", "--seeds", "1"]
+    args = ["formation_drake.cli.compare", *LONG, "--controllers", "fsmc", "smc", "--seeds", "1"]
     status, err = _interrupt_group_when([*args, *STUDY, "--out", str(tmp_path)], _dask_worker, 3.0)
     _assert_one_clean_line(status, err)
 
 
 @pytest.mark.dask
 def test_ctrl_c_to_a_tunes_process_group_leaves_no_worker_traceback(tmp_path: Path) -> None:
-    args = ["formation_drake.tune", *LONG, "--controller", "fsmc", "--trials", "2"]
+    args = ["formation_drake.cli.tune", *LONG, "--controller", "fsmc", "--trials", "2"]
     args += ["--seeds", "1", "--test-seeds", "1", *STUDY, "--out", str(tmp_path)]
     status, err = _interrupt_group_when(args, _dask_worker, 3.0)
     _assert_one_clean_line(status, err)
@@ -355,7 +355,7 @@ def test_ctrl_c_to_a_tunes_process_group_leaves_no_worker_traceback(tmp_path: Pa
 def test_ctrl_c_to_a_runs_process_group_while_figure_workers_draw(tmp_path: Path) -> None:
     # The figure workers are the run's only children (no Meshcat, no Dask); forced on
     # whatever the load, so that the signal finds them drawing.
-    args = ["formation_drake.run", "triangle_line", "--set", "allocation.enabled=false"]
+    args = ["formation_drake.cli.run", "triangle_line", "--set", "allocation.enabled=false"]
     args += ["--duration", "4", "--no-meshcat", "--no-wait", "--out", str(tmp_path / "r")]
     status, err = _interrupt_group_when(
         args, lambda children: bool(children), 0.05, {"FORMATION_DRAKE_FIGURE_WORKERS": "1"}

@@ -88,7 +88,7 @@ def test_a_failing_dot_is_one_warning_and_the_run_keeps_its_results(
 def test_optional_stage_failure_becomes_a_warning_not_an_error(
     tmp_path: Path, monkeypatch, capsys
 ) -> None:
-    from formation_drake import run
+    from formation_drake.cli import run
     from formation_drake.report import run_outputs
 
     def broken(*args, **kwargs):
@@ -296,7 +296,7 @@ def test_sweep_resume_redoes_a_corrupted_row_and_a_failed_run_is_exit_3(
 def test_a_full_disk_is_one_error_line_and_no_half_written_file(
     tmp_path: Path, monkeypatch, capsys
 ) -> None:
-    from formation_drake import run
+    from formation_drake.cli import run
 
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
@@ -318,7 +318,7 @@ def test_an_unwritable_cwd_without_out_is_one_error_line(
 ) -> None:
     import tempfile
 
-    from formation_drake import preflight, run
+    from formation_drake.cli import preflight, run
 
     real = tempfile.mkstemp
 
@@ -375,7 +375,7 @@ def test_stdout_closed_early_exits_quietly_and_writes_everything(tmp_path: Path)
 
 
 def test_an_existing_out_folder_is_refused_unless_force(tmp_path: Path, capsys) -> None:
-    from formation_drake import run
+    from formation_drake.cli import run
 
     out = tmp_path / "run"
     out.mkdir()
@@ -397,7 +397,7 @@ def test_an_existing_out_folder_is_refused_unless_force(tmp_path: Path, capsys) 
 
 
 def test_compare_with_a_failing_block_is_exit_3(tmp_path: Path, capsys) -> None:
-    from formation_drake.compare import main
+    from formation_drake.cli.compare import main
 
     out = tmp_path / "cmp"
     args = ["triangle_line", "--controllers", "fsmc", str(FAILING_BLOCK), "--seeds", "1"]
@@ -421,7 +421,7 @@ def test_compare_with_a_failing_block_is_exit_3(tmp_path: Path, capsys) -> None:
 
 
 def test_a_run_that_does_not_settle_says_so(tmp_path: Path, capsys) -> None:
-    from formation_drake import run
+    from formation_drake.cli import run
 
     out = tmp_path / "run"
     # Without allocation the robots start metres from their slots: 1 s cannot settle.

@@ -20,7 +20,7 @@ from figure_text import (
     overlaps,
 )
 
-from formation_drake.report import colours
+from formation_drake import colours
 
 
 def _check(fig: WrittenFigure, shown: float) -> None:
@@ -33,7 +33,7 @@ def _check(fig: WrittenFigure, shown: float) -> None:
 @pytest.fixture(scope="module")
 def run_figures(tmp_path_factory) -> tuple[Path, dict[str, WrittenFigure]]:
     """The figures of a short triangle_curve run (fsmc: all four), drawn in-process."""
-    from formation_drake.run import execute_run
+    from formation_drake.cli.run import execute_run
     from formation_drake.scenario import load_scenario
 
     mp = pytest.MonkeyPatch()
@@ -61,7 +61,7 @@ def test_run_figure_text_is_readable_on_the_run_page(run_figures, name: str) -> 
 def test_movie_frame_text_is_readable_in_the_mp4_and_the_gif(run_figures) -> None:
     from PIL import Image
 
-    from formation_drake.report.movie import SIZE, write_movie
+    from formation_drake.report.movie_render import SIZE, write_movie
 
     out, _ = run_figures
     with capture_figures() as frames:
@@ -76,7 +76,7 @@ def test_movie_frame_text_is_readable_in_the_mp4_and_the_gif(run_figures) -> Non
 
 def test_many_robots_movie_frame_has_a_colour_bar_and_readable_text(tmp_path: Path) -> None:
     """12 robots coloured along the colour map: the movie says which colour is which."""
-    from formation_drake.report.movie import GIF_WIDTH, write_movie
+    from formation_drake.report.movie_render import GIF_WIDTH, write_movie
 
     n, k = 12, 40
     t = np.linspace(0.0, 2.0, k)
@@ -142,7 +142,7 @@ def _comparison_rows():
 
 
 def test_comparison_figure_text_is_readable_on_the_compare_page(tmp_path: Path) -> None:
-    from formation_drake.compare import collect, write_outputs
+    from formation_drake.cli.compare import collect, write_outputs
     from formation_drake.report.comparison import PAGE_FIGURES
 
     rows, specs = _comparison_rows()
@@ -158,7 +158,7 @@ def test_comparison_figure_text_is_readable_on_the_compare_page(tmp_path: Path) 
 
 @pytest.mark.parametrize("example", ["default", "two_input"])
 def test_fuzzy_verb_figure_text_is_readable_at_page_width(tmp_path: Path, example: str) -> None:
-    from formation_drake.fuzzy import main
+    from formation_drake.cli.fuzzy import main
 
     with capture_figures() as figs:
         assert main(["--example", example, "--out", str(tmp_path)]) == 0

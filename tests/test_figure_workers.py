@@ -159,7 +159,7 @@ def test_write_npz_that_fails_leaves_no_file(tmp_path: Path) -> None:
 def test_a_failing_figure_in_a_run_is_one_warning_line_and_the_page_says_so(
     tmp_path: Path, monkeypatch, capsys, assert_drawn_png
 ) -> None:
-    from formation_drake import run
+    from formation_drake.cli import run
     from formation_drake.report import run_outputs
 
     def broken(*args, **kwargs):

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from formation_drake.errors import UserError
-from formation_drake.formations import formation_slots
 from formation_drake.laws.formation import (
     follower_errors,
     leader_pose,
@@ -14,6 +13,7 @@ from formation_drake.laws.formation import (
     slot_reference,
     wrap_angle,
 )
+from formation_drake.laws.formation_shapes import formation_slots
 
 
 def test_leader_pose_matches_numerical_integration():

@@ -10,9 +10,9 @@ import skfuzzy
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from skfuzzy import control as ctrl
 
+from formation_drake.cli.fuzzy import load_fuzzy_config_file, main
 from formation_drake.errors import UserError
-from formation_drake.fuzzy import load_fuzzy_config_file, main
-from formation_drake.laws.fuzzy import (
+from formation_drake.laws.fuzzy_rules import (
     FuzzyChannel,
     FuzzyGainConfig,
     FuzzyGainSchedule,
@@ -32,7 +32,7 @@ from formation_drake.laws.fuzzy import (
     two_input_rule_base,
     validate_config,
 )
-from formation_drake.report.fuzzy_figures import plot_gain_history, plot_rule_base
+from formation_drake.report.fuzzy_surfaces import plot_gain_history, plot_rule_base
 
 # Our inference is skfuzzy.control's algorithm (same sampled output universe, same
 # alpha-cut refinement, same piecewise-linear centroid), so only rounding separates them.

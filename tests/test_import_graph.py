@@ -5,30 +5,32 @@ of a file or inside a function (a lazy import is still a dependency); only impor
 ``if TYPE_CHECKING:`` do not, because they never run. ``from package import name``
 depends on ``package.name`` when that is a module, else on the package.
 
-The layers, lowest first; a module may import its own layer and the layers below it:
+The layers, lowest first; a module may import its own layer and the layers below it
+(README, "Architecture"):
 
-0. foundation: errors, atomic_io, run_log (log.npz, written and read), text_tables.py
-   (the one cell escaping of every text table), yaml_numbers.py (the one YAML loader) and
-   report/colours.py (the one palette; pure constants that the live Meshcat view and the
-   figures share).
-1. laws: kernels/, laws/, models/ and the other pure numerical or data modules that
-   import no Drake system: blocks.py (the block contract, whose `searchable` makes the
-   laws' typed configs findable), configs.py, formations.py, allocation, metrics.py,
-   safety.py, stats, verdict.py, meshcat_wait.py.
-2. systems: systems/ (one Drake LeafSystem per component) and the package's top level
+0. foundation: errors.py, atomic_io.py, formats/ (YAML numbers, text tables, the log
+   file), colours.py (the one palette the live view and the figures share) and
+   search_range.py (where a tuner may search a parameter).
+1. laws: kernels/, laws/, models/, allocation/, stats/, evaluation/ (metrics, safety
+   margins, verdict) and tuning/search_space.py: pure numerical or data modules that
+   import neither Drake nor the block machinery.
+2. contract: blocks.py (the block contract) and configs.py (typed configs).
+3. systems: systems/ (one Drake LeafSystem per component) and the package's top level
    (it re-exports the plant system).
-3. blocks/registry: registry.py and the block families it registers (controllers/,
-   plants/, gain_schedulers/, safety_filters/), with scenario.py and randomization.py: a
-   scenario names its blocks, and resolving their typed configs needs the registry.
-4. builder: builder.py (scenario -> Diagram) and block_placement.py (one block in).
-5. pipeline: pipeline.py (prepare -> build -> simulate -> save), run_spec.py,
-   simulate.py, preflight.py, live_tuning.py, the study executor (batch.py,
-   result_table.py), what every run of a study shares (study_overrides.py) and the
-   learning environments (envs/, which step the pipeline's Simulator).
-6. report: report/ (renders what the pipeline saved).
-7. verbs: the modules of ``python -m formation_drake.<verb>`` and their options module,
-   with tuner.py (the tune verb's study); tuning.py (search space and scoring, pure)
-   sits with the laws.
+4. blocks: registry.py, the block families it finds (controllers/, plants/,
+   gain_schedulers/, safety_filters/) and scenario.py (a scenario resolves its blocks).
+5. builder: builder/ (scenario -> Diagram; block_placement.py, randomization.py).
+6. pipeline: simulate.py, pipeline/ (prepare -> build -> simulate -> save; preflight of
+   the live view, gain sliders), batch/ (a study's runs: run specs, executor, result
+   table, overrides) and envs/ (learning environments that step the simulator).
+7. report: report/ (renders what the pipeline saved).
+8. studies: tuning/optuna_study.py (the tune verb's Optuna study, which writes its page).
+9. verbs: cli/ (one module per verb, their options and preflight checks) and the verb
+   packages ``formation_drake/<verb>/__main__.py`` of ``python -m formation_drake.<verb>``.
+
+Besides the order, some edges are refused outright (FORBIDDEN): report/ computes what a
+page shows below it or in it, never through pipeline/ or simulate.py; systems/ never
+import report/.
 """
 
 from __future__ import annotations
@@ -42,63 +44,35 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "formation_drake"
 
+VERBS = ("run", "compare", "sweep", "diagram", "fuzzy", "movie", "tune")
+
 # (layer, module prefixes relative to the package), lowest first.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    (
-        "foundation",
-        ("errors", "atomic_io", "run_log", "text_tables", "yaml_numbers", "report.colours"),
-    ),
+    ("foundation", ("errors", "atomic_io", "formats", "colours", "search_range")),
     (
         "laws",
-        (
-            "kernels",
-            "laws",
-            "models",
-            "blocks",
-            "configs",
-            "formations",
-            "allocation",
-            "metrics",
-            "safety",
-            "stats",
-            "verdict",
-            "meshcat_wait",
-            "tuning",
-        ),
+        ("kernels", "laws", "models", "allocation", "stats", "evaluation", "tuning"),
     ),
+    ("contract", ("blocks", "configs")),
     ("systems", ("systems", "")),
     (
-        "blocks/registry",
-        (
-            "registry",
-            "controllers",
-            "plants",
-            "gain_schedulers",
-            "safety_filters",
-            "scenario",
-            "randomization",
-        ),
+        "blocks",
+        ("registry", "controllers", "plants", "gain_schedulers", "safety_filters", "scenario"),
     ),
-    ("builder", ("builder", "block_placement")),
-    (
-        "pipeline",
-        (
-            "pipeline",
-            "run_spec",
-            "simulate",
-            "preflight",
-            "live_tuning",
-            "batch",
-            "result_table",
-            "study_overrides",
-            "envs",
-        ),
-    ),
+    ("builder", ("builder",)),
+    ("pipeline", ("simulate", "pipeline", "batch", "envs")),
     ("report", ("report",)),
-    (
-        "verbs",
-        ("run", "compare", "sweep", "diagram", "fuzzy", "movie", "tune", "tuner", "options"),
-    ),
+    ("studies", ("tuning.optuna_study",)),
+    ("verbs", ("cli", *VERBS)),
+)
+
+# (importer prefix, imported prefix): edges refused whatever the layers say.
+FORBIDDEN: tuple[tuple[str, str], ...] = (
+    ("report", "pipeline"),
+    ("report", "simulate"),
+    ("systems", "report"),
+    ("laws", "blocks"),
+    ("kernels", "blocks"),
 )
 
 
@@ -264,7 +238,7 @@ def test_the_walker_sees_function_local_and_relative_imports(tmp_path: Path) -> 
     assert seen == {
         "formation_drake.errors",
         "formation_drake.report.page",
-        "formation_drake.run",
+        "formation_drake.run",  # the verb package of python -m formation_drake.run
     }
     assert visitor.local == 2
 
@@ -284,16 +258,88 @@ def test_no_import_cycle() -> None:
     assert cycles(graph) == []
 
 
-def test_no_module_imports_a_higher_layer() -> None:
-    graph, _ = import_graph()
-    upward = [
+def upward_imports(graph: dict[str, dict[str, int]]) -> list[str]:
+    """Each import of a higher layer in `graph`, as one line."""
+    return [
         f"{m.removeprefix('formation_drake.')} ({LAYERS[layer_of(m)][0]}) imports "
         f"{t.removeprefix('formation_drake.')} ({LAYERS[layer_of(t)][0]}) at line {line}"
         for m, edges in sorted(graph.items())
         for t, line in sorted(edges.items())
         if layer_of(t) > layer_of(m)
     ]
-    assert upward == []
+
+
+def _under(module: str, prefix: str) -> bool:
+    rel = module.removeprefix("formation_drake").removeprefix(".")
+    return rel == prefix or rel.startswith(prefix + ".")
+
+
+def forbidden_imports(graph: dict[str, dict[str, int]]) -> list[str]:
+    """Each edge of `graph` that FORBIDDEN refuses, as one line."""
+    return [
+        f"{m.removeprefix('formation_drake.')} imports {t.removeprefix('formation_drake.')} "
+        f"at line {line}"
+        for m, edges in sorted(graph.items())
+        for t, line in sorted(edges.items())
+        for a, b in FORBIDDEN
+        if _under(m, a) and _under(t, b)
+    ]
+
+
+def test_no_module_imports_a_higher_layer() -> None:
+    graph, _ = import_graph()
+    assert upward_imports(graph) == []
+
+
+def test_no_forbidden_import() -> None:
+    graph, _ = import_graph()
+    assert forbidden_imports(graph) == []
+
+
+@pytest.mark.parametrize(
+    ("module", "imports", "found"),
+    [
+        # a law that reaches for the block machinery (as laws/fuzzy.py once did)
+        ("formation_drake.laws.fuzzy_rules", "formation_drake.blocks", "both"),
+        # a system that takes the report's palette instead of the foundation's
+        ("formation_drake.systems.formation_visualizer", "formation_drake.report.page", "both"),
+        # a page that asks the pipeline for its text
+        ("formation_drake.report.run_outputs", "formation_drake.pipeline", "forbidden"),
+        # the builder calling a verb
+        ("formation_drake.builder", "formation_drake.cli.run", "upward"),
+    ],
+)
+def test_a_module_placed_against_the_layers_fails(module: str, imports: str, found: str) -> None:
+    graph = {module: {imports: 1}, imports: {}}
+    up, bad = upward_imports(graph), forbidden_imports(graph)
+    assert bool(up) == (found in ("upward", "both"))
+    assert bool(bad) == (found in ("forbidden", "both"))
+
+
+def test_laws_and_kernels_import_without_drake() -> None:
+    """Every module of laws/ and kernels/ (and the foundation below them) imports with
+    pydrake made unimportable."""
+    names = sorted(
+        m
+        for m in modules()
+        if any(_under(m, p) for p in ("laws", "kernels", "search_range", "errors"))
+    )
+    code = (
+        "import importlib, sys\n"
+        "class NoDrake:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'pydrake' or name.startswith('pydrake.'):\n"
+        "            raise ImportError('pydrake is made unimportable by the test')\n"
+        "sys.meta_path.insert(0, NoDrake())\n"
+        f"for name in {names!r}:\n"
+        "    importlib.import_module(name)\n"
+        "print(len([m for m in sys.modules if m.startswith('pydrake')]))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "0"
+    assert "formation_drake.laws.fuzzy_rules" in names
+    assert "formation_drake.kernels.position_loop" in names
 
 
 @pytest.mark.parametrize(
@@ -303,7 +349,7 @@ def test_no_module_imports_a_higher_layer() -> None:
 def test_the_verbs_run_through_the_pipeline(verb: str, below: str) -> None:
     """run, compare and sweep reach the simulation through pipeline (or the executor)."""
     graph, _ = import_graph()
-    seen, todo = set(), [f"formation_drake.{verb}"]
+    seen, todo = set(), [f"formation_drake.cli.{verb}"]
     while todo:
         m = todo.pop()
         if m not in seen:
@@ -316,8 +362,8 @@ def test_a_run_imports_matplotlib_at_its_figure_stage_only() -> None:
     """The verb, the report's module and a built diagram: no matplotlib yet."""
     code = (
         "import sys\n"
-        "import formation_drake.report.run_outputs, formation_drake.run\n"
-        "from formation_drake.run import build_parser, prepare_scenario\n"
+        "import formation_drake.report.run_outputs, formation_drake.cli.run\n"
+        "from formation_drake.cli.run import build_parser, prepare_scenario\n"
         "from formation_drake.builder import build_diagram\n"
         "build_diagram(prepare_scenario(build_parser().parse_args(['triangle_curve'])))\n"
         "print('matplotlib' in sys.modules)\n"

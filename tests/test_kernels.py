@@ -19,14 +19,14 @@ import pytest
 from formation_drake import kernels
 from formation_drake.allocation import allocate, path_point
 from formation_drake.kernels import allocation as k_alloc
-from formation_drake.kernels import fuzzy as k_fuzzy
+from formation_drake.kernels import fuzzy_rules as k_fuzzy
 from formation_drake.kernels import plant as k_plant
 from formation_drake.kernels import position_loop as k_pos
 from formation_drake.kernels import speed_loops as k_speed
 from formation_drake.kernels import virtual_leader as k_leader
 from formation_drake.laws.fagntsmc import angular_default_gains, linear_default_gains
 from formation_drake.laws.formation import follower_errors, leader_pose, slot_reference
-from formation_drake.laws.fuzzy import (
+from formation_drake.laws.fuzzy_rules import (
     FuzzyGainConfig,
     FuzzyGainSchedule,
     build_gain_table,

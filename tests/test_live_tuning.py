@@ -11,9 +11,9 @@ import pytest
 from pydrake.systems.analysis import InitializeParams, Simulator
 
 from formation_drake.builder import build_diagram
-from formation_drake.laws.fuzzy import FuzzyGainConfig
+from formation_drake.laws.fuzzy_rules import FuzzyGainConfig
 from formation_drake.laws.plant import plant_coefficients
-from formation_drake.live_tuning import STOP_BUTTON, LiveTuner, interrupt_flag
+from formation_drake.pipeline.gain_sliders import STOP_BUTTON, LiveTuner, interrupt_flag
 from formation_drake.scenario import load_scenario
 from formation_drake.simulate import simulate
 from formation_drake.systems.formation_visualizer import start_meshcat
@@ -213,7 +213,7 @@ def test_stop_button_ends_the_run_early(fsmc, meshcat) -> None:
 
 @pytest.mark.slow
 def test_interactive_run_writes_everything_when_stopped(tmp_path, capsys) -> None:
-    from formation_drake.run import execute_run
+    from formation_drake.cli.run import execute_run
 
     s = load_scenario("triangle_line")
     moved = {}
@@ -251,8 +251,8 @@ def test_interactive_run_writes_everything_when_stopped(tmp_path, capsys) -> Non
 
 
 def test_interactive_needs_meshcat(tmp_path) -> None:
+    from formation_drake.cli.run import execute_run
     from formation_drake.errors import UserError
-    from formation_drake.run import execute_run
 
     with pytest.raises(UserError, match="--interactive"):
         execute_run(load_scenario("triangle_line"), tmp_path, meshcat=False, interactive=True)

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from formation_drake.meshcat_wait import WAIT_LINE, can_wait, wait_for_exit
+from formation_drake.pipeline.meshcat_wait import WAIT_LINE, can_wait, wait_for_exit
 
 # Each test runs `run` on a pseudo-terminal and waits for Meshcat.
 pytestmark = pytest.mark.slow
@@ -82,8 +82,8 @@ def test_interactive_run_waits_after_stop_not_after_ctrl_c(
     """`run --interactive`: the Stop button leaves the recording on show, Ctrl-C quits."""
     from test_live_tuning import press
 
-    import formation_drake.meshcat_wait as meshcat_wait
-    from formation_drake.run import execute_run
+    import formation_drake.pipeline.meshcat_wait as meshcat_wait
+    from formation_drake.cli.run import execute_run
     from formation_drake.scenario import load_scenario
 
     calls = []

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from formation_drake.metrics import chattering, compute_metrics, settling_time
+from formation_drake.evaluation.metrics import chattering, compute_metrics, settling_time
 
 
 def _log():
@@ -73,7 +73,7 @@ def test_high_frequency_share_of_two_equal_sines_is_half():
 
 
 def test_min_distance_kdtree_path_agrees_with_brute_force():
-    from formation_drake.metrics import min_pairwise_distance
+    from formation_drake.evaluation.metrics import min_pairwise_distance
 
     rng = np.random.default_rng(3)
     xy = rng.uniform(0.0, 30.0, (20, 100, 2))  # N > 64 takes the k-d tree path

@@ -1,4 +1,4 @@
-"""The run's movie (report/movie.py, `python -m formation_drake.movie`): MP4 and GIF."""
+"""The run's movie (report/movie_render.py, `python -m formation_drake.movie`): MP4 and GIF."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from formation_drake.errors import UserError
-from formation_drake.report import movie
+from formation_drake.report import movie_render as movie
 
 
 def _run_folder(path: Path, duration: float = 2.0, n: int = 3) -> Path:
@@ -77,7 +77,7 @@ def test_missing_ffmpeg_says_what_to_install(tmp_path: Path, monkeypatch) -> Non
 
 
 def test_movie_verb_on_a_folder_without_a_log_is_one_line_error(tmp_path: Path, capsys) -> None:
-    from formation_drake.movie import main
+    from formation_drake.cli.movie import main
 
     assert main([str(tmp_path)]) != 0
     err = capsys.readouterr().err
@@ -85,7 +85,7 @@ def test_movie_verb_on_a_folder_without_a_log_is_one_line_error(tmp_path: Path, 
 
 
 def test_run_movie_without_ffmpeg_fails_before_simulating(tmp_path: Path, monkeypatch) -> None:
-    from formation_drake.run import execute_run
+    from formation_drake.cli.run import execute_run
     from formation_drake.scenario import load_scenario
 
     def missing() -> str:

@@ -47,7 +47,7 @@ def test_meshcat_draws_the_multibody_robots():
 
 
 def test_a_bad_plant_param_is_one_line_naming_it(capsys):
-    from formation_drake.run import main
+    from formation_drake.cli.run import main
 
     rc = main(["triangle_curve", "--plant", "multibody", "--set", "plant.params.mu_statik=1"])
     err = capsys.readouterr().err.strip()

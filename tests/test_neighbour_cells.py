@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from formation_drake import safety
-from formation_drake.formations import formation_slots
-from formation_drake.metrics import min_pairwise_distance
-from formation_drake.safety import nearest_neighbours, safety_summary
+from formation_drake.evaluation import safety
+from formation_drake.evaluation.metrics import min_pairwise_distance
+from formation_drake.evaluation.safety import nearest_neighbours, safety_summary
+from formation_drake.laws.formation_shapes import formation_slots
 
 
 def k_d_tree_neighbours(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -102,10 +102,11 @@ def test_safety_summary_with_given_neighbours_equals_computing_them() -> None:
 
 
 def test_a_run_computes_its_neighbours_distances_and_errors_once(monkeypatch) -> None:
-    from formation_drake import metrics, pipeline
+    from formation_drake import pipeline
     from formation_drake import simulate as simulate_module
     from formation_drake.batch import RunSpec, prepare_scenario
     from formation_drake.builder import build_diagram
+    from formation_drake.evaluation import metrics
 
     calls: dict[str, int] = {}
 

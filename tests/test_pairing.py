@@ -13,13 +13,12 @@ import pytest
 from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import Simulator
 
-from formation_drake import randomization
 from formation_drake.batch import RunSpec, prepare_scenario
-from formation_drake.builder import build_diagram
-from formation_drake.randomization import seeded
+from formation_drake.batch.overrides import ACTUAL_ENVIRONMENT, comparison_overrides
+from formation_drake.builder import build_diagram, randomization
+from formation_drake.builder.randomization import seeded
 from formation_drake.scenario import load_scenario
 from formation_drake.simulate import simulate
-from formation_drake.study_overrides import ACTUAL_ENVIRONMENT, comparison_overrides
 
 SCENARIO = "triangle_curve"
 

@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from formation_drake.batch.run_spec import RunSpec, prepare_scenario
 from formation_drake.blocks import BlockSpec
 from formation_drake.builder import build_diagram
 from formation_drake.controllers.policy import PositionLoopPolicy
 from formation_drake.errors import UserError
 from formation_drake.laws.observation import ObservationConfig, feature_names, observe
-from formation_drake.run_spec import RunSpec, prepare_scenario
 from formation_drake.simulate import simulate
 
 EXPERT = "formation_drake.controllers.policy:paper_position_loop"
@@ -205,7 +205,7 @@ def test_the_core_install_runs_without_gymnasium() -> None:
         import formation_drake
         from formation_drake.blocks import BlockSpec
         from formation_drake.builder import build_diagram
-        from formation_drake.run_spec import RunSpec, prepare_scenario
+        from formation_drake.batch.run_spec import RunSpec, prepare_scenario
         from formation_drake.simulate import simulate
         for c in ("fsmc", BlockSpec("policy", {{"callable": "{EXPERT}"}})):
             r = simulate(build_diagram(prepare_scenario(

@@ -7,9 +7,9 @@ import tempfile
 import numpy as np
 import pytest
 
-from formation_drake import compare, run, sweep
+from formation_drake.cli import compare, run, sweep
+from formation_drake.cli.preflight import check_out_dir, check_scenario
 from formation_drake.errors import UserError
-from formation_drake.preflight import check_out_dir, check_scenario
 from formation_drake.scenario import apply_override, load_scenario, validate_scenario
 
 POSES = "[[-9, 4, 0], [-8.5, -3.5, 0], [-7, -8, 0]]"
@@ -182,7 +182,7 @@ def test_compare_and_sweep_check_before_a_cluster_starts(capsys, tmp_path) -> No
 def test_close_pair_is_the_same_among_all_pairs_and_by_kd_tree(monkeypatch):
     # Up to DENSE_MAX_POINTS points every pair is checked (no scipy import); above, a
     # k-d tree finds the candidates. Both must name the same pair: smallest j, then i.
-    from formation_drake import preflight
+    from formation_drake.cli import preflight
 
     rng = np.random.default_rng(3)
     found = 0

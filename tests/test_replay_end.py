@@ -16,7 +16,7 @@ from formation_drake.systems import formation_visualizer as fv
 
 
 def test_reduced_replay_ends_at_the_duration(tmp_path: Path, monkeypatch) -> None:
-    from formation_drake.run import execute_run
+    from formation_drake.cli.run import execute_run
     from formation_drake.scenario import load_scenario
 
     # Reduce the replay of three robots as one of 300 is reduced: one publish in 7 kept.

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_drake.formations import formation_slots, outline_edges
+from formation_drake.laws.formation_shapes import formation_slots, outline_edges
 from formation_drake.systems.formation_visualizer import (
     MAX_TRAIL_PIECES,
     MIN_PIECE_FRAMES,

@@ -252,7 +252,7 @@ def test_on_a_terminal_run_serves_the_recording_until_enter(tmp_path: Path) -> N
 
 @pytest.mark.parametrize(("flag", "keep"), [([], True), (["--no-wait"], False)])
 def test_no_wait_option_reaches_execute_run(flag: list[str], keep: bool, monkeypatch) -> None:
-    from formation_drake import run
+    from formation_drake.cli import run
 
     seen = {}
 
@@ -338,7 +338,7 @@ def test_every_verb_reports_a_bad_option_in_one_line(verb: str, run_verb) -> Non
     ],
 )
 def test_seed_inputs_are_one_error_line(args, yaml_text, message, tmp_path, capsys) -> None:
-    from formation_drake import run
+    from formation_drake.cli import run
 
     scenario = "triangle_line"
     if yaml_text is not None:
@@ -352,7 +352,7 @@ def test_seed_inputs_are_one_error_line(args, yaml_text, message, tmp_path, caps
 def test_run_seed_is_the_study_seed_and_no_seed_is_nominal() -> None:
     from formation_drake.batch import RunSpec
     from formation_drake.batch import prepare_scenario as study_scenario
-    from formation_drake.run import build_parser, prepare_scenario
+    from formation_drake.cli.run import build_parser, prepare_scenario
 
     seeded = prepare_scenario(build_parser().parse_args(["triangle_curve", "--seed", "3"]))
     assert seeded == study_scenario(RunSpec("triangle_curve", (), 3, "fsmc"))
@@ -361,8 +361,8 @@ def test_run_seed_is_the_study_seed_and_no_seed_is_nominal() -> None:
 
 
 def test_help_lists_the_built_in_plants_and_controllers() -> None:
+    from formation_drake.cli.run import build_parser
     from formation_drake.registry import builtin_names
-    from formation_drake.run import build_parser
 
     text = " ".join(build_parser().format_help().split())  # unwrapped
     assert f"a built-in ({', '.join(builtin_names('controller'))})" in text

@@ -1,4 +1,4 @@
-"""log.npz (formation_drake/run_log.py): stored, every array to the last bit, old logs
+"""log.npz (formation_drake/formats/run_log.py): stored, every array to the last bit, old logs
 still read, and a damaged file reported as one line by every reader."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from formation_drake.atomic_io import write_npz
-from formation_drake.run_log import DamagedLogError, read_log, write_log
+from formation_drake.formats.run_log import DamagedLogError, read_log, write_log
 
 
 def _arrays() -> dict[str, np.ndarray]:
@@ -58,7 +58,7 @@ def test_a_deflated_log_of_an_earlier_release_still_reads(tmp_path: Path) -> Non
 
 
 def test_a_full_disk_leaves_neither_the_log_nor_a_temporary(tmp_path: Path, monkeypatch) -> None:
-    from formation_drake import run_log
+    from formation_drake.formats import run_log
 
     calls = []
 
@@ -98,8 +98,8 @@ def test_a_log_without_the_arrays_asked_for_names_them(tmp_path: Path) -> None:
 def test_the_movie_of_a_truncated_log_is_one_error_line(
     tmp_path: Path, monkeypatch, capsys
 ) -> None:
-    from formation_drake.movie import main
-    from formation_drake.report import movie
+    from formation_drake.cli.movie import main
+    from formation_drake.report import movie_render as movie
 
     monkeypatch.setattr(movie, "ffmpeg_exe", lambda: "ffmpeg")  # fails before ffmpeg runs
     path = write_log(tmp_path / "log.npz", _arrays())
@@ -116,7 +116,7 @@ def test_compare_leaves_a_truncated_log_out_of_its_figures_with_a_warning(
     tmp_path: Path, capsys
 ) -> None:
     from formation_drake.batch import RunSpec
-    from formation_drake.compare import load_logs, seed_logs
+    from formation_drake.cli.compare import load_logs, seed_logs
 
     specs = [RunSpec("triangle_line", (), 0, c, 1.0) for c in ("fsmc", "smc")]
     for spec in specs:

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from formation_drake.pipeline import allocation_summary
+from formation_drake.allocation.summary import allocation_summary
 from formation_drake.report.page import (
     metrics_table_html,
     safety_html,

@@ -1,4 +1,5 @@
-"""Safety over the whole run: clearance, separation, padded detours (formation_drake.safety)."""
+"""Safety over the whole run: clearance, separation, padded detours
+(formation_drake.evaluation.safety)."""
 
 from __future__ import annotations
 
@@ -9,10 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_drake import safety
 from formation_drake.allocation import allocate, detour_circles, detour_collision, path_point
-from formation_drake.laws.plant import RobotParams
-from formation_drake.safety import (
+from formation_drake.evaluation import safety
+from formation_drake.evaluation.safety import (
     SAFETY_KEYS,
     nearest_neighbours,
     obstacle_clearance,
@@ -21,6 +21,7 @@ from formation_drake.safety import (
     violation_lines,
     worst_cases,
 )
+from formation_drake.laws.plant import RobotParams
 from formation_drake.systems.formation_visualizer import ROBOT_BODY
 
 REPO = Path(__file__).resolve().parents[1]
@@ -300,7 +301,7 @@ def test_paper_mode_allocates_exactly_as_eq_2() -> None:
 
 def test_sweep_summary_counts_violations_per_grid_point() -> None:
     from formation_drake.batch import RunSpec
-    from formation_drake.sweep import summary_table
+    from formation_drake.cli.sweep import summary_table
 
     points = [(("disturbance.scale", "0"),), (("disturbance.scale", "1"),)]
     specs = [RunSpec("triangle_line", p, seed) for p in points for seed in (0, 1)]

@@ -65,7 +65,7 @@ def short(name: str = "triangle_line", duration: float = 1.0):
 
 
 def run_main(capsys, *argv: str) -> tuple[int, str]:
-    from formation_drake.run import main
+    from formation_drake.cli.run import main
 
     rc = main([*argv, "--no-meshcat"])
     return rc, capsys.readouterr().err
@@ -369,9 +369,9 @@ def test_run_with_a_filter_writes_its_numbers_and_figure(tmp_path: Path, capsys)
 
 
 def test_a_study_item_takes_a_safety_filter(standin_kernel) -> None:
-    from formation_drake.compare import study_items
+    from formation_drake.batch.run_spec import RunSpec, prepare_scenario
+    from formation_drake.cli.compare import study_items
     from formation_drake.registry import parse_block_spec, spec_text
-    from formation_drake.run_spec import RunSpec, prepare_scenario
 
     spec = parse_block_spec("{name: fsmc, safety_filter: cbf}", "--controllers")
     assert spec.safety_filter == BlockSpec("cbf")
@@ -419,7 +419,7 @@ def test_the_option_is_an_override() -> None:
 def test_every_verb_takes_the_option(verb: str) -> None:
     import importlib
 
-    parser = importlib.import_module(f"formation_drake.{verb}").build_parser()
+    parser = importlib.import_module(f"formation_drake.cli.{verb}").build_parser()
     assert any("--safety-filter" in a.option_strings for a in parser._actions)
 
 
@@ -445,7 +445,7 @@ def test_the_diagram_draws_the_filter_between_controller_and_plant(standin_kerne
 
 
 def test_a_collision_with_the_filter_on_is_its_failure() -> None:
-    from formation_drake.verdict import safety_filter_verdict
+    from formation_drake.evaluation.verdict import safety_filter_verdict
 
     safety = {
         "violation": 1,
@@ -484,7 +484,7 @@ def test_the_replay_marks_robots_while_the_filter_acts() -> None:
 @pytest.mark.parametrize("name", ["wedge5_obstacles", "crossing4"])
 def test_the_shipped_scenarios_collide_without_the_filter_and_not_with_it(name: str) -> None:
     from formation_drake.builder import build_diagram
-    from formation_drake.preflight import check_scenario
+    from formation_drake.cli.preflight import check_scenario
     from formation_drake.simulate import simulate
 
     s = load_scenario(name)
@@ -516,7 +516,8 @@ def test_the_shipped_scenarios_collide_without_the_filter_and_not_with_it(name: 
 def test_sweep_and_tune_carry_the_filter() -> None:
     import argparse
 
-    from formation_drake import sweep, tuner
+    from formation_drake.cli import sweep
+    from formation_drake.tuning import optuna_study as tuner
 
     args = argparse.Namespace(duration=None, controller=None, plant=None, safety_filter=None)
     sweep._check_key("safety_filter.name", args)  # a field a grid may vary

@@ -136,7 +136,7 @@ def test_sweep_cli_end_to_end_on_its_own_local_cluster(tmp_path, run_verb):
 
 
 def _sweep_main(*args: str) -> int:
-    from formation_drake.sweep import main
+    from formation_drake.cli.sweep import main
 
     return main([*args, "--workers", "0", "--no-progress"])
 
@@ -223,7 +223,7 @@ def test_sweep_duration_before_tracking_is_refused_like_compare(tmp_path, capsys
 @pytest.mark.slow
 def test_sweep_of_two_controllers_and_five_seeds_has_spread_and_equals_compare(tmp_path, capsys):
     """The issue's done-when: seeds differ in sweep, and sweep seed k is compare seed k."""
-    from formation_drake.compare import main as compare_main
+    from formation_drake.cli.compare import main as compare_main
     from formation_drake.report.comparison import TABLE_METRICS
 
     duration = "7"  # the initialization ends at about 5 s: 2 s of tracking

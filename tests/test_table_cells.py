@@ -1,4 +1,4 @@
-"""Every table the product writes keeps each cell in its column (text_tables.py).
+"""Every table the product writes keeps each cell in its column (formats/text_tables.py).
 
 A cell holding ``|`` (the row names ``Ave |v_c - v|``, ``Ave |w_c - w|``) must not split
 its row: in Markdown (comparison.md, the comparison's page, compare's terminal output)
@@ -22,7 +22,12 @@ from pathlib import Path
 import pytest
 from markdown_it import MarkdownIt
 
-from formation_drake.metrics import DISPLAY
+from formation_drake.batch.result_table import row_to_metrics
+from formation_drake.batch.run_spec import RunSpec
+from formation_drake.cli.sweep import summary_table
+from formation_drake.evaluation.metrics import DISPLAY
+from formation_drake.evaluation.safety import safety_markdown
+from formation_drake.formats.text_tables import markdown_table, table_cell, terminal_table
 from formation_drake.report.comparison import (
     comparison_markdown,
     comparison_rows,
@@ -31,11 +36,6 @@ from formation_drake.report.comparison import (
     row_of,
 )
 from formation_drake.report.tables import metrics_table
-from formation_drake.result_table import row_to_metrics
-from formation_drake.run_spec import RunSpec
-from formation_drake.safety import safety_markdown
-from formation_drake.sweep import summary_table
-from formation_drake.text_tables import markdown_table, table_cell, terminal_table
 
 DATA = json.loads((Path(__file__).parent / "data" / "builtin_metrics.json").read_text())
 CONTROLLERS = ["fsmc", "smc", "fagntsmc"]
@@ -328,7 +328,7 @@ TINY_SETS = ["--set", "allocation.enabled=false", "--set", "initial.poses=[]"]
 
 @pytest.mark.slow
 def test_compare_outputs_keep_every_cell(tmp_path, capsys):
-    from formation_drake.compare import main
+    from formation_drake.cli.compare import main
     from formation_drake.stats import read_table_csv
 
     argv = ["triangle_curve", "--controllers", "fsmc", "smc", "--seeds", "2"]
@@ -346,7 +346,7 @@ def test_compare_outputs_keep_every_cell(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_sweep_summary_keeps_every_cell(tmp_path, capsys):
-    from formation_drake.sweep import main
+    from formation_drake.cli.sweep import main
 
     grid = ["controller.name=fsmc,smc", "allocation.enabled=false", "initial.poses=[]"]
     argv = ["triangle_line", *(a for g in grid for a in ("--grid", g)), "--seeds", "1"]
@@ -359,7 +359,7 @@ def test_sweep_summary_keeps_every_cell(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_tune_page_keeps_every_cell(tmp_path, capsys):
-    from formation_drake.tune import main
+    from formation_drake.cli.tune import main
 
     space = tmp_path / "space.yaml"
     space.write_text("k_x: {low: 1.0, high: 6.0}\n")
@@ -373,7 +373,7 @@ def test_tune_page_keeps_every_cell(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_run_outputs_keep_every_cell(tmp_path, capsys):
-    from formation_drake.run import main
+    from formation_drake.cli.run import main
 
     argv = ["triangle_line", "--duration", "1", "--no-meshcat", "--no-wait", *TINY_SETS]
     assert main([*argv, "--out", str(tmp_path)]) == 0

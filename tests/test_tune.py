@@ -6,8 +6,9 @@ from pathlib import Path
 import optuna
 import pytest
 
-from formation_drake import tune, tuner
 from formation_drake.batch import read_table
+from formation_drake.cli import tune
+from formation_drake.tuning import optuna_study as tuner
 
 ROOT = Path(__file__).resolve().parents[1]
 KANAYAMA = str(ROOT / "examples" / "kanayama.py")
@@ -204,7 +205,7 @@ def test_resume_interrupt_and_held_out_seeds(tmp_path, space, capsys, monkeypatc
     assert "kanayama_tuned" in (out / "best.yaml").read_text()
 
     # run --controller best.yaml repeats held-out seed 0 to the last digit.
-    from formation_drake import run
+    from formation_drake.cli import run
 
     argv = ["triangle_line", "--controller", str(out / "best.yaml"), "--seed", "0"]
     argv += ["--duration", "1", "--no-meshcat", "--no-wait", "--out", str(tmp_path / "run")]

@@ -8,7 +8,7 @@ import pytest
 
 from formation_drake.blocks import searchable
 from formation_drake.errors import UserError
-from formation_drake.tuning import (
+from formation_drake.tuning.search_space import (
     COMPLETE,
     FAIL,
     PRUNED,

@@ -10,11 +10,12 @@ from pathlib import Path
 import optuna
 import pytest
 
-from formation_drake import tune, tuner
 from formation_drake.blocks import block, block_info
-from formation_drake.compare import main as compare_main
+from formation_drake.cli import tune
+from formation_drake.cli.compare import main as compare_main
 from formation_drake.errors import UserError
-from formation_drake.tuning import declared_space
+from formation_drake.tuning import optuna_study as tuner
+from formation_drake.tuning.search_space import declared_space
 
 ROOT = Path(__file__).resolve().parents[1]
 KANAYAMA = str(ROOT / "examples" / "kanayama.py")
@@ -241,8 +242,8 @@ def test_a_repeated_parameter_set_reuses_its_result_without_a_run_or_budget(tmp_
 
 def test_initialization_time_is_the_runs_tracking_start():
     from formation_drake import builder, simulate
+    from formation_drake.batch.run_spec import RunSpec, prepare_scenario
     from formation_drake.blocks import BlockSpec
-    from formation_drake.run_spec import RunSpec, prepare_scenario
 
     for seed in (1, 2):
         s = prepare_scenario(RunSpec("triangle_line", (), seed, BlockSpec("fsmc"), 0.002))
@@ -440,8 +441,8 @@ def test_tuning_figures_read_at_page_width(tmp_path, monkeypatch):
     import matplotlib.image
     import matplotlib.text
 
-    from formation_drake.report import colours
-    from formation_drake.report import tuning as report
+    from formation_drake import colours
+    from formation_drake.report import tune_page as report
 
     saved = {}
     real = report._save

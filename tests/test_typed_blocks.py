@@ -17,8 +17,8 @@ from formation_drake import registry
 from formation_drake.batch import RunSpec, prepare_scenario
 from formation_drake.blocks import BlockSpec, SearchRange
 from formation_drake.builder import build_diagram
-from formation_drake.compare import main as compare_main
-from formation_drake.compare import study_items
+from formation_drake.cli.compare import main as compare_main
+from formation_drake.cli.compare import study_items
 from formation_drake.errors import DivergenceError, UserError
 from formation_drake.registry import config_type, parse_block_spec
 from formation_drake.scenario import (
@@ -298,7 +298,7 @@ def test_non_finite_block_output_names_block_and_port(tmp_path: Path, capsys) ->
     assert re.fullmatch(
         r"block 'nan_ctrl': output 'wheel_torque' is not finite at t = 0\.2\d+ s", str(err.value)
     )
-    from formation_drake.run import main as run_main
+    from formation_drake.cli.run import main as run_main
 
     rc = run_main(
         ["triangle_line", "--controller", str(path), "--duration", "2", "--no-meshcat",
@@ -310,7 +310,7 @@ def test_non_finite_block_output_names_block_and_port(tmp_path: Path, capsys) ->
 
 
 def test_whole_controller_gets_its_own_cluster_and_diagram_names_its_file(tmp_path) -> None:
-    from formation_drake.diagram import main as diagram_main
+    from formation_drake.cli.diagram import main as diagram_main
     from formation_drake.report.signal_flow import signal_flow
 
     s = load_scenario("triangle_curve")
@@ -329,7 +329,7 @@ def test_whole_controller_gets_its_own_cluster_and_diagram_names_its_file(tmp_pa
 
 
 def test_sweep_grid_splits_yaml_lists_and_sets_typed_params() -> None:
-    from formation_drake.sweep import parse_grid
+    from formation_drake.cli.sweep import parse_grid
 
     grid = parse_grid(["controller.params.loop_gains=[5,5,5],[10, 10, 10]"])
     assert grid == [("controller.params.loop_gains", ["[5,5,5]", "[10, 10, 10]"])]
@@ -339,8 +339,8 @@ def test_sweep_grid_splits_yaml_lists_and_sets_typed_params() -> None:
 
 
 def test_run_controller_spec_then_set_and_folder_names_label_and_plant() -> None:
-    from formation_drake.run import build_parser, default_out_dir
-    from formation_drake.run import prepare_scenario as run_prepare
+    from formation_drake.cli.run import build_parser, default_out_dir
+    from formation_drake.cli.run import prepare_scenario as run_prepare
 
     args = build_parser().parse_args(
         ["triangle_curve", "--controller", "{name: smc, params: {constant_gain: [1, 2]}, "

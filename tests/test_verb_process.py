@@ -38,6 +38,7 @@ def _child(argv: list[str], **env: str) -> list:
         (["python", "-m", "pytest", "tests"], False),
         (["python", "-c", "import formation_drake"], False),
         (["python", "my_study.py", "-m", "formation_drake.run"], False),
+        (["/venv/bin/python", "/venv/bin/formation-drake", "run", "triangle_curve"], True),
         (["python"], False),
     ],
 )

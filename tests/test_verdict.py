@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from formation_drake.builder import build_diagram
-from formation_drake.report.page import _environment_text, torque_text, verdict_html
-from formation_drake.scenario import load_scenario
-from formation_drake.verdict import (
+from formation_drake.evaluation.verdict import (
     POSITION_ERROR_BAND,
     applied_torque,
     run_verdict,
     torque_limits,
 )
+from formation_drake.report.page import _environment_text, torque_text, verdict_html
+from formation_drake.scenario import load_scenario
 
 MOTOR = "plant's motor limit 10 N m (plant.params.motor_torque_limit)"
 

@@ -1,6 +1,6 @@
 """Numbers as people write them (1e12, 2e2, -3E-4, 1E5) are numbers at every YAML entry.
 
-PyYAML reads YAML 1.1, where ``1e12`` is a string; formation_drake.yaml_numbers reads the
+PyYAML reads YAML 1.1, where ``1e12`` is a string; formation_drake.formats.yaml_numbers reads the
 YAML 1.2 float forms as floats. Each entry is checked with exact values: a scenario file
 (with and without block params: two ways into pydrake's yaml_load_typed), ``--set`` of
 `run` and of the studies, a tune space file, and a block spec flow mapping or file. Text
@@ -12,15 +12,15 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from formation_drake import run
+from formation_drake.batch.overrides import comparison_overrides, parse_sets
+from formation_drake.batch.run_spec import RunSpec, prepare_scenario
 from formation_drake.blocks import BlockSpec
+from formation_drake.cli import run
 from formation_drake.errors import UserError
+from formation_drake.formats.yaml_numbers import load_yaml
 from formation_drake.registry import config_type, parse_block_spec, spec_text
-from formation_drake.run_spec import RunSpec, prepare_scenario
 from formation_drake.scenario import block_settings, load_scenario
-from formation_drake.study_overrides import comparison_overrides, parse_sets
-from formation_drake.tuning import read_space_file, search_space
-from formation_drake.yaml_numbers import load_yaml
+from formation_drake.tuning.search_space import read_space_file, search_space
 
 
 @pytest.mark.parametrize(

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from formation_drake.blocks import Block, BlockContext, BlockSpec, block
 from formation_drake.configs import to_raw
 from formation_drake.controllers.smc import SlidingModeConfig, sliding_mode_speed_loops
-from formation_drake.laws.fuzzy import FuzzyGainConfig
+from formation_drake.laws.fuzzy_rules import FuzzyGainConfig
 
 
 @dataclass

@@ -20,9 +20,9 @@ from gymnasium import spaces
 from pydrake.gym import DrakeGymEnv
 from pydrake.systems.framework import DiagramBuilder
 
-from formation_drake import randomization
+from formation_drake.batch.run_spec import RunSpec, prepare_scenario
 from formation_drake.blocks import BlockSpec
-from formation_drake.builder import BuiltDiagram, build_diagram
+from formation_drake.builder import BuiltDiagram, build_diagram, randomization
 from formation_drake.controllers.policy import (
     ACTION_PORT,
     OBSERVATION_SYSTEM,
@@ -35,7 +35,6 @@ from formation_drake.controllers.policy import (
 from formation_drake.errors import UserError
 from formation_drake.laws.observation import YAW_RATE_FACTOR, features_per_robot, robot_bounds
 from formation_drake.registry import resolve
-from formation_drake.run_spec import RunSpec, prepare_scenario
 from formation_drake.simulate import (
     LogDrain,
     RunResult,
@@ -379,7 +378,7 @@ class FormationEnv(DrakeGymEnv):
 
     def _collisions(self, x: np.ndarray) -> np.ndarray:
         """(N,) robot i overlaps another robot (centres closer than 2 rho) or an obstacle
-        (clearance < 0, `formation_drake.safety`)."""
+        (clearance < 0, `formation_drake.evaluation.safety`)."""
         rho = self.scenario.robot.footprint_radius
         xy = x[:, :2]
         hit = np.zeros(len(xy), bool)

@@ -9,7 +9,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from formation_drake.blocks import Block, BlockContext, block
 from formation_drake.errors import UserError
-from formation_drake.laws.fuzzy import FuzzyGainConfig
+from formation_drake.laws.fuzzy_rules import FuzzyGainConfig
 
 # The fuzzy scheduler's default q_max of each channel [m/s^2, rad/s^2].
 DEFAULT_GAINS = (FuzzyGainConfig().linear.q_max, FuzzyGainConfig().angular.q_max)

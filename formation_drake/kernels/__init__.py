@@ -112,7 +112,7 @@ if _FIRST:
 # Importing the kernel modules compiles (or loads) every kernel for its signatures.
 from formation_drake.kernels import (  # noqa: E402
     allocation,
-    fuzzy,
+    fuzzy_rules,
     plant,
     position_loop,
     safety_filter,
@@ -130,7 +130,7 @@ if _FIRST:
 __all__ = [
     "CACHE_DIR",
     "allocation",
-    "fuzzy",
+    "fuzzy_rules",
     "plant",
     "position_loop",
     "safety_filter",

@@ -1,7 +1,7 @@
 """Compiled nearest neighbour of every robot at every logged sample, by a cell list.
 
 The question of the run's safety summary and its minimum robot distance
-(`formation_drake.safety.nearest_neighbours`, docs/safety.md "Robot separation"): for
+(`formation_drake.evaluation.safety.nearest_neighbours`, docs/safety.md "Robot separation"): for
 each sample k and robot i, the distance to the nearest other robot and its index. A k-d
 tree per sample costs a tree build and N queries from Python (1.1 s at N = 1000 and
 1500 samples); here each sample's robots are sorted into a uniform grid of square cells

@@ -43,8 +43,8 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from numpy.typing import NDArray
 
-from formation_drake.blocks import searchable
 from formation_drake.errors import UserError
+from formation_drake.search_range import searchable
 
 FloatArray = NDArray[np.float64]
 
@@ -56,7 +56,7 @@ PAPER_ANGULAR_DISTURBANCE_BOUND = 2.0 * 0.135 / (0.1 * 0.5265)  # = 5.128 rad/s^
 
 # The single tuning rule (docs/controllers.md), shared with fsmc, smc and smc_sat:
 # 1. every controller's switching gain lives in the same band per channel: the fuzzy
-#    scheduler's [q_min, q_max] (laws/fuzzy.py FuzzyChannel defaults), q_min above the
+#    scheduler's [q_min, q_max] (laws/fuzzy_rules.py FuzzyChannel defaults), q_min above the
 #    disturbance bound; FAGNTSMC projects K onto it, smc/smc_sat use q = q_max;
 # 2. the linear part of every loop has its poles at -C, with C = 10 the paper's
 #    C = [10, 10, 10] of Eq. (13)-(16).

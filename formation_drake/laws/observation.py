@@ -20,7 +20,7 @@ E = `ObservationConfig.max_tracking_error`, V = ``simulation.divergence_speed`` 
 which a run counts as diverged; 20 V for yaw rates, as `simulate` checks), R =
 `ObservationConfig.sensing_range`. Neighbour and obstacle offsets are in robot i's frame
 (dx ahead, dy to the left), nearest first; an obstacle's clearance is its centre distance
-minus its radius and the robot's footprint radius (`formation_drake.safety`). A
+minus its radius and the robot's footprint radius (`formation_drake.evaluation.safety`). A
 neighbour or obstacle beyond R, or missing (fewer than K), reads (0, 0[, 0], 0). Every
 feature is clipped into its bounds (NaN reads 0), so the vector always lies in the
 space. The errors are computed by the position loop's compiled kernel

@@ -38,8 +38,8 @@ class RobotParams:
     # signs (d sin, -d cos) the tracked point sits d BEHIND C. 0 gives Eq. (9) [m].
     com_offset: float = 0.0
     # rho: radius of the circle around the robot's body, for the obstacle clearance and the
-    # padded Eq. (2) detours (formation_drake/safety.py). Default: half the diagonal of the
-    # 0.36 m x 0.27 m chassis the replay draws (length x wheelbase 2b) [m].
+    # padded Eq. (2) detours (formation_drake/evaluation/safety.py). Default: half the
+    # diagonal of the 0.36 m x 0.27 m chassis the replay draws (length x wheelbase 2b) [m].
     footprint_radius: float = 0.225
 
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from formation_drake.blocks import searchable
 from formation_drake.errors import UserError
+from formation_drake.search_range import searchable
 
 POSITION_LAWS = ("smc", "kanayama")
 

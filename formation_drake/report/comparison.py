@@ -32,16 +32,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from formation_drake import colours  # noqa: E402
 from formation_drake.atomic_io import write_text  # noqa: E402
-from formation_drake.metrics import DISPLAY  # noqa: E402
-from formation_drake.report import colours  # noqa: E402
+from formation_drake.evaluation.metrics import DISPLAY  # noqa: E402
+from formation_drake.evaluation.safety import safety_markdown  # noqa: E402
 from formation_drake.report.figure_file import save_figure  # noqa: E402
 from formation_drake.report.figures import (  # noqa: E402
     DPI,
     mean_velocity_errors,
     plot_velocity_errors,
 )
-from formation_drake.safety import safety_markdown  # noqa: E402
 from formation_drake.stats import (  # noqa: E402
     SIGNIFICANCE,
     MetricSpec,
@@ -115,7 +115,7 @@ def results_by_controller(
 def failures(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     """One line per failed run (crashed, diverged or failed its verdict; docs/failures.md
     "What counts as a failed run"): controller, seed, how and why (`verdict.failure_lines`)."""
-    from formation_drake.verdict import failure_lines
+    from formation_drake.evaluation.verdict import failure_lines
 
     return failure_lines([dict(r) for r in rows])
 

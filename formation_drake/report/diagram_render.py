@@ -40,7 +40,7 @@ class GraphvizError(RuntimeError):
 
 
 # Titles and paper references of the built-in blocks (a user's block gets its own name
-# and class). Keys are system names as builder.py adds them.
+# and class). Keys are system names as builder/ adds them.
 BLOCK_LABELS = {
     "target_allocator": ("Target allocator", "Sec. 3.1, Eq. (1)-(3)"),
     "virtual_leader": ("Virtual leader", "q_d, u_d"),

@@ -8,7 +8,7 @@ tight save writes, pixel for pixel (tests/test_figure_file.py), for 15-20 % less
 per run figure (docs/performance.md, "What else a run costs").
 
 Every figure of the package is written here: the run's (report/figures.py,
-report/fuzzy_figures.py), a comparison's and a tuning study's.
+report/fuzzy_surfaces.py), a comparison's and a tuning study's.
 """
 
 from __future__ import annotations

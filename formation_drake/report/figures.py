@@ -11,8 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from formation_drake.metrics import tracking_errors  # noqa: E402
-from formation_drake.report import colours  # noqa: E402
+from formation_drake import colours  # noqa: E402
+from formation_drake.evaluation.metrics import tracking_errors  # noqa: E402
 from formation_drake.report.figure_file import save_figure  # noqa: E402
 
 # Resolution of the run's and a comparison's figures [dots per inch].
@@ -50,7 +50,8 @@ def plot_trajectory(
     the legend (beside the plot) shows the same two marks. The snapshots join the robots
     along the formation's outline (the replay's convex hull), each labelled with its
     time just outside it on a white box. `violations` are (x, y, label) of the worst
-    safety violations (`formation_drake.safety.worst_cases`), marked with a magenta ring and
+    safety violations (`formation_drake.evaluation.safety.worst_cases`), marked with
+        a magenta ring and
     their label.
     """
     t, x, leader = logs["t"], logs["state"], logs["leader"]
@@ -127,7 +128,7 @@ def plot_trajectory(
     obstacle_handles = _draw_obstacles(ax, obstacles, obstacle_margin)
     track = np.flatnonzero(t >= t0)
     # The outline the replay draws: the convex hull of the slots (the last references).
-    from formation_drake.formations import outline_edges
+    from formation_drake.laws.formation_shapes import outline_edges
 
     edges = outline_edges(logs["reference"][-1, :, :2]) if n >= 2 else []
     if track.size and edges:
@@ -459,7 +460,7 @@ def plot_wheel_torque(
 
     The applied torque is the logged command u clipped to `limit` (the tightest limit in
     force, `verdict.torque_limits`): what the plant applied. Right wheel on top, left
-    wheel below, one line per robot in its colour (report/colours.py) up to
+    wheel below, one line per robot in its colour (colours.py) up to
     MAX_TORQUE_LINES robots, beyond that the 5-95 % band over robots and the largest |u|
     of any robot; ± `limit` as dashed grey lines.
 

@@ -16,10 +16,15 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from formation_drake import randomization
 from formation_drake.atomic_io import write_text
+from formation_drake.builder import randomization
 from formation_drake.configs import describe_params
-from formation_drake.metrics import DISPLAY, F_OF_MEAN_ERROR, F_ROBOT_MEAN, OF_MEAN_ERROR
+from formation_drake.evaluation.metrics import (
+    DISPLAY,
+    F_OF_MEAN_ERROR,
+    F_ROBOT_MEAN,
+    OF_MEAN_ERROR,
+)
 
 PAGE_NAME = "index.html"
 # A run's figures, the one that answers "did it work" first (the page opens with it).
@@ -45,7 +50,7 @@ RUN_DATA_FILES = (
 MAX_ROBOT_COLUMNS = 12
 
 # What each figure of a run shows and how to read it (paper figure numbers where there
-# is one; colours as in report/colours.py and docs/visualization.md).
+# is one; colours as in colours.py and docs/visualization.md).
 FIGURE_CAPTIONS = {
     "trajectory.png": "Did the formation form and hold? Robot paths f1..fN in their "
     "colours (one colour per robot, the same in every figure and the replay), the virtual "
@@ -388,7 +393,7 @@ def replay_html(out_dir: str | Path, name: str = "replay.html") -> str:
 
 
 def movie_html(out_dir: str | Path) -> str:
-    """The run's movie (`run --movie`, report/movie.py) as a video, or "" without one."""
+    """The run's movie (`run --movie`, report/movie_render.py) as a video, or "" without one."""
     if not (Path(out_dir) / "movie.mp4").is_file():
         return ""
     gif = (
@@ -476,7 +481,7 @@ def metrics_table_html(metrics: dict, torque: dict | None = None) -> str:
         "<p>Per robot (the paper's detection points f1..fN) and f over the tracking phase: "
         "f (robot mean) is the mean of f1..fN; for the settling times, f (of the mean "
         "error) is the settling time of the robot-averaged error (Fig. 8), not the mean "
-        "of f1..fN. Definitions: <code>formation_drake/metrics.py</code>.</p>",
+        "of f1..fN. Definitions: <code>formation_drake/evaluation/metrics.py</code>.</p>",
         table,
     ]
     steady = metrics.get("steady") or {}
@@ -523,12 +528,12 @@ def metrics_table_html(metrics: dict, torque: dict | None = None) -> str:
 
 
 def safety_html(safety: dict, tracking_start: float) -> str:
-    """Clearance and separation over the whole run (`formation_drake.safety`).
+    """Clearance and separation over the whole run (`formation_drake.evaluation.safety`).
 
     The warning lines of a violation first, then the minimum obstacle clearance and
     robot distance, overall and per phase, and the time spent in violation.
     """
-    from formation_drake.safety import violation_lines
+    from formation_drake.evaluation.safety import violation_lines
 
     if not safety:
         return '<p class="note">No safety numbers for this run.</p>'
@@ -603,7 +608,7 @@ def run_summary(metrics: dict, tracking_start: float, notes: Sequence[str] = ())
         tracking_start: end of the initialization [s].
         notes: the run's notes (a figure not drawn, a reduced replay, ...).
     """
-    from formation_drake.safety import violation_lines
+    from formation_drake.evaluation.safety import violation_lines
 
     mean = metrics.get("mean") or {}
     if not metrics.get("per_robot"):
@@ -822,7 +827,8 @@ def write_run_page(
         figures: figure files to show, in order; a missing one becomes a note.
         notes: extra remarks shown near the top (e.g. a figure that was skipped).
         files: result files to link.
-        verdict: why the run failed (`formation_drake.verdict.run_verdict`), shown first.
+        verdict: why the run failed
+            (`formation_drake.evaluation.verdict.run_verdict`), shown first.
         missing: the optional outputs that could not be written, one line each.
         torque: the commanded and applied torque (`verdict.applied_torque`).
         limits: the torque limits in force (`verdict.torque_limits`).

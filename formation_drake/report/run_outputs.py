@@ -1,6 +1,6 @@
 """What a run folder shows, rendered from a saved run (README "The verbs").
 
-formation_drake/pipeline.py simulates and saves the results first; this module draws
+formation_drake/pipeline/ simulates and saves the results first; this module draws
 the rest. Files of a run folder, each written atomically, index.html last:
 
     metrics.json         scenario, controller, seed, allocation and the metrics (pipeline)
@@ -21,12 +21,19 @@ import dataclasses
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:  # the types of what the pipeline hands over; report/ runs no stage
+    from formation_drake.pipeline import Run
+    from formation_drake.simulate import RunResult
+
+from formation_drake.allocation.summary import allocation_summary
 from formation_drake.atomic_io import write_text
 from formation_drake.errors import UserError, raise_if_terminated, say
-from formation_drake.pipeline import Run, allocation_text, min_slot_spacing, obstacle_ring_margin
+from formation_drake.evaluation.safety import safety_text, worst_cases
+from formation_drake.laws.formation_shapes import min_slot_spacing
 from formation_drake.report.diagram_render import write_diagram
 from formation_drake.report.figure_workers import run_concurrently
 from formation_drake.report.page import (
@@ -37,9 +44,7 @@ from formation_drake.report.page import (
     write_run_page,
 )
 from formation_drake.report.tables import metrics_table
-from formation_drake.safety import safety_text, worst_cases
 from formation_drake.scenario import Scenario
-from formation_drake.simulate import RunResult
 
 # Every file a run writes (what `run --force` replaces in an earlier run's folder).
 RUN_FILES = (*RUN_DATA_FILES, *RUN_FIGURES, SAFETY_FILTER_FIGURE, PAGE_NAME)
@@ -96,7 +101,7 @@ def summary_text(run: Run) -> str:
         f"{result.duration:g} s simulated in {result.wall_time:.2f} s "
         f"(real-time factor {result.realtime_factor:.1f})"
     )
-    lines.append(allocation_text(s, result))
+    lines.append(allocation_summary(result.allocation, s.allocation.enabled))
     lines.append(
         metrics_table(
             result.metrics,
@@ -149,7 +154,7 @@ def write_gain_figure(
         return (
             f"fuzzy_gain.png: not drawn, {result.controller} has no fuzzy switching gain{where}."
         )
-    from formation_drake.report.fuzzy_figures import plot_gain_history
+    from formation_drake.report.fuzzy_surfaces import plot_gain_history
 
     idx = _gain_subset(result.num_robots)
     colors = _figure("robot_colors")(result.num_robots)  # once, not once per robot shown
@@ -196,7 +201,7 @@ def _trajectory_figure(s: Scenario, result: RunResult, out_dir: Path) -> list[st
         s.world.obstacles,
         out_dir / "trajectory.png",
         title=f"{s.name}: formation trajectories ({result.controller}, {result.plant} plant)",
-        obstacle_margin=obstacle_ring_margin(s),
+        obstacle_margin=s.obstacle_ring_margin(),
         violations=worst_cases(result.metrics.get("safety", {})),
     )
     return []
@@ -394,7 +399,7 @@ def render_outputs(run: Run, movie: bool = False) -> list[str]:
     tuned = run.tuned()
     notes = list(run.notes)
     verdict, torque = run.verdict, run.torque
-    from formation_drake.verdict import torque_limits
+    from formation_drake.evaluation.verdict import torque_limits
 
     limits = torque_limits(s, getattr(built, "plant", None))
 
@@ -476,7 +481,7 @@ def render_outputs(run: Run, movie: bool = False) -> list[str]:
     warnings += [w for _, failed in drawn.values() for w in failed]
     warnings += parent_warnings
     if movie:
-        from formation_drake.report.movie import write_movie
+        from formation_drake.report.movie_render import write_movie
 
         written = _optional("movie", lambda: write_movie(out_dir), warnings) or []
         for path in written:
@@ -492,7 +497,7 @@ def render_outputs(run: Run, movie: bool = False) -> list[str]:
             out_dir,
             s,
             result,
-            allocation_text(s, result),
+            allocation_summary(result.allocation, s.allocation.enabled),
             (*RUN_FIGURES, SAFETY_FILTER_FIGURE) if result.safety_filter else RUN_FIGURES,
             notes,
             verdict=verdict,

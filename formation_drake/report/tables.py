@@ -3,7 +3,7 @@
 Two blocks: the indices, whose f is the mean of f1..fN ("f (robot mean)"), then the
 settling times, whose f is the settling time of the robot-averaged error ("f (of the
 mean error)", the paper's Fig. 8), which is not the mean of f1..fN. Both are laid out
-by `formation_drake.text_tables.terminal_table`, whose escaped cells keep a row name
+by `formation_drake.formats.text_tables.terminal_table`, whose escaped cells keep a row name
 such as ``Ave |v_c - v|`` in one column.
 """
 
@@ -11,8 +11,13 @@ from __future__ import annotations
 
 import math
 
-from formation_drake.metrics import DISPLAY, F_OF_MEAN_ERROR, F_ROBOT_MEAN, OF_MEAN_ERROR
-from formation_drake.text_tables import terminal_table
+from formation_drake.evaluation.metrics import (
+    DISPLAY,
+    F_OF_MEAN_ERROR,
+    F_ROBOT_MEAN,
+    OF_MEAN_ERROR,
+)
+from formation_drake.formats.text_tables import terminal_table
 
 MAX_COLUMNS = 6  # beyond this many robots, print min / max over robots instead
 

@@ -73,10 +73,10 @@ def wheel_torque_limit(s: object) -> float:
     """The tightest limit on the wheel torque u in force [N m] (inf: none).
 
     The scenario's ``environment.torque_limit`` and a plant's own motor limit, as the
-    verdict reads them (`formation_drake.verdict.torque_limits`).
+    verdict reads them (`formation_drake.evaluation.verdict.torque_limits`).
     """
+    from formation_drake.evaluation.verdict import torque_limits
     from formation_drake.scenario import block_settings
-    from formation_drake.verdict import torque_limits
 
     plant = SimpleNamespace(params=block_settings(s, "plant"), robot=s.robot)
     return min((lim for _, lim in torque_limits(s, plant)), default=math.inf)

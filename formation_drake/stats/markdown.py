@@ -3,7 +3,7 @@
 `table_markdown` prints the rows of `formation_drake.stats.table.comparison_table` in
 the paper's units (Tables 2 and 3 of the paper), `means_markdown` and `tests_markdown`
 its two halves; nothing here computes a statistic. The tables are written by
-`formation_drake.text_tables.markdown_table`: cells escaped (a row name such as
+`formation_drake.formats.text_tables.markdown_table`: cells escaped (a row name such as
 ``Ave |v_c - v|`` stays one cell) and padded so the raw text lines up in a terminal.
 """
 
@@ -13,9 +13,9 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from formation_drake.formats.text_tables import markdown_table
 from formation_drake.stats.inference import EFFECT, MAX_SEEDS, SIGNIFICANCE
 from formation_drake.stats.table import family_size
-from formation_drake.text_tables import markdown_table
 
 
 def _num(value: float, digits: int) -> str:
@@ -54,7 +54,7 @@ def _p_text(p: Any, star: bool = False) -> str:
 
 def point_label(row: Mapping[str, Any]) -> str:
     """f1..fN as they are; f as "f (robot mean)" or "f (of the mean error)"."""
-    from formation_drake.metrics import f_label
+    from formation_drake.evaluation.metrics import f_label
 
     return f_label(row["metric"]) if row["point"] == "f" else row["point"]
 

@@ -9,7 +9,7 @@ from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatParams, Rgba, Sphere
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import Context, LeafSystem
 
-from formation_drake.report import colours
+from formation_drake import colours
 
 ROBOT_BODY = (0.36, 0.27, 0.10)  # length, width (= wheelbase 2b), height [m]
 # Share of white mixed into a robot's colour for its trail, halo and slot marker, so
@@ -46,7 +46,7 @@ FULL_REPLAY_MAX_ROBOTS = 100
 REDUCED_ROBOT_FRAMES_PER_S = 400.0
 REDUCED_TRAIL_ROBOTS = 24
 REDUCED_TRAIL_PIECES = 8
-# Colours of the map (report/colours.py): formation outline, obstacle, obstacle margin.
+# Colours of the map (colours.py): formation outline, obstacle, obstacle margin.
 OUTLINE_COLOR = Rgba(*colours.OUTLINE, 0.7)
 OBSTACLE_COLOR = Rgba(*colours.OBSTACLE, 0.9)
 OBSTACLE_RING_COLOR = Rgba(*colours.OBSTACLE, 1.0)
@@ -358,7 +358,7 @@ class FormationVisualizer(LeafSystem):
             m.SetTransform(path, RigidTransform([float(x), float(y), 0.0]))
 
     def mark_violation(self, index: int, x: float, y: float) -> None:
-        """A magenta disc where a safety violation happened (`formation_drake.safety`).
+        """A magenta disc where a safety violation happened (`formation_drake.evaluation.safety`).
 
         Static for the whole replay, drawn at ``<prefix>/safety/violation_<index>``.
         """
@@ -514,7 +514,7 @@ class FormationVisualizer(LeafSystem):
     def _record_outline(self, xy: np.ndarray) -> None:
         """The outline's bars: unit boxes along x, moved onto each edge at every frame
         and stretched to its length (a `scale` track on the child `bar`)."""
-        from formation_drake.formations import outline_edges
+        from formation_drake.laws.formation_shapes import outline_edges
 
         m, p = self._meshcat, self._prefix
         m.Delete(f"{p}/outline")

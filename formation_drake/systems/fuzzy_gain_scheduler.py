@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
-from formation_drake.kernels.fuzzy import one_input_gains, two_input_gains
-from formation_drake.laws.fuzzy import FuzzyGainConfig, FuzzyGainSchedule, build_gain_table
+from formation_drake.kernels.fuzzy_rules import one_input_gains, two_input_gains
+from formation_drake.laws.fuzzy_rules import FuzzyGainConfig, FuzzyGainSchedule, build_gain_table
 from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view, releases_views
 
 
@@ -17,8 +17,8 @@ class FuzzyGainScheduler(LeafSystem, KeptViews):
 
     Implements q(t) of Eq. (16) and Fig. 6: Mamdani inference on |s| (and optionally
     s s') of each channel, evaluated through a precomputed lookup table
-    (`formation_drake.laws.fuzzy`), mapped to [q_min, q_max]. A sample is one call of
-    the compiled `formation_drake.kernels.fuzzy` read of the same table.
+    (`formation_drake.laws.fuzzy_rules`), mapped to [q_min, q_max]. A sample is one call of
+    the compiled `formation_drake.kernels.fuzzy_rules` read of the same table.
 
     Ports:
         linear_sliding_variable (input, 2N): [s_v (N), s_v' (N)] from the LinearSpeedLoop.

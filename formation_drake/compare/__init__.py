@@ -1,0 +1,1 @@
+"""``python -m formation_drake.compare``: formation_drake/cli/compare.py."""

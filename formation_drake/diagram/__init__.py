@@ -1,0 +1,1 @@
+"""``python -m formation_drake.diagram``: formation_drake/cli/diagram.py."""

@@ -1,0 +1,1 @@
+"""What a run measured: metrics, safety margins and the verdict (pure numpy)."""

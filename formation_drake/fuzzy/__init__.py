@@ -1,0 +1,1 @@
+"""``python -m formation_drake.fuzzy``: formation_drake/cli/fuzzy.py."""

@@ -1,0 +1,1 @@
+"""``python -m formation_drake.movie``: formation_drake/cli/movie.py."""

@@ -1,0 +1,1 @@
+"""``python -m formation_drake.run``: formation_drake/cli/run.py."""

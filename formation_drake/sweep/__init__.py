@@ -1,0 +1,1 @@
+"""``python -m formation_drake.sweep``: formation_drake/cli/sweep.py."""

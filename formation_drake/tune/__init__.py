@@ -1,0 +1,1 @@
+"""``python -m formation_drake.tune``: formation_drake/cli/tune.py."""
