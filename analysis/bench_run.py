@@ -156,12 +156,12 @@ def _child_outputs(scenario: str, out_dir: str, rounds: int) -> dict:
     """In a fresh process: simulate once, then time `write_outputs` with the workers on
     and off in alternation, after one untimed round (matplotlib imported, caches warm)."""
     from formation_drake.builder import build_diagram
-    from formation_drake.cli.run import build_parser, prepare_scenario
+    from formation_drake.cli.run import build_parser, scenario_from_args
     from formation_drake.pipeline import Run, save_results
     from formation_drake.report.run_outputs import render_outputs
     from formation_drake.simulate import simulate
 
-    s = prepare_scenario(build_parser().parse_args([scenario]))
+    s = scenario_from_args(build_parser().parse_args([scenario]))
     built = build_diagram(s)
     result = simulate(built)
 

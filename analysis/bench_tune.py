@@ -59,7 +59,8 @@ def measure(args: argparse.Namespace, workers: int) -> dict:
         startup = time.perf_counter() - t0
         try:
             warm = [
-                tuner.run_spec(setup, setup.default_values(), 10_000 + k) for k in range(workers)
+                tuner.trial_run_spec(setup, setup.default_values(), 10_000 + k)
+                for k in range(workers)
             ]
             t0 = time.perf_counter()
             run_many(warm, out / "warm.csv", client=cluster.client, progress=False)

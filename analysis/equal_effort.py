@@ -182,12 +182,12 @@ def tune_setting(
         }
         print(f"[{setting.key}] {c}: trial {tuned[c]['trial']}, {tuned[c]['states']}", flush=True)
     tuned_specs = [
-        tuner.run_spec(setups[c], tuned[c]["params"], s)
+        tuner.trial_run_spec(setups[c], tuned[c]["params"], s)
         for s in test_seeds
         for c in setting.controllers
     ]
     default_specs = [
-        tuner.run_spec(setups[c], setups[c].default_values(), s)
+        tuner.trial_run_spec(setups[c], setups[c].default_values(), s)
         for s in test_seeds
         for c in setting.controllers
     ]

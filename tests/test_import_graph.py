@@ -363,9 +363,9 @@ def test_a_run_imports_matplotlib_at_its_figure_stage_only() -> None:
     code = (
         "import sys\n"
         "import formation_drake.report.run_outputs, formation_drake.cli.run\n"
-        "from formation_drake.cli.run import build_parser, prepare_scenario\n"
+        "from formation_drake.cli.run import build_parser, scenario_from_args\n"
         "from formation_drake.builder import build_diagram\n"
-        "build_diagram(prepare_scenario(build_parser().parse_args(['triangle_curve'])))\n"
+        "build_diagram(scenario_from_args(build_parser().parse_args(['triangle_curve'])))\n"
         "print('matplotlib' in sys.modules)\n"
     )
     out = subprocess.run(

@@ -352,11 +352,11 @@ def test_seed_inputs_are_one_error_line(args, yaml_text, message, tmp_path, caps
 def test_run_seed_is_the_study_seed_and_no_seed_is_nominal() -> None:
     from formation_drake.batch import RunSpec
     from formation_drake.batch import prepare_scenario as study_scenario
-    from formation_drake.cli.run import build_parser, prepare_scenario
+    from formation_drake.cli.run import build_parser, scenario_from_args
 
-    seeded = prepare_scenario(build_parser().parse_args(["triangle_curve", "--seed", "3"]))
+    seeded = scenario_from_args(build_parser().parse_args(["triangle_curve", "--seed", "3"]))
     assert seeded == study_scenario(RunSpec("triangle_curve", (), 3, "fsmc"))
-    nominal = prepare_scenario(build_parser().parse_args(["triangle_curve"]))
+    nominal = scenario_from_args(build_parser().parse_args(["triangle_curve"]))
     assert not nominal.randomization.enabled and nominal.simulation.seed == 0
 
 

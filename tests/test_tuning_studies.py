@@ -400,7 +400,7 @@ def test_the_page_names_a_default_selection_and_shows_pruning_reasons(tmp_path):
         }
 
     setup = _setup("fsmc", "--objective", "ave_c", "--objective", "tv_torque")
-    defaults = tuner.run_spec(setup, setup.default_values(), 1000).controller.params
+    defaults = tuner.trial_run_spec(setup, setup.default_values(), 1000).controller.params
     study, _ = tuner.open_study(setup, f"sqlite:///{tmp_path / 'study.db'}", 0, 6)
     tuner.optimize(setup, study, 6, _evaluator(objective, []), progress=False)
     best = tuner.select_best(setup, study)

@@ -339,8 +339,8 @@ def test_sweep_grid_splits_yaml_lists_and_sets_typed_params() -> None:
 
 
 def test_run_controller_spec_then_set_and_folder_names_label_and_plant() -> None:
-    from formation_drake.cli.run import build_parser, default_out_dir
-    from formation_drake.cli.run import prepare_scenario as run_prepare
+    from formation_drake.cli.run import build_parser, run_out_dir
+    from formation_drake.cli.run import scenario_from_args as run_prepare
 
     args = build_parser().parse_args(
         ["triangle_curve", "--controller", "{name: smc, params: {constant_gain: [1, 2]}, "
@@ -349,7 +349,7 @@ def test_run_controller_spec_then_set_and_folder_names_label_and_plant() -> None
     s = run_prepare(args)
     assert s.controller.name == "smc"
     assert s.controller.params == {"constant_gain": [1, 2], "loop_gains": [5, 5, 5]}
-    out = default_out_dir(s, "smc_low")
+    out = run_out_dir(s, "smc_low")
     assert out.name.startswith("triangle_curve-smc_low-wheeled-")
 
 

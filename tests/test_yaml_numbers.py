@@ -115,7 +115,7 @@ def test_run_set_values_with_exponents():
             "name=1e3",
         ]
     )
-    s = run.prepare_scenario(args)
+    s = run.scenario_from_args(args)
     assert block_settings(s, "controller").command_filter_hz == 10.0
     assert s.environment.torque_limit == 200.0
     assert s.randomization.start_jitter == [0.01, 0.01, 0.002]

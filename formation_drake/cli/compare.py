@@ -557,14 +557,14 @@ def tune_controllers(
             got = f"no trial completed, defaults kept: {got}"
         lines.append(f"tuned {label} (trial {tuned[label]['trial']}): {got}")
     specs = [
-        tuner.run_spec(setup, tuned[setup.label or setup.name]["params"], seed)
+        tuner.trial_run_spec(setup, tuned[setup.label or setup.name]["params"], seed)
         for seed in seeds
         for setup in setups
     ]
     return specs, tuned, lines
 
 
-def default_out_dir(scenario: str) -> Path:
+def comparison_out_dir(scenario: str) -> Path:
     """runs/compare-<scenario>-<UTC time>/"""
     return atomic_io.default_out_dir("compare", Path(scenario).stem)
 
@@ -621,7 +621,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     elif args.space is not None:
         raise UserError("--space: searches the studies of --tune-budget; give --tune-budget T")
-    out = check_out_dir(args.out if args.out else default_out_dir(args.scenario))
+    out = check_out_dir(args.out if args.out else comparison_out_dir(args.scenario))
     table_path, log_dir = out / "runs.csv", out / "runs"
     table, todo = open_table(table_path, specs)
     where = where_runs(args.workers, args.scheduler, "on a local Dask cluster")

@@ -80,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def default_out_dir(scenario: str) -> Path:
+def diagram_out_dir(scenario: str) -> Path:
     """runs/diagram-<scenario>-<UTC>/, like run, compare and sweep."""
     from formation_drake import atomic_io
 
@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
             jobs.append((one, spec.label))
     if args.stem and len(jobs) > 1:
         raise UserError(f"--stem: one stem for {len(jobs)} diagrams; drop --stem")
-    out = args.out or default_out_dir(args.scenario[0])
+    out = args.out or diagram_out_dir(args.scenario[0])
     if out.exists() and not out.is_dir():
         raise UserError(f"--out: {str(out)!r} is not a folder")
     for s, label in jobs:

@@ -120,7 +120,7 @@ def scenario_config(name_or_path: str) -> tuple[FuzzyGainConfig, tuple[float, fl
     return config, bounds
 
 
-def default_out_dir(args: argparse.Namespace) -> Path:
+def surfaces_out_dir(args: argparse.Namespace) -> Path:
     """runs/fuzzy-<source>-<UTC>/, like run, compare, sweep and diagram."""
     from formation_drake import atomic_io
 
@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     from formation_drake.report.fuzzy_surfaces import plot_rule_base
 
-    out = Path(args.out) if args.out else default_out_dir(args)
+    out = Path(args.out) if args.out else surfaces_out_dir(args)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out: {str(out)!r} is not a folder")
     path = plot_rule_base(config, out / FIGURE_NAME, disturbance_bounds=bounds)

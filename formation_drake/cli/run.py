@@ -101,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def prepare_scenario(args: argparse.Namespace) -> Scenario:
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The validated scenario of the command line: its blocks, --set, --duration, --seed.
 
     The options are checked here, by name; `run_spec.prepare_scenario` applies them in
@@ -148,7 +148,7 @@ def prepare_scenario(args: argparse.Namespace) -> Scenario:
     return s
 
 
-def default_out_dir(s: Scenario, label: str | None = None) -> Path:
+def run_out_dir(s: Scenario, label: str | None = None) -> Path:
     """runs/<scenario>-<controller's label or name>-<plant block's name>-<UTC time>/"""
     from formation_drake.registry import block_name
 
@@ -229,14 +229,14 @@ def _label(args: argparse.Namespace) -> str | None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.run`."""
     args = build_parser().parse_args(argv)
-    s = prepare_scenario(args)
+    s = scenario_from_args(args)
     from formation_drake.cli.preflight import check_fresh_run_dir
     from formation_drake.report.run_outputs import RUN_FILES
 
     result = execute_run(
         s,
         out_dir=check_fresh_run_dir(
-            args.out or default_out_dir(s, _label(args)),
+            args.out or run_out_dir(s, _label(args)),
             args.force,
             RUN_FILES,
             "--out" if args.out else "runs/ (the default output folder; give --out)",

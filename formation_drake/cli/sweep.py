@@ -412,7 +412,7 @@ def check_tracking(points: list, specs: list[RunSpec], rows: list[dict], duratio
     ]
 
 
-def default_out_dir(scenario: str) -> Path:
+def sweep_out_dir(scenario: str) -> Path:
     """runs/sweep-<scenario>-<UTC time>/"""
     return atomic_io.default_out_dir("sweep", Path(scenario).stem)
 
@@ -422,7 +422,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m formation_drake.sweep`."""
     args = build_parser().parse_args(argv)
     points, specs = make_specs(args)
-    out = check_out_dir(args.out if args.out else default_out_dir(args.scenario))
+    out = check_out_dir(args.out if args.out else sweep_out_dir(args.scenario))
     table_path = out / "results.csv"
     table, todo = open_table(table_path, specs)
     where = where_runs(args.workers, args.scheduler, "on a local cluster")

@@ -40,13 +40,13 @@ from formation_drake.tuning.optuna_study import (
     HeldOut,
     TuneSetup,
     batch_evaluator,
-    block_config,
-    default_out_dir,
     number_text,
     run_command,
-    run_spec,
     run_study,
     seeds_text,
+    study_out_dir,
+    trial_run_spec,
+    tuned_block,
     value_text,
 )
 from formation_drake.tuning.search_space import (
@@ -300,7 +300,7 @@ def prepare(
         raise UserError("--objective: the same objective is given twice")
     constraints = [parse_constraint(c) for c in args.constraint]
     load_scenario(args.scenario)  # an unknown scenario or bad YAML fails here, named
-    tuned = block_config("--controller", args.controller, args.scenario)
+    tuned = tuned_block("--controller", args.controller, args.scenario)
     if space is not None:
         where, mapping = space
     else:
@@ -368,12 +368,12 @@ def prepare(
     # every trial. A sampled combination the block refuses (q_min above q_max, say)
     # fails only its trial, with the block's message as the reason.
     try:
-        check_blocks(prepare_scenario(run_spec(setup, setup.default_values(), train[0])))
+        check_blocks(prepare_scenario(trial_run_spec(setup, setup.default_values(), train[0])))
     except UserError as e:
         raise UserError(f"--controller: {e}") from None
     runs = []
     for seed in train + test:  # unsafe start poses of any seed, before a cluster starts
-        s = prepare_scenario(run_spec(setup, setup.default_values(), seed))
+        s = prepare_scenario(trial_run_spec(setup, setup.default_values(), seed))
         check_scenario(s)
         runs.append((seed, s))
     check_duration(runs, args.duration)
@@ -494,7 +494,7 @@ def setups_for_compare(
         labels = []
         for c in controllers:
             spec = parse_block_spec(c, "--controllers")
-            labels.append(spec.label or block_config("--controllers", c, args.scenario).name)
+            labels.append(spec.label or tuned_block("--controllers", c, args.scenario).name)
     spaces = compare_spaces(getattr(args, "space", None), labels)
     setups = []
     for c, label in zip(controllers, labels, strict=True):
@@ -528,7 +528,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     command = "python -m formation_drake.tune " + " ".join(sys.argv[1:] if argv is None else argv)
     setup = prepare(args, command)
-    out = check_out_dir(args.out) if args.out else default_out_dir(setup)
+    out = check_out_dir(args.out) if args.out else study_out_dir(setup)
     url = args.storage or f"sqlite:///{out / 'study.db'}"
     cluster = None if args.workers == 0 else Cluster(args.scheduler, args.workers, None)
     try:

@@ -132,7 +132,7 @@ class TuneSetup:
 
 @dataclass(frozen=True)
 class TunedBlock:
-    """The block a study tunes, as `block_config` finds it.
+    """The block a study tunes, as `tuned_block` finds it.
 
     Args:
         spec: the block's name as every process resolves it (`registry.shippable`).
@@ -152,7 +152,7 @@ class TunedBlock:
     given: dict
 
 
-def block_config(option: str, controller: str, scenario: str) -> TunedBlock:
+def tuned_block(option: str, controller: str, scenario: str) -> TunedBlock:
     """The block `controller` names (a name, path or block spec) and its config in
     `scenario`; UserError naming `option`.
 
@@ -175,7 +175,7 @@ def block_config(option: str, controller: str, scenario: str) -> TunedBlock:
     return TunedBlock(entry.spec, entry.name, spec.label, entry.config, instance, given)
 
 
-def run_spec(setup: TuneSetup, values: dict[str, object], seed: int) -> RunSpec:
+def trial_run_spec(setup: TuneSetup, values: dict[str, object], seed: int) -> RunSpec:
     """The run of one seed with the searched parameters at `values` (path -> value):
     the block spec of the --controller option with `values` over its params."""
     from formation_drake.blocks import BlockSpec
@@ -218,7 +218,7 @@ def seeds_text(seeds: Sequence[int]) -> str:
     return f"{seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
 
 
-def default_out_dir(setup: TuneSetup) -> Path:
+def study_out_dir(setup: TuneSetup) -> Path:
     """runs/tune-<scenario>-<block>-<fingerprint>/: the same command finds its study again."""
     return Path("runs") / setup.study_name()
 
@@ -420,7 +420,7 @@ def optimize(
                     )
                 continue
             refused = 0
-            specs = [run_spec(setup, values, seed) for seed in setup.train_seeds]
+            specs = [trial_run_spec(setup, values, seed) for seed in setup.train_seeds]
             t0 = time.perf_counter()
             try:
                 rows = evaluate(specs)
@@ -560,8 +560,8 @@ def _objective_values(setup: TuneSetup, row: dict) -> list[float | None]:
 
 def evaluate_held_out(setup: TuneSetup, values: dict, evaluate: Evaluator) -> HeldOut:
     """Run `values` and the defaults on the test seeds (one batch) and score them."""
-    tuned = [run_spec(setup, values, s) for s in setup.test_seeds]
-    default = [run_spec(setup, setup.default_values(), s) for s in setup.test_seeds]
+    tuned = [trial_run_spec(setup, values, s) for s in setup.test_seeds]
+    default = [trial_run_spec(setup, setup.default_values(), s) for s in setup.test_seeds]
     rows = evaluate(tuned + default)
     t_rows, d_rows = rows[: len(tuned)], rows[len(tuned) :]
     return HeldOut(
