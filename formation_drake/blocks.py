@@ -255,6 +255,7 @@ class BlockInfo:
         kind, name, description: as given to `block`.
         params: the numeric defaults of the short form ``params={...}`` ({} otherwise).
         config: the block's config dataclass (for the short form, the one made for it).
+        rank: a built-in's place in listings (None: not a built-in).
     """
 
     kind: str
@@ -262,6 +263,7 @@ class BlockInfo:
     params: Mapping[str, float]
     description: str = ""
     config: type | None = None
+    rank: int | None = None
 
 
 Factory = Callable[[BlockContext], Block]
@@ -327,6 +329,7 @@ def block(
     params: Mapping[str, ShortParam] | None = None,
     description: str = "",
     config: type | None = None,
+    rank: int | None = None,
 ) -> Callable[[Factory], Factory]:
     """Mark `factory(ctx) -> Block` as a block factory of `kind`.
 
@@ -342,6 +345,9 @@ def block(
         config: the block's config dataclass (every field with a default); the
             scenario's ``controller.params`` (``plant.params``) updates it, checked
             against its field types; the factory reads it as ``ctx.config``.
+        rank: a built-in's place in listings (formation_drake's own blocks, in the
+            modules of controllers/, plants/, gain_schedulers/: the registry finds them
+            by this mark; docs/extending.md, "A new built-in block"). None for your own.
     """
     if kind not in KINDS:
         raise ValueError(f"block kind {kind!r} unknown (known: {', '.join(KINDS)})")
@@ -355,7 +361,7 @@ def block(
         if made is None:
             made = params_config(name or getattr(factory, "__name__", "block"), params or {})
         defaults = {k: short_param(k, v)[0] for k, v in (params or {}).items()}
-        info = BlockInfo(kind, name, defaults, description, made)
+        info = BlockInfo(kind, name, defaults, description, made, rank)
         setattr(factory, BLOCK_ATTRIBUTE, info)
         return factory
 

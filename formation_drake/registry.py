@@ -24,6 +24,7 @@ YAML flow mapping ``{name: BLOCK, params: {...}, label: TEXT}`` (`parse_block_sp
 from __future__ import annotations
 
 import argparse
+import ast
 import difflib
 import hashlib
 import importlib
@@ -65,28 +66,11 @@ ENTRY_POINT_GROUPS = {
     "gain_scheduler": "formation_drake.gain_schedulers",
     "safety_filter": "formation_drake.safety_filters",
 }
-# The built-in blocks: group -> name -> "module:factory", imported on first use.
-BUILTINS: dict[str, dict[str, str]] = {
-    "controller": {
-        "fsmc": "formation_drake.controllers.fsmc:fsmc",
-        "smc": "formation_drake.controllers.smc:smc",
-        "smc_sat": "formation_drake.controllers.smc_sat:smc_sat",
-        "fagntsmc": "formation_drake.controllers.fagntsmc:fagntsmc",
-        # A user's Python policy (a learned controller; docs/learning.md).
-        "policy": "formation_drake.controllers.policy:policy",
-    },
-    "plant": {
-        "wheeled": "formation_drake.plants.wheeled:wheeled",
-        "multibody": "formation_drake.plants.multibody:multibody",
-    },
-    "gain_scheduler": {
-        "fuzzy": "formation_drake.gain_schedulers.fuzzy_schedule:fuzzy",
-        "constant": "formation_drake.gain_schedulers.constant:constant",
-    },
-    "safety_filter": {
-        "cbf": "formation_drake.safety_filters.cbf:cbf",
-    },
-}
+# The packages of formation_drake's own blocks. A built-in registers beside its factory:
+# ``@block(kind, ..., rank=N)`` on a function of a module here makes it the built-in
+# named after the function, listed by rank (docs/extending.md, "A new built-in block").
+# The modules are read, not imported, until a block is named (`builtin_targets`).
+BUILTIN_PACKAGES = ("controllers", "plants", "gain_schedulers", "safety_filters")
 # How each group's blocks are given on the command line (for a block named in the wrong
 # place: "cbf" given as a controller).
 GROUP_OPTIONS = {
@@ -137,8 +121,49 @@ class _Lazy:
     builtin: bool
 
 
+def _marker(node: ast.AST) -> tuple[str, str | None, int] | None:
+    """(kind, name, rank) of a function's ``@block(kind, ..., rank=N)``, else None."""
+    if not isinstance(node, ast.FunctionDef):
+        return None
+    for deco in node.decorator_list:
+        if isinstance(deco, ast.Call) and getattr(deco.func, "id", "") == "block":
+            keywords = {k.arg: k.value for k in deco.keywords}
+            kind = deco.args[0] if deco.args else keywords.get("kind")
+            rank = keywords.get("rank")
+            if not isinstance(kind, ast.Constant) or not isinstance(rank, ast.Constant):
+                return None  # not a built-in (a user's block needs no rank)
+            name = keywords.get("name")
+            return kind.value, name.value if isinstance(name, ast.Constant) else None, rank.value
+    return None
+
+
+def builtin_targets(
+    folder: Path | None = None, packages: tuple[str, ...] = BUILTIN_PACKAGES
+) -> dict[str, dict[str, str]]:
+    """group -> name -> "module:factory" of the built-ins, by rank, read from the modules.
+
+    Args:
+        folder: the package folder (default: formation_drake's own).
+        packages: the family packages under it.
+    """
+    folder = Path(__file__).parent if folder is None else folder
+    found: dict[str, list[tuple[int, str, str]]] = {g: [] for g in GROUPS}
+    for package in packages:
+        for path in sorted((folder / package).glob("*.py")):
+            for node in ast.parse(path.read_text(), str(path)).body:
+                marker = _marker(node)
+                if marker is None:
+                    continue
+                kind, name, rank = marker
+                group = next(g for g, kinds in GROUPS.items() if kind in kinds)
+                target = f"{folder.name}.{package}.{path.stem}:{node.name}"
+                found[group].append((rank, name or node.name, target))
+    return {g: {name: t for _, name, t in sorted(items)} for g, items in found.items()}
+
+
 _registry: dict[str, dict[str, Entry | _Lazy]] = {
-    g: {name: _Lazy(target, True) for name, target in BUILTINS[g].items()} for g in GROUPS
+    g: {name: _Lazy(target, True) for name, target in targets.items()}
+    for g, targets in builtin_targets().items()
 }
 _file_modules: dict[tuple[str, str], ModuleType] = {}
 # Block files shipped to this process (a Dask worker): absolute path -> text. A shipped

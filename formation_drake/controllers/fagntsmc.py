@@ -31,6 +31,7 @@ class FagntsmcBlockConfig(SlidingModeConfig):
     "speed_loops",
     config=FagntsmcBlockConfig,
     description="adaptive fast nonsingular terminal SMC speed loops",
+    rank=4,
 )
 def fagntsmc(ctx: BlockContext) -> Block:
     """Both speed loops of FAGNTSMC; each adapts its own switching gain (logged as q)."""

@@ -24,7 +24,12 @@ class FsmcConfig(SlidingModeConfig):
         self.fuzzy.validate(f"{prefix}.fuzzy")
 
 
-@block("speed_loops", config=FsmcConfig, description="fuzzy sliding-mode speed loops (the paper)")
+@block(
+    "speed_loops",
+    config=FsmcConfig,
+    description="fuzzy sliding-mode speed loops (the paper)",
+    rank=1,
+)
 def fsmc(ctx: BlockContext) -> Block:
     """fsmc: sgn switching with q_v(t), q_w(t) from the fuzzy gain scheduler (Eq. (16))."""
     scheduler = BlockSpec("fuzzy", to_raw(ctx.config.fuzzy))

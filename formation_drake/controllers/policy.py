@@ -328,7 +328,9 @@ def _speed_loops(ctx: BlockContext, config: PolicyConfig, sampler: str) -> tuple
     return systems, wires, outputs, _refs(ports, "robot_state"), tunables, made.signals
 
 
-@block("controller", config=PolicyConfig, description="a Python policy (learned) at its rate")
+@block(
+    "controller", config=PolicyConfig, description="a Python policy (learned) at its rate", rank=5
+)
 def policy(ctx: BlockContext) -> Block:
     """policy: observation -> action every 1/rate_hz s, held; velocity or torque action."""
     s, n, config = ctx.scenario, ctx.num_robots, ctx.config

@@ -125,6 +125,7 @@ def constant_scheduler(config: SmcConfig) -> BlockSpec:
     "speed_loops",
     config=SmcConfig,
     description="sliding-mode speed loops, constant switching gain",
+    rank=2,
 )
 def smc(ctx: BlockContext) -> Block:
     """smc: sgn switching with the constant gains `SmcConfig.constant_gain`."""

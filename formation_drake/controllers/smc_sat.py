@@ -33,6 +33,7 @@ class SmcSatConfig(SmcConfig):
     "speed_loops",
     config=SmcSatConfig,
     description="sliding-mode speed loops, constant gain, boundary layer",
+    rank=3,
 )
 def smc_sat(ctx: BlockContext) -> Block:
     """smc_sat: Eq. (13)-(15) with sat(s/phi), phi = boundary_layer."""

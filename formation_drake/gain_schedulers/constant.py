@@ -28,7 +28,7 @@ class ConstantGainConfig:
             raise UserError(f"{prefix}.gains: expected [q_v, q_w] >= 0, got {self.gains}")
 
 
-@block("gain_scheduler", config=ConstantGainConfig, description="constant switching gains")
+@block("gain_scheduler", config=ConstantGainConfig, description="constant switching gains", rank=2)
 def constant(ctx: BlockContext) -> Block:
     """Two ConstantVectorSources; live tuning writes their values (q_v, q_w)."""
     q_v, q_w = (float(q) for q in ctx.config.gains)

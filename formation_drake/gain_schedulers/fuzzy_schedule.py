@@ -11,6 +11,7 @@ from formation_drake.systems.fuzzy_gain_scheduler import FuzzyGainScheduler
     "gain_scheduler",
     config=FuzzyGainConfig,
     description="fuzzy switching gains (the paper, Fig. 6)",
+    rank=1,
 )
 def fuzzy(ctx: BlockContext) -> Block:
     """The FuzzyGainScheduler of its config, at the control rate.

@@ -1,5 +1,5 @@
 """The built-in plants: wheeled (the paper's robots) and multibody (Drake physics).
 
-Registered in `formation_drake.registry.BUILTINS` as "module:factory" strings, imported
-when first named.
+Each registers beside its factory (``@block(..., rank=N)``), found by the registry
+reading these modules and imported when first named.
 """

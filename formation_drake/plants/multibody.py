@@ -23,6 +23,7 @@ from formation_drake.systems.multibody_wheeled_plant import (
     "plant",
     params=numeric_defaults(),
     description="the paper's robots as rigid bodies with wheel-floor contact (Drake physics)",
+    rank=2,
 )
 def multibody(ctx: BlockContext) -> Block:
     """MultibodyWheeledPlant(N, scenario.robot, plant.params); 3-D robots in Meshcat."""

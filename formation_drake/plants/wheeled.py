@@ -15,7 +15,7 @@ from formation_drake.systems.wheeled_robot_plant import FusedWheeledRobotPlant, 
 FUSED_RK2 = "fused_rk2"
 
 
-@block("plant", description="the paper's wheeled robots (parameters: the robot section)")
+@block("plant", description="the paper's wheeled robots (parameters: the robot section)", rank=1)
 def wheeled(ctx: BlockContext) -> Block:
     """WheeledRobotPlant(N, scenario.robot); its 5N continuous states are the start state.
 

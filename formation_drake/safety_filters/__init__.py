@@ -2,6 +2,7 @@
 
 cbf (decentralized barrier certificates on the torque-level model, docs/safety.md
 "Safety filter") is a ``safety_filter`` block between the controller's wheel torques and
-the plant. `formation_drake.registry.BUILTINS` registers it as a "module:factory" string,
-imported when first named; importing this package registers nothing.
+the plant. Each registers beside its factory (``@block(..., rank=N)``); the registry reads
+these modules to list them and imports one when it is first named; importing
+this package registers nothing.
 """

@@ -121,7 +121,10 @@ def kernel_params(names: tuple[str, ...], values: dict[str, float]) -> np.ndarra
 
 
 @block(
-    "safety_filter", config=CbfConfig, description="barrier certificates, compiled QP per robot"
+    "safety_filter",
+    config=CbfConfig,
+    description="barrier certificates, compiled QP per robot",
+    rank=1,
 )
 def cbf(ctx: BlockContext) -> Block:
     """cbf: `CbfSafetyFilter` on the scenario's obstacles with `CbfConfig`."""
