@@ -75,6 +75,7 @@ from typing import Any
 from pydrake.systems.framework import Context, System
 
 from formation_drake.errors import UserError
+from formation_drake.laws.position_loop import PositionLoopConfig
 from formation_drake.search_range import (  # noqa: F401 - block authors import them here
     SEARCH_METADATA,
     SearchRange,
@@ -222,6 +223,31 @@ class Block:
     name: str | None = None
 
 
+@dataclass
+class SpeedLoopsConfig:
+    """What a ``speed_loops`` block's config offers the paper's position loop ahead of it.
+
+    The builder puts the position loop of Fig. 4 ahead of every speed_loops block; a
+    block whose config dataclass derives from this one sets that loop's gain C1
+    (``loop_gains[0]``) and its law (``position``, docs/equations.md "Three closed
+    loops"). A config that does not derive from it gets the paper's C1 = 10 and the
+    default `PositionLoopConfig` (docs/extending.md, "Speed loops behind the position
+    loop").
+    """
+
+    # C = [C1, C2, C3]: outer (position), middle (linear speed) and inner (angular speed)
+    # loop gains [1/s] (paper: C = [10, 10, 10]).
+    loop_gains: list[float] = field(
+        default_factory=lambda: [10.0, 10.0, 10.0], metadata=searchable(1.0, 100.0, log=True)
+    )
+    # The outer loop of Fig. 4 (kinematic sliding mode or Kanayama) ahead of the block.
+    position: PositionLoopConfig = field(default_factory=PositionLoopConfig)
+
+    def position_loop(self) -> tuple[float, PositionLoopConfig]:
+        """C1 and the position-loop config the builder puts ahead of the block."""
+        return float(self.loop_gains[0]), self.position
+
+
 @dataclass(frozen=True)
 class BlockSpec:
     """One block of a study: its name, its parameters and the label it is shown under.
@@ -239,12 +265,17 @@ class BlockSpec:
         safety_filter: a controller's safety filter in a study item
             (``{name: fsmc, safety_filter: cbf}``): the filter's name, or a `BlockSpec` of
             it with its params; ``"none"`` removes the scenario's; None keeps it.
+        config: the typed config instead of `params` (see the field's comment).
     """
 
     name: str
     params: dict = field(default_factory=dict, hash=False)
     label: str | None = None
     safety_filter: BlockSpec | None = None
+    # The block's typed config (an instance of its config dataclass) where the code that
+    # names the block already has it (a speed-loops block's gain scheduler): used as
+    # is, instead of typing `params` again. Not part of a study's identity.
+    config: Any = field(default=None, compare=False, hash=False, repr=False)
 
 
 @dataclass(frozen=True)

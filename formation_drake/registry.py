@@ -504,6 +504,47 @@ def config_type(group: str, spec: str) -> type:
     return resolve(group, spec).config
 
 
+@dataclass(frozen=True)
+class ResolvedBlock:
+    """A block resolved once: its registry entry and its typed config, for every later
+    stage (the builder, make_block, the diagram's handles; docs/extending.md).
+
+    Args:
+        entry: the block (`resolve`).
+        config: an instance of ``entry.config``: the defaults updated by the params.
+        field: where its params sit in the scenario (``controller.params``).
+    """
+
+    entry: Entry
+    config: Any
+    field: str
+
+    @property
+    def name(self) -> str:
+        """The block's name."""
+        return self.entry.name
+
+
+def resolve_block(
+    entry: Entry, params: dict | None, field: str, config: Any = None
+) -> ResolvedBlock:
+    """`entry` with its typed config: `config` when given (it must be of the entry's
+    config type), else `block_config` of `params`. UserError naming `field`.
+
+    Args:
+        entry: the block; params: its raw params; field: their place in the scenario.
+        config: a typed config the caller already has (a gain scheduler's `BlockSpec.config`).
+    """
+    if config is None:
+        return ResolvedBlock(entry, block_config(entry, params, field), field)
+    if not isinstance(config, entry.config):
+        raise UserError(
+            f"{field}: block {entry.name!r}: expected a {entry.config.__name__} config, "
+            f"got {type(config).__name__}"
+        )
+    return ResolvedBlock(entry, config, field)
+
+
 def block_config(entry: Entry, params: dict | None, field: str) -> Any:
     """The entry's config: its defaults updated by raw `params`; UserError naming the field.
 
@@ -631,10 +672,16 @@ def spec_text(spec: BlockSpec) -> str:
 
 
 def make_block(
-    entry: Entry, scenario: object, num_robots: int, period: float, params: dict, field: str
+    resolved: ResolvedBlock, scenario: object, num_robots: int, period: float
 ) -> tuple[Block, str]:
-    """Call the entry's factory; returns the Block and its kind. UserError in one line."""
-    config = block_config(entry, params, field)
+    """Call the resolved block's factory with its typed config; returns the Block and
+    its kind. UserError in one line.
+
+    Args:
+        resolved: the block and its config (`resolve_block`).
+        scenario: the run's scenario; num_robots: N; period: the control period [s].
+    """
+    entry, config, field = resolved.entry, resolved.config, resolved.field
     ctx = BlockContext(
         entry.name, scenario, num_robots, period, to_raw(config), field, config=config
     )

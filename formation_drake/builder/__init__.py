@@ -42,13 +42,20 @@ from pydrake.systems.primitives import (
     VectorLogSink,
 )
 
-from formation_drake.blocks import LOG_KEYS, Block, BlockSpec
+from formation_drake.blocks import LOG_KEYS, Block, BlockSpec, SpeedLoopsConfig
 from formation_drake.builder import randomization
 from formation_drake.builder.block_placement import PlacedBlock, place_block
 from formation_drake.errors import UserError
 from formation_drake.laws.formation_shapes import formation_slots
 from formation_drake.laws.position_loop import PositionLoopConfig
-from formation_drake.registry import Entry, block_config, make_block, resolve, resolve_option
+from formation_drake.registry import (
+    Entry,
+    ResolvedBlock,
+    make_block,
+    resolve,
+    resolve_block,
+    resolve_option,
+)
 from formation_drake.scenario import Scenario, same_block
 from formation_drake.systems.disturbance_source import (
     disturbance_phases,
@@ -210,8 +217,10 @@ class _Controller:
 
 def _resolved_blocks(
     s: Scenario, controller: str | None, plant: str | None
-) -> tuple[Scenario, Entry, Entry, Entry | None]:
-    """The scenario with the chosen blocks, and their registry entries.
+) -> tuple[Scenario, ResolvedBlock, ResolvedBlock, ResolvedBlock | None]:
+    """The scenario with the chosen blocks, and the controller, the plant and the safety
+    filter resolved once (entry + typed config), which every later stage of the build
+    receives.
 
     Another block than the scenario's starts from its own defaults (its params belong to
     the block the scenario names; `scenario.apply_block_spec`).
@@ -231,16 +240,19 @@ def _resolved_blocks(
         "--controller" if controller else "controller.name", "controller", ctrl_spec
     )
     plant_entry = resolve_option("--plant" if plant else "plant.name", "plant", plant_spec)
-    filter_entry = None
+    filter_block = None
     if s.safety_filter.name:
         filter_entry = resolve_option("safety_filter.name", "safety_filter", s.safety_filter.name)
-    return s, ctrl_entry, plant_entry, filter_entry
+        filter_block = resolve_block(filter_entry, s.safety_filter.params, "safety_filter.params")
+    plant_block = resolve_block(plant_entry, s.plant.params, "plant.params")
+    ctrl_block = resolve_block(ctrl_entry, s.controller.params, "controller.params")
+    return s, ctrl_block, plant_block, filter_block
 
 
-def _add_plant(w: _Wiring, s: Scenario, entry: Entry) -> tuple[Block, PlacedBlock]:
+def _add_plant(w: _Wiring, s: Scenario, plant: ResolvedBlock) -> tuple[Block, PlacedBlock]:
     """The plant block (docs/equations.md "Plant"), from ``plant``."""
-    block, kind = make_block(entry, s, w.n, w.period, s.plant.params, "plant.params")
-    return block, place_block(w.builder, entry, block, kind, w.n)
+    block, kind = make_block(plant, s, w.n, w.period)
+    return block, place_block(w.builder, plant.entry, block, kind, w.n)
 
 
 def _add_disturbance(w: _Wiring, robots: PlacedBlock, config: object, phases: np.ndarray) -> None:
@@ -298,12 +310,13 @@ def _add_gain_scheduler(
     sched = block.gain_scheduler
     sched = sched if isinstance(sched, BlockSpec) else BlockSpec(str(sched))
     entry = resolve("gain_scheduler", sched.name)
-    made, sched_kind = make_block(
-        entry, s, w.n, w.period, dict(sched.params), f"{ctrl_entry.name}.gain_scheduler.params"
+    resolved = resolve_block(
+        entry, dict(sched.params), f"{ctrl_entry.name}.gain_scheduler.params", sched.config
     )
+    made, sched_kind = make_block(resolved, s, w.n, w.period)
     scheduler = place_block(w.builder, entry, made, sched_kind, w.n)
     w.tunables.update(made.tunables)
-    config = block_config(entry, dict(sched.params), "gain_scheduler.params")
+    config = resolved.config
     w.systems.update(scheduler.systems)
     for port in SLIDING_VARIABLES:
         if port in loops.outputs:
@@ -317,14 +330,13 @@ def _add_gain_scheduler(
 
 
 def _add_controller(
-    w: _Wiring, s: Scenario, entry: Entry, reference: OutputPort, measured: OutputPort
+    w: _Wiring, s: Scenario, ctrl: ResolvedBlock, reference: OutputPort, measured: OutputPort
 ) -> _Controller:
     """The controller block (docs/controllers.md; docs/equations.md "Three closed
     loops"), from ``controller``: a whole controller, or the paper's position loop with a
     ``speed_loops`` block (and its gain scheduler) behind it."""
-    b, c = w.builder, s.controller
-    block, kind = make_block(entry, s, w.n, w.period, c.params, "controller.params")
-    config = block_config(entry, c.params, "controller.params")
+    b, entry, config = w.builder, ctrl.entry, ctrl.config
+    block, kind = make_block(ctrl, s, w.n, w.period)
     commands: dict[str, OutputPort] = {}
     sched_name, sched_config = None, None
     if kind == "speed_loops":
@@ -398,19 +410,17 @@ class _SafetyFilter:
 
 
 def _add_safety_filter(
-    w: _Wiring, s: Scenario, entry: Entry, nominal: OutputPort, measured: OutputPort
+    w: _Wiring, s: Scenario, sf: ResolvedBlock, nominal: OutputPort, measured: OutputPort
 ) -> _SafetyFilter:
     """The safety filter block (docs/safety.md "Safety filter"), from ``safety_filter``:
     between the controller's torques and the actuation delay and torque limit."""
-    sf = s.safety_filter
-    block, kind = make_block(entry, s, w.n, w.period, sf.params, "safety_filter.params")
-    placed = place_block(w.builder, entry, block, kind, w.n)
+    block, kind = make_block(sf, s, w.n, w.period)
+    placed = place_block(w.builder, sf.entry, block, kind, w.n)
     _connect(w.builder, nominal, placed, "wheel_torque")
     _connect(w.builder, measured, placed, "robot_state")
     w.systems.update(placed.systems)
     w.tunables.update(block.tunables)
-    config = block_config(entry, sf.params, "safety_filter.params")
-    return _SafetyFilter(placed, config, nominal, placed.outputs["wheel_torque"])
+    return _SafetyFilter(placed, sf.config, nominal, placed.outputs["wheel_torque"])
 
 
 def _add_actuation(
@@ -541,7 +551,9 @@ def build_diagram(
             ports (the learning environments export the policy's action input and
             observation output; docs/learning.md).
     """
-    s, ctrl_entry, plant_entry, filter_entry = _resolved_blocks(scenario, controller, plant)
+    s, ctrl_block, plant_resolved, filter_block = _resolved_blocks(scenario, controller, plant)
+    ctrl_entry, plant_entry = ctrl_block.entry, plant_resolved.entry
+    filter_entry = filter_block.entry if filter_block is not None else None
     rng = np.random.default_rng(s.simulation.seed)
     slots, targets = scenario_slots(s)
     n = s.formation.num_robots if s.formation.shape != "explicit" else len(s.formation.slots)
@@ -550,18 +562,18 @@ def build_diagram(
     x0 = initial_state(s, targets, n, rng)
     w = _Wiring(DiagramBuilder(), n, 1.0 / s.controller.rate_hz)
 
-    plant_block, robots = _add_plant(w, s, plant_entry)
+    plant_block, robots = _add_plant(w, s, plant_resolved)
     phases = disturbance_phases(s.disturbance, n, rng, randomization.random_phase(s))
     _add_disturbance(w, robots, s.disturbance, phases)
     state = robots.outputs["state"]
     allocator, leader = _add_reference(w, s, state, slots, targets)
     reference = leader.GetOutputPort("reference")
     measured = _add_sensing(w, state, s.environment.sensor_noise)
-    ctrl = _add_controller(w, s, ctrl_entry, reference, measured)
+    ctrl = _add_controller(w, s, ctrl_block, reference, measured)
     torque = _controller_torque(w, ctrl.placed)
     safety = None
     if filter_entry is not None:
-        safety = _add_safety_filter(w, s, filter_entry, torque, measured)
+        safety = _add_safety_filter(w, s, filter_block, torque, measured)
         torque = safety.filtered
     torque = _add_actuation(w, torque, robots, s.environment)
     control_ports = _control_signals(torque, ctrl, robots, safety)
@@ -607,7 +619,7 @@ def build_diagram(
             e.name for e in (ctrl_entry, plant_entry, filter_entry) if e and not e.builtin
         ),
         controller_config=ctrl.config,
-        plant_config=block_config(plant_entry, s.plant.params, "plant.params"),
+        plant_config=plant_resolved.config,
         controller_block=ctrl.placed,
         safety_filter_block=safety.placed if safety else None,
         safety_filter_name=filter_entry.name if filter_entry else None,
@@ -618,15 +630,13 @@ def build_diagram(
 def position_loop_settings(config: object) -> tuple[float, PositionLoopConfig]:
     """C1 and the position-loop config ahead of a speed_loops block, from its config.
 
-    A config with ``loop_gains`` (C1 = loop_gains[0]) and ``position`` (a
-    `PositionLoopConfig`) sets them; without, the paper's C1 = 10 and the defaults.
+    A `SpeedLoopsConfig` (the contract's declaration, blocks.py) sets them
+    (`SpeedLoopsConfig.position_loop`); any other config gets the paper's C1 = 10 and
+    the default `PositionLoopConfig`.
     """
-    gains = getattr(config, "loop_gains", None)
-    gain = float(gains[0]) if gains else 10.0
-    position = getattr(config, "position", None)
-    if not isinstance(position, PositionLoopConfig):
-        position = PositionLoopConfig()
-    return gain, position
+    if isinstance(config, SpeedLoopsConfig):
+        return config.position_loop()
+    return 10.0, PositionLoopConfig()
 
 
 def check_blocks(scenario: Scenario) -> None:

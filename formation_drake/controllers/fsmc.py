@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from formation_drake.blocks import Block, BlockContext, BlockSpec, block
-from formation_drake.configs import to_raw
 from formation_drake.controllers.smc import SlidingModeConfig, sliding_mode_speed_loops
 from formation_drake.laws.fuzzy_rules import FuzzyGainConfig
 
@@ -32,5 +31,5 @@ class FsmcConfig(SlidingModeConfig):
 )
 def fsmc(ctx: BlockContext) -> Block:
     """fsmc: sgn switching with q_v(t), q_w(t) from the fuzzy gain scheduler (Eq. (16))."""
-    scheduler = BlockSpec("fuzzy", to_raw(ctx.config.fuzzy))
+    scheduler = BlockSpec("fuzzy", config=ctx.config.fuzzy)
     return sliding_mode_speed_loops(ctx, (0.0, 0.0), scheduler)

@@ -25,7 +25,7 @@ import numpy as np
 from pydrake.systems.primitives import Multiplexer
 
 from formation_drake.atomic_io import atomic_path
-from formation_drake.blocks import Block, BlockContext, BlockSpec, block
+from formation_drake.blocks import Block, BlockContext, BlockSpec, SpeedLoopsConfig, block
 from formation_drake.errors import UserError
 from formation_drake.kernels.position_loop import (
     LAW_KANAYAMA,
@@ -35,7 +35,7 @@ from formation_drake.kernels.position_loop import (
 )
 from formation_drake.laws.observation import ObservationConfig, features_per_robot
 from formation_drake.laws.position_loop import PositionLoopConfig
-from formation_drake.registry import make_block, resolve_option
+from formation_drake.registry import make_block, resolve_block, resolve_option
 from formation_drake.systems.policy_sampler import ACTION_MODES, PolicyObservation, PolicySampler
 from formation_drake.systems.wheel_torque_mix import (
     DENSE_MIX_MAX_ROBOTS,
@@ -107,9 +107,11 @@ def policy_every(rate_hz: float, control_rate_hz: float, field_name: str) -> int
 def speed_bounds(speed_loops_config: object) -> tuple[float, float]:
     """(max |v_c|, max |w_c|): the position loop's clipping bounds of the speed loops'
     config (`PositionLoopConfig` defaults when it has none)."""
-    position = getattr(speed_loops_config, "position", None)
-    if not isinstance(position, PositionLoopConfig):
-        position = PositionLoopConfig()
+    position = (
+        speed_loops_config.position
+        if isinstance(speed_loops_config, SpeedLoopsConfig)
+        else PositionLoopConfig()
+    )
     return float(position.max_speed), float(position.max_yaw_rate)
 
 
@@ -274,7 +276,7 @@ def _speed_loops(ctx: BlockContext, config: PolicyConfig, sampler: str) -> tuple
     s, n, period = ctx.scenario, ctx.num_robots, ctx.period
     where = f"{ctx.field}.speed_loops"
     entry = resolve_option(where, "controller", config.speed_loops)
-    made, kind = make_block(entry, s, n, period, {}, where)
+    made, kind = make_block(resolve_block(entry, {}, where), s, n, period)
     if kind != "speed_loops":
         raise UserError(f"{where}: {config.speed_loops!r} is a {kind} block, expected speed_loops")
     systems, ports, wires = _block_parts(made, entry.name)
@@ -288,9 +290,10 @@ def _speed_loops(ctx: BlockContext, config: PolicyConfig, sampler: str) -> tuple
     if sched is not None:
         sched = sched if isinstance(sched, BlockSpec) else BlockSpec(str(sched))
         sched_entry = resolve_option(f"{where}.gain_scheduler", "gain_scheduler", sched.name)
-        sched_made, _ = make_block(
-            sched_entry, s, n, period, dict(sched.params), f"{where}.gain_scheduler.params"
+        scheduler = resolve_block(
+            sched_entry, dict(sched.params), f"{where}.gain_scheduler.params", sched.config
         )
+        sched_made, _ = make_block(scheduler, s, n, period)
         sched_systems, sched_ports, sched_wires = _block_parts(sched_made, sched_entry.name)
         systems.update(sched_systems)
         wires += list(sched_wires)

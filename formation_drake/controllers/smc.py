@@ -8,30 +8,26 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from formation_drake.blocks import Block, BlockContext, BlockSpec, block, searchable
+from formation_drake.blocks import (
+    Block,
+    BlockContext,
+    BlockSpec,
+    SpeedLoopsConfig,
+    block,
+    searchable,
+)
 from formation_drake.errors import UserError
 from formation_drake.gain_schedulers.constant import DEFAULT_GAINS
 from formation_drake.laws.plant import plant_coefficients
-from formation_drake.laws.position_loop import PositionLoopConfig
 from formation_drake.systems.speed_loops import AngularSpeedLoop, LinearSpeedLoop
 
 
 @dataclass
-class SlidingModeConfig:
-    """What every built-in speed-loops block configures: C and the position loop ahead.
+class SlidingModeConfig(SpeedLoopsConfig):
+    """What every built-in speed-loops block configures: C and the position loop ahead
+    (`formation_drake.blocks.SpeedLoopsConfig`: loop_gains, position) and the command
+    filter."""
 
-    A speed_loops block whose config has ``loop_gains`` and ``position`` sets the paper's
-    position loop that the builder puts ahead of it (C1 = loop_gains[0]); one without
-    them gets these defaults (docs/extending.md).
-    """
-
-    # C = [C1, C2, C3]: outer (position), middle (linear speed) and inner (angular speed)
-    # loop gains [1/s] (paper: C = [10, 10, 10]).
-    loop_gains: list[float] = field(
-        default_factory=lambda: [10.0, 10.0, 10.0], metadata=searchable(1.0, 100.0, log=True)
-    )
-    # The outer loop of Fig. 4 (kinematic sliding mode or Kanayama) ahead of the block.
-    position: PositionLoopConfig = field(default_factory=PositionLoopConfig)
     # Cut-off of the first-order filter on the backward-differenced command rate
     # v_c', w_c' [Hz]; 0 = plain backward difference.
     command_filter_hz: float = field(default=0.0, metadata=searchable(0.0, 50.0))
