@@ -6,14 +6,19 @@ import numpy as np
 import pytest
 
 from formation_drake.errors import UserError
+from formation_drake.kernels.virtual_leader import leader_pose as kernel_leader_pose
 from formation_drake.laws.formation import (
     follower_errors,
-    leader_pose,
     slot_positions,
     slot_reference,
     wrap_angle,
 )
 from formation_drake.laws.formation_shapes import formation_slots
+
+
+def leader_pose(t, x0, y0, th0, v_L, w_L):
+    """The leader's pose at t (starting at t = 0): the kernel's plain-Python form."""
+    return kernel_leader_pose(t, np.array([x0, y0, th0, v_L, w_L, 0.0]))
 
 
 def test_leader_pose_matches_numerical_integration():

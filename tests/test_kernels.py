@@ -25,7 +25,7 @@ from formation_drake.kernels import position_loop as k_pos
 from formation_drake.kernels import speed_loops as k_speed
 from formation_drake.kernels import virtual_leader as k_leader
 from formation_drake.laws.fagntsmc import angular_default_gains, linear_default_gains
-from formation_drake.laws.formation import follower_errors, leader_pose, slot_reference
+from formation_drake.laws.formation import follower_errors, slot_reference
 from formation_drake.laws.fuzzy_rules import (
     FuzzyGainConfig,
     FuzzyGainSchedule,
@@ -296,7 +296,7 @@ def test_leader_kernel_equals_slot_reference(rng, w_L, t) -> None:
     p, q = rng.normal(0, 5, N), rng.normal(0, 5, N)
     v_L, init_time = 1.0, 5.3
     start = (3.0, -2.0, 7.5)
-    x_L, y_L, th_L = leader_pose(max(t - init_time, 0.0), *start, v_L, w_L)
+    x_L, y_L, th_L = k_leader.leader_pose(t, np.array([*start, v_L, w_L, init_time]))
     x_d, y_d, th_d, v_d, w_d = slot_reference(x_L, y_L, th_L, v_L, w_L, p, q)
     _, _, dth, _, _ = slot_reference(0.0, 0.0, 0.0, v_L, w_L, p, q)
     out = np.empty(5 * N)

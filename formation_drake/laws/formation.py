@@ -1,32 +1,14 @@
-"""Virtual leader, formation slots and follower-frame errors: Eq. (5), (6), (10), corrected.
+"""Formation slots and follower-frame errors: Eq. (5), (6), (10), corrected.
 
-Pure numpy; the Drake wrapper is `formation_drake.systems.virtual_leader`.
+Pure numpy; the Drake wrapper is `formation_drake.systems.virtual_leader`. The virtual
+leader's pose is `formation_drake.kernels.virtual_leader.leader_pose` (one definition: the
+kernel's, whose plain-Python form is the reference; docs/equations.md, "Virtual leader and
+formation").
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
-
-
-def leader_pose(
-    t: float, x0: float, y0: float, th0: float, v_L: float, w_L: float
-) -> tuple[float, float, float]:
-    """Pose of the virtual leader (Fig. 3) at time t after it starts, constant v_L, w_L.
-
-    Closed-form integral of x' = v_L cos th, y' = v_L sin th, th' = w_L (docs/equations.md,
-    "Virtual leader and formation").
-    """
-    th = th0 + w_L * t
-    if abs(w_L) < 1e-12:
-        return x0 + v_L * t * math.cos(th0), y0 + v_L * t * math.sin(th0), th
-    radius = v_L / w_L
-    return (
-        x0 + radius * (math.sin(th) - math.sin(th0)),
-        y0 - radius * (math.cos(th) - math.cos(th0)),
-        th,
-    )
 
 
 def slot_positions(

@@ -8,8 +8,8 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from formation_drake.allocation import Allocation
 from formation_drake.kernels.allocation import path_arrays, path_point_into
-from formation_drake.kernels.virtual_leader import tracking_reference
-from formation_drake.laws.formation import leader_pose, slot_reference
+from formation_drake.kernels.virtual_leader import leader_pose, tracking_reference
+from formation_drake.laws.formation import slot_reference
 from formation_drake.systems.drake_views import KeptViews, numpy_view, releases_views
 
 REFERENCE_SIZE = 5  # x_d, y_d, theta_d, v_d, w_d
@@ -91,7 +91,8 @@ class VirtualLeader(LeafSystem, KeptViews):
 
     def leader_pose_at(self, t: float, init_time: float) -> tuple[float, float, float]:
         """The leader pose at time t, standing at its start until init_time."""
-        return leader_pose(max(t - init_time, 0.0), *self._start, self._v_L, self._w_L)
+        leader = np.array([*self._start, self._v_L, self._w_L, init_time], dtype=float)
+        return leader_pose(t, leader)
 
     def _tracking_constants(self, allocation: Allocation) -> tuple[np.ndarray, np.ndarray]:
         """Per-robot slot offsets (N, 2) and a reference buffer (N, 5) whose speed
