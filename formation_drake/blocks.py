@@ -75,6 +75,12 @@ from typing import Any
 from pydrake.systems.framework import Context, System
 
 from formation_drake.errors import UserError
+from formation_drake.laws.position_loop import PositionLoopConfig
+from formation_drake.search_range import (  # noqa: F401 - block authors import them here
+    SEARCH_METADATA,
+    SearchRange,
+    searchable,
+)
 
 KINDS = ("controller", "speed_loops", "gain_scheduler", "plant", "safety_filter")
 
@@ -217,6 +223,31 @@ class Block:
     name: str | None = None
 
 
+@dataclass
+class SpeedLoopsConfig:
+    """What a ``speed_loops`` block's config offers the paper's position loop ahead of it.
+
+    The builder puts the position loop of Fig. 4 ahead of every speed_loops block; a
+    block whose config dataclass derives from this one sets that loop's gain C1
+    (``loop_gains[0]``) and its law (``position``, docs/equations.md "Three closed
+    loops"). A config that does not derive from it gets the paper's C1 = 10 and the
+    default `PositionLoopConfig` (docs/extending.md, "Speed loops behind the position
+    loop").
+    """
+
+    # C = [C1, C2, C3]: outer (position), middle (linear speed) and inner (angular speed)
+    # loop gains [1/s] (paper: C = [10, 10, 10]).
+    loop_gains: list[float] = field(
+        default_factory=lambda: [10.0, 10.0, 10.0], metadata=searchable(1.0, 100.0, log=True)
+    )
+    # The outer loop of Fig. 4 (kinematic sliding mode or Kanayama) ahead of the block.
+    position: PositionLoopConfig = field(default_factory=PositionLoopConfig)
+
+    def position_loop(self) -> tuple[float, PositionLoopConfig]:
+        """C1 and the position-loop config the builder puts ahead of the block."""
+        return float(self.loop_gains[0]), self.position
+
+
 @dataclass(frozen=True)
 class BlockSpec:
     """One block of a study: its name, its parameters and the label it is shown under.
@@ -234,12 +265,17 @@ class BlockSpec:
         safety_filter: a controller's safety filter in a study item
             (``{name: fsmc, safety_filter: cbf}``): the filter's name, or a `BlockSpec` of
             it with its params; ``"none"`` removes the scenario's; None keeps it.
+        config: the typed config instead of `params` (see the field's comment).
     """
 
     name: str
     params: dict = field(default_factory=dict, hash=False)
     label: str | None = None
     safety_filter: BlockSpec | None = None
+    # The block's typed config (an instance of its config dataclass) where the code that
+    # names the block already has it (a speed-loops block's gain scheduler): used as
+    # is, instead of typing `params` again. Not part of a study's identity.
+    config: Any = field(default=None, compare=False, hash=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -250,6 +286,7 @@ class BlockInfo:
         kind, name, description: as given to `block`.
         params: the numeric defaults of the short form ``params={...}`` ({} otherwise).
         config: the block's config dataclass (for the short form, the one made for it).
+        rank: a built-in's place in listings (None: not a built-in).
     """
 
     kind: str
@@ -257,70 +294,7 @@ class BlockInfo:
     params: Mapping[str, float]
     description: str = ""
     config: type | None = None
-
-
-@dataclass(frozen=True)
-class SearchRange:
-    """Where a tuner may search one parameter of a block's config dataclass.
-
-    Declared next to the parameter's default, in the field's metadata::
-
-        loop_gains: list[float] = field(
-            default_factory=lambda: [10.0, 10.0, 10.0], metadata=searchable(1.0, 100.0, log=True)
-        )
-
-    A list field is searched element by element (``loop_gains[0]``, ...) within the same
-    range; a field of a nested config is named by its dotted path (``fuzzy.q_max[1]``). A
-    field without a range is never searched.
-
-    Args:
-        low, high: the closed interval searched (low < high); None with `choices`.
-        log: sample on a log scale (low > 0).
-        integer: the parameter is an integer.
-        choices: a finite set of values (numbers, strings or booleans) instead of a range.
-        above: a stability condition the parameter must meet, by name: ``"disturbance_bound"``,
-            the value must exceed its channel's disturbance bound in the study's scenario
-            (docs/fuzzy_gain.md, "Why q_min and q_max"); the tuner raises `low` above it
-            unless a --space file gives `low` itself (docs/tuning.md).
-    """
-
-    low: float | None = None
-    high: float | None = None
-    log: bool = False
-    integer: bool = False
-    choices: tuple = ()
-    above: str = ""
-
-    def __post_init__(self) -> None:
-        if self.choices:
-            if self.low is not None or self.high is not None:
-                raise ValueError("SearchRange: give either low/high or choices, not both")
-            return
-        if self.low is None or self.high is None:
-            raise ValueError("SearchRange: needs low and high (or choices)")
-        if not self.low < self.high:
-            raise ValueError(f"SearchRange: low {self.low} must be below high {self.high}")
-        if self.log and self.low <= 0:
-            raise ValueError(f"SearchRange: a log range needs low > 0, got {self.low}")
-
-
-SEARCH_METADATA = "search"
-
-
-def searchable(
-    low: float | None = None,
-    high: float | None = None,
-    *,
-    log: bool = False,
-    integer: bool = False,
-    choices: tuple | list = (),
-    above: str = "",
-) -> dict[str, SearchRange]:
-    """Field metadata that declares a parameter's search range (`SearchRange`).
-
-    Use as ``dataclasses.field(default=..., metadata=searchable(0.1, 10.0, log=True))``.
-    """
-    return {SEARCH_METADATA: SearchRange(low, high, log, integer, tuple(choices), above)}
+    rank: int | None = None
 
 
 Factory = Callable[[BlockContext], Block]
@@ -386,6 +360,7 @@ def block(
     params: Mapping[str, ShortParam] | None = None,
     description: str = "",
     config: type | None = None,
+    rank: int | None = None,
 ) -> Callable[[Factory], Factory]:
     """Mark `factory(ctx) -> Block` as a block factory of `kind`.
 
@@ -401,6 +376,9 @@ def block(
         config: the block's config dataclass (every field with a default); the
             scenario's ``controller.params`` (``plant.params``) updates it, checked
             against its field types; the factory reads it as ``ctx.config``.
+        rank: a built-in's place in listings (formation_drake's own blocks, in the
+            modules of controllers/, plants/, gain_schedulers/: the registry finds them
+            by this mark; docs/extending.md, "A new built-in block"). None for your own.
     """
     if kind not in KINDS:
         raise ValueError(f"block kind {kind!r} unknown (known: {', '.join(KINDS)})")
@@ -414,7 +392,7 @@ def block(
         if made is None:
             made = params_config(name or getattr(factory, "__name__", "block"), params or {})
         defaults = {k: short_param(k, v)[0] for k, v in (params or {}).items()}
-        info = BlockInfo(kind, name, defaults, description, made)
+        info = BlockInfo(kind, name, defaults, description, made, rank)
         setattr(factory, BLOCK_ATTRIBUTE, info)
         return factory
 

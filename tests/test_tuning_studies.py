@@ -10,11 +10,12 @@ from pathlib import Path
 import optuna
 import pytest
 
-from formation_drake import tune, tuner
 from formation_drake.blocks import block, block_info
-from formation_drake.compare import main as compare_main
+from formation_drake.cli import tune
+from formation_drake.cli.compare import main as compare_main
 from formation_drake.errors import UserError
-from formation_drake.tuning import declared_space
+from formation_drake.tuning import optuna_study as tuner
+from formation_drake.tuning.search_space import declared_space
 
 ROOT = Path(__file__).resolve().parents[1]
 KANAYAMA = str(ROOT / "examples" / "kanayama.py")
@@ -242,8 +243,8 @@ def test_a_repeated_parameter_set_reuses_its_result_without_a_run_or_budget(tmp_
 
 def test_initialization_time_is_the_runs_tracking_start():
     from formation_drake import builder, simulate
+    from formation_drake.batch.run_spec import RunSpec, prepare_scenario
     from formation_drake.blocks import BlockSpec
-    from formation_drake.run_spec import RunSpec, prepare_scenario
 
     for seed in (1, 2):
         s = prepare_scenario(RunSpec("triangle_line", (), seed, BlockSpec("fsmc"), 0.002))
@@ -400,7 +401,7 @@ def test_the_page_names_a_default_selection_and_shows_pruning_reasons(tmp_path):
         }
 
     setup = _setup("fsmc", "--objective", "ave_c", "--objective", "tv_torque")
-    defaults = tuner.run_spec(setup, setup.default_values(), 1000).controller.params
+    defaults = tuner.trial_run_spec(setup, setup.default_values(), 1000).controller.params
     study, _ = tuner.open_study(setup, f"sqlite:///{tmp_path / 'study.db'}", 0, 6)
     tuner.optimize(setup, study, 6, _evaluator(objective, []), progress=False)
     best = tuner.select_best(setup, study)
@@ -441,8 +442,8 @@ def test_tuning_figures_read_at_page_width(tmp_path, monkeypatch):
     import matplotlib.image
     import matplotlib.text
 
-    from formation_drake.report import colours
-    from formation_drake.report import tuning as report
+    from formation_drake import colours
+    from formation_drake.report import tune_page as report
 
     saved = {}
     real = report._save

@@ -9,7 +9,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from formation_drake.blocks import Block, BlockContext, block
 from formation_drake.errors import UserError
-from formation_drake.laws.fuzzy import FuzzyGainConfig
+from formation_drake.laws.fuzzy_rules import FuzzyGainConfig
 
 # The fuzzy scheduler's default q_max of each channel [m/s^2, rad/s^2].
 DEFAULT_GAINS = (FuzzyGainConfig().linear.q_max, FuzzyGainConfig().angular.q_max)
@@ -28,7 +28,7 @@ class ConstantGainConfig:
             raise UserError(f"{prefix}.gains: expected [q_v, q_w] >= 0, got {self.gains}")
 
 
-@block("gain_scheduler", config=ConstantGainConfig, description="constant switching gains")
+@block("gain_scheduler", config=ConstantGainConfig, description="constant switching gains", rank=2)
 def constant(ctx: BlockContext) -> Block:
     """Two ConstantVectorSources; live tuning writes their values (q_v, q_w)."""
     q_v, q_w = (float(q) for q in ctx.config.gains)
