@@ -112,11 +112,12 @@ class ArgumentParser(argparse.ArgumentParser):
 class DivergenceError(Exception):
     """The simulation left the finite or physically plausible range.
 
-    Carries the simulated time and the first robot index at which it happened.
+    Carries the simulated time and the first robot index at which it happened (0-based;
+    the message names the robot f1..fN, as every table and figure does).
     """
 
     def __init__(self, time: float, robot: int, detail: str) -> None:
-        super().__init__(f"simulation diverged at t = {time:.4f} s, robot {robot}: {detail}")
+        super().__init__(f"simulation diverged at t = {time:.4f} s, robot f{robot + 1}: {detail}")
         self.time = time
         self.robot = robot
         self.detail = detail

@@ -103,7 +103,7 @@ def test_run_one_records_failures_instead_of_raising():
     )
     assert diverged["status"] == "failed"
     assert diverged["error"].startswith(
-        "DivergenceError: simulation diverged at t = 0.0100 s, robot 0:"
+        "DivergenceError: simulation diverged at t = 0.0100 s, robot f1:"
     )
     assert (
         diverged["num_robots"] == 3

@@ -227,8 +227,8 @@ def test_divergence_terminates() -> None:
     ("action", "message"),
     [
         (np.zeros(5), r"action: shape \(5,\), expected \(6,\)"),
-        (np.array([0, np.nan, 0, 0, 0, 0.0]), r"action\[1\] \(robot 0\): not finite"),
-        (np.array([0, 0, 0, 0, 3.5, 0.0]), r"action\[4\] \(robot 2\) = 3.5 is outside"),
+        (np.array([0, np.nan, 0, 0, 0, 0.0]), r"action\[1\] \(robot f1\): not finite"),
+        (np.array([0, 0, 0, 0, 3.5, 0.0]), r"action\[4\] \(robot f3\) = 3.5 is outside"),
         ("fast", "action: str is not an array of numbers"),
     ],
 )

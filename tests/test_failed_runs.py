@@ -226,7 +226,7 @@ def test_the_settings_line_names_the_multibody_plants_motor_limit() -> None:
 # ----------------------------------------------------------------- multibody divergence
 
 DIVERGED_LINE = re.compile(
-    r"error: simulation diverged at t = \d+\.\d{4} s, robot \d+: Drake stopped the plant "
+    r"error: simulation diverged at t = \d+\.\d{4} s, robot f\d+: Drake stopped the plant "
     r"\(multibody\): Detected NaN in the actuation input port"
 )
 

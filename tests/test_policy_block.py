@@ -141,7 +141,7 @@ def policy(observation):
             {},
             "returned shape (3,) at t = 0.000 s, expected (6,) or (3, 2) (2 per robot)",
         ),
-        ("not_finite", {}, "returned a non-finite action for robot 0 at t = 0.000 s"),
+        ("not_finite", {}, "returned a non-finite action for robot f1 at t = 0.000 s"),
         (
             "too_fast",
             {},

@@ -224,7 +224,7 @@ def action_checker(
         bad = ~np.isfinite(a)
         if bad.any():
             raise UserError(
-                f"{name}: returned a non-finite action for robot {int(np.argmax(bad)) // 2} "
+                f"{name}: returned a non-finite action for robot f{int(np.argmax(bad)) // 2 + 1} "
                 f"at t = {t:.3f} s"
             )
         if clip:

@@ -305,13 +305,13 @@ class FormationEnv(DrakeGymEnv):
         bad = ~np.isfinite(a)
         if bad.any():
             j = int(np.argmax(bad))
-            raise gymnasium.error.InvalidAction(f"action[{j}] (robot {j // 2}): not finite")
+            raise gymnasium.error.InvalidAction(f"action[{j}] (robot f{j // 2 + 1}): not finite")
         low, high = self.action_space.low, self.action_space.high
         out = (a < low) | (a > high)
         if out.any():
             j = int(np.argmax(out))
             raise gymnasium.error.InvalidAction(
-                f"action[{j}] (robot {j // 2}) = {a[j]:g} is outside the action space "
+                f"action[{j}] (robot f{j // 2 + 1}) = {a[j]:g} is outside the action space "
                 f"[{low[j]:g}, {high[j]:g}] (gymnasium.wrappers.ClipAction clips)"
             )
         return a
