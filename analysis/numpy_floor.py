@@ -46,9 +46,9 @@ from formation_drake.kernels.plant import robot_rk2_step
 from formation_drake.kernels.position_loop import (
     LAW_KANAYAMA,
     LAW_SMC,
-    PARAMS,
     command_constants,
     follower_errors,
+    params_vector,
     position_commands,
 )
 from formation_drake.kernels.speed_loops import command_rate, smc_speed_law, wheel_torques
@@ -161,25 +161,7 @@ def simulate_numpy(
     sd_w = np.zeros(n)
     mem_v = [np.zeros(n), np.zeros(n), np.zeros(n), False]  # cmd, rate, s, started
     mem_w = [np.zeros(n), np.zeros(n), np.zeros(n), False]
-    params = np.array(
-        [
-            {
-                "lateral_gain": pl.lateral_gain,
-                "eps1": pl.eps[0],
-                "eps2": pl.eps[1],
-                "phi1": pl.phi[0],
-                "phi2": pl.phi[1],
-                "max_speed": pl.max_speed,
-                "max_yaw_rate": pl.max_yaw_rate,
-                "min_denominator": pl.min_denominator,
-                "kanayama_kx": pl.kanayama_gains[0],
-                "kanayama_ky": pl.kanayama_gains[1],
-                "kanayama_kth": pl.kanayama_gains[2],
-            }[k]
-            for k in PARAMS
-        ],
-        dtype=float,
-    )
+    params = params_vector(pl)
     law = LAW_KANAYAMA if pl.law == "kanayama" else LAW_SMC
     consts = command_constants(float(C1), params)
     plant_coeffs = np.array(

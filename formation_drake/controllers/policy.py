@@ -30,7 +30,7 @@ from formation_drake.errors import UserError
 from formation_drake.kernels.position_loop import (
     LAW_KANAYAMA,
     LAW_SMC,
-    PARAMS,
+    params_vector,
     position_commands_step,
 )
 from formation_drake.laws.observation import ObservationConfig, features_per_robot
@@ -450,21 +450,8 @@ class PositionLoopPolicy:
         self, features: int = 7, gain: float = 10.0, config: PositionLoopConfig | None = None
     ) -> None:
         c = config or PositionLoopConfig()
-        values = {
-            "lateral_gain": c.lateral_gain,
-            "eps1": c.eps[0],
-            "eps2": c.eps[1],
-            "phi1": c.phi[0],
-            "phi2": c.phi[1],
-            "max_speed": c.max_speed,
-            "max_yaw_rate": c.max_yaw_rate,
-            "min_denominator": c.min_denominator,
-            "kanayama_kx": c.kanayama_gains[0],
-            "kanayama_ky": c.kanayama_gains[1],
-            "kanayama_kth": c.kanayama_gains[2],
-        }
         self.features = int(features)
-        self._params = np.array([float(values[k]) for k in PARAMS])
+        self._params = params_vector(c)
         self._gain = np.array([float(gain)])
         self._law = LAW_KANAYAMA if c.law == "kanayama" else LAW_SMC
         self._smc = self._law == LAW_SMC

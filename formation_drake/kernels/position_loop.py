@@ -37,6 +37,31 @@ PARAMS = (
 )
 
 
+def params_vector(config: object) -> np.ndarray:
+    """The `params` vector of `position_loop_step` (layout `PARAMS`) from a position-loop
+    config (`formation_drake.laws.position_loop.PositionLoopConfig`; docs/controllers.md).
+
+    Args:
+        config: lateral_gain, eps [eps1, eps2], phi [phi1, phi2], max_speed,
+            max_yaw_rate, min_denominator and kanayama_gains [K_x, K_y, K_theta].
+    """
+    c = config
+    values = {
+        "lateral_gain": c.lateral_gain,
+        "eps1": c.eps[0],
+        "eps2": c.eps[1],
+        "phi1": c.phi[0],
+        "phi2": c.phi[1],
+        "max_speed": c.max_speed,
+        "max_yaw_rate": c.max_yaw_rate,
+        "min_denominator": c.min_denominator,
+        "kanayama_kx": c.kanayama_gains[0],
+        "kanayama_ky": c.kanayama_gains[1],
+        "kanayama_kth": c.kanayama_gains[2],
+    }
+    return np.array([float(values[k]) for k in PARAMS])
+
+
 @register_jitable
 def _clip(x, bound):
     # minimum then maximum: a NaN stays NaN.

@@ -10,7 +10,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 from formation_drake.kernels.position_loop import (
     LAW_KANAYAMA,
     LAW_SMC,
-    PARAMS,
+    params_vector,
     position_loop_step,
 )
 from formation_drake.systems.drake_views import InputView, KeptViews, numpy_view, releases_views
@@ -63,20 +63,7 @@ class PositionLoop(LeafSystem, KeptViews):
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareInitializationPublishEvent(self._forget_views)
         c = config
-        values = {
-            "lateral_gain": c.lateral_gain,
-            "eps1": c.eps[0],
-            "eps2": c.eps[1],
-            "phi1": c.phi[0],
-            "phi2": c.phi[1],
-            "max_speed": c.max_speed,
-            "max_yaw_rate": c.max_yaw_rate,
-            "min_denominator": c.min_denominator,
-            "kanayama_kx": c.kanayama_gains[0],
-            "kanayama_ky": c.kanayama_gains[1],
-            "kanayama_kth": c.kanayama_gains[2],
-        }
-        self._params = np.array([float(values[k]) for k in PARAMS])
+        self._params = params_vector(c)
         self._law = LAW_KANAYAMA if c.law == "kanayama" else LAW_SMC
         self._kve = np.zeros(n)  # scratch of the kernels: k_y v_d e_y, its arctan
         self._atan_kve = np.zeros(n)
