@@ -474,14 +474,15 @@ def markdown(outcomes: list[Outcome], args, test_seeds: list[int], wall: float) 
     return "\n".join(lines) + "\n"
 
 
-def splice(report: Path, section: str) -> None:
-    """Put `section` into REPORT.md: replace its previous version, else before ## Files."""
+def splice(report: Path, section: str, title: str = SECTION_TITLE) -> None:
+    """Put `section` (headed `title`) into REPORT.md: replace its previous version, else
+    before ## Files. The other studies that write a REPORT.md section call it too."""
     if not report.is_file():
         return
     text = report.read_text()
-    start = text.find(SECTION_TITLE)
+    start = text.find(title)
     if start >= 0:
-        end = text.find("\n## ", start + len(SECTION_TITLE))
+        end = text.find("\n## ", start + len(title))
         text = text[:start] + section + ("\n" + text[end + 1 :] if end >= 0 else "")
     else:
         head, sep, files = text.partition("\n## Files")

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as sps
 
+from analysis.equal_effort import splice
 from formation_drake.atomic_io import write_json, write_text
 
 REPORT_DIR = Path(__file__).parent / "report"
@@ -243,21 +244,6 @@ def markdown(results: dict[str, list[dict]], seeds: int) -> str:
     return "\n".join(lines)
 
 
-def splice_section(report: Path, section: str) -> None:
-    """Put `section` into REPORT.md: replace its previous version, else before ## Files."""
-    if not report.is_file():
-        return
-    text = report.read_text()
-    start = text.find(SECTION_TITLE)
-    if start >= 0:
-        end = text.find("\n## ", start + len(SECTION_TITLE))
-        text = text[:start] + section + ("\n" + text[end + 1 :] if end >= 0 else "")
-    else:
-        head, sep, files = text.partition("\n## Files")
-        text = head.rstrip("\n") + "\n\n" + section + sep + files
-    write_text(report, text)
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `python -m analysis.safety_filter_study`."""
     p = argparse.ArgumentParser(prog="python -m analysis.safety_filter_study", description=__doc__)
@@ -279,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
     write_json(args.report / "safety_filter_study.json", results)
     write_text(args.report / "safety_filter_study.md", text)
     write_text(args.report / "safety_filter_study_runs.csv", runs_csv(every_run))
-    splice_section(args.report / "REPORT.md", text)
+    splice(args.report / "REPORT.md", text, SECTION_TITLE)
     print(text)
     return 0
 
